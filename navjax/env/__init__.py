@@ -1,0 +1,25 @@
+"""The pure-JAX 2-D LiDAR navigation environment."""
+
+from navjax.env.nav_env import COLLISION, OUTCOMES, RUNNING, SUCCESS, TIMEOUT, NavEnv
+from navjax.env.params import EnvParams, observation_size
+from navjax.env.scenarios import SCENARIO_NAMES, make_env, make_params
+from navjax.env.scene import Obstacles
+from navjax.env.state import EnvState
+from navjax.env.wrappers import VecEnv
+
+__all__ = [
+    "COLLISION",
+    "OUTCOMES",
+    "RUNNING",
+    "SCENARIO_NAMES",
+    "SUCCESS",
+    "TIMEOUT",
+    "EnvParams",
+    "EnvState",
+    "NavEnv",
+    "Obstacles",
+    "VecEnv",
+    "make_env",
+    "make_params",
+    "observation_size",
+]

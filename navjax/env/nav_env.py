@@ -1,0 +1,138 @@
+"""The navigation environment: gymnax-style ``reset`` and ``step`` for one episode.
+
+    obs, state = env.reset(key, params)
+    obs, state, reward, done, info = env.step(key, state, action, params)
+
+``step`` is a pure transition and never resets; `navjax.env.wrappers.VecEnv` runs
+many environments with auto-reset. ``info["outcome"]`` is RUNNING, SUCCESS, COLLISION
+or TIMEOUT; ``done`` is success, collision or timeout, and ``info["truncated"]`` marks
+the timeout, through which a learner should bootstrap.
+
+Order of one step (SPEC 2): sanitise the action and map it to (v_lin, v_yaw); turn,
+then move with the new heading; move the obstacles (reflecting at the field edges);
+cast the LiDAR and measure the exact clearance at the new pose; decide the outcome
+(a collision, including leaving the field, beats reaching the goal on the same step;
+the timeout applies only when neither happened); compute the reward terms.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from navjax.env import dynamics, observation, reward, scene
+from navjax.env.lidar import lidar, sense
+from navjax.env.params import EnvParams
+from navjax.env.state import EnvState
+
+RUNNING, SUCCESS, COLLISION, TIMEOUT = 0, 1, 2, 3
+OUTCOMES = ("running", "success", "collision", "timeout")
+
+
+class NavEnv:
+    """2-D LiDAR navigation among cylinders and boxes. Stateless: all state is explicit."""
+
+    num_actions = 2
+
+    def observation_size(self, params: EnvParams) -> int:
+        return params.observation_size
+
+    def reset(self, key: jax.Array, params: EnvParams) -> tuple[jnp.ndarray, EnvState]:
+        """Start an episode: draw the goal, the heading and the obstacles."""
+        k_goal, k_heading, k_scene = jax.random.split(key, 3)
+        goal = params.goals[jax.random.randint(k_goal, (), 0, params.goals.shape[0])]
+        heading = params.start_heading + jax.random.uniform(
+            k_heading, minval=-params.start_heading_spread, maxval=params.start_heading_spread
+        )
+        yaw = dynamics.wrap_angle(heading)
+        obstacles, misplaced = scene.sample_obstacles(k_scene, params, goal)
+        pos = jnp.asarray(params.start, yaw.dtype)
+        zero = jnp.zeros((), yaw.dtype)
+        state = EnvState(
+            pos=pos,
+            yaw=yaw,
+            goal=goal.astype(yaw.dtype),
+            t=jnp.zeros((), jnp.int32),
+            obstacles=obstacles,
+            v_lin=zero,
+            v_yaw=zero,
+            a_lin=zero,
+            a_yaw=zero,
+            beam_distances=lidar(pos, yaw, obstacles, params),
+            beam_delta=jnp.zeros(params.num_beams, yaw.dtype),
+            yaw_delta=zero,
+            path_length=zero,
+            misplaced=misplaced,
+        )
+        return observation.observe(state, params), state
+
+    def step(self, key: jax.Array, state: EnvState, action: jnp.ndarray, params: EnvParams):
+        """Advance one control period dt. ``key`` is unused: the dynamics are
+        deterministic; it keeps the gymnax signature."""
+        del key
+        v_lin, v_yaw = dynamics.action_to_velocity(action, params)
+        a_lin, a_yaw = dynamics.accelerations(
+            v_lin, v_yaw, state.v_lin, state.v_yaw, state.t == 0, params.dt
+        )
+        pos, yaw = dynamics.integrate(state.pos, state.yaw, v_lin, v_yaw, params.dt)
+        # Static scenes skip the motion update (a real branch unless params are batched).
+        obstacles = jax.lax.cond(
+            params.obstacle_speed > 0,
+            lambda o: scene.advance(o, params.dt, params.field_half_size),
+            lambda o: o,
+            state.obstacles,
+        )
+        beams, clearance = sense(pos, yaw, obstacles, params)
+
+        d_prev = observation.goal_distance(state)
+        d_goal = jnp.linalg.norm(state.goal - pos)
+        left_field = jnp.any(jnp.abs(pos) > params.field_half_size)
+        collision = (clearance < params.collision_clearance) | left_field
+        success = (d_goal <= params.goal_radius) & ~collision
+        t = state.t + 1
+        timeout = (t >= params.max_steps) & ~collision & ~success
+        outcome = jnp.where(
+            collision, COLLISION, jnp.where(success, SUCCESS, jnp.where(timeout, TIMEOUT, RUNNING))
+        ).astype(jnp.int32)
+
+        terms = reward.reward_terms(
+            prev_goal_distance=d_prev,
+            goal_distance=d_goal,
+            success=success,
+            collision=collision,
+            beam_distances=beams,
+            a_lin=a_lin,
+            a_yaw=a_yaw,
+            params=params,
+        )
+        new_state = state.replace(
+            pos=pos,
+            yaw=yaw,
+            t=t,
+            obstacles=obstacles,
+            v_lin=v_lin,
+            v_yaw=v_yaw,
+            a_lin=a_lin,
+            a_yaw=a_yaw,
+            beam_distances=beams,
+            beam_delta=beams - state.beam_distances,
+            yaw_delta=dynamics.wrap_angle(yaw - state.yaw),
+            path_length=state.path_length + v_lin * params.dt,
+        )
+        info = {
+            "outcome": outcome,
+            "truncated": timeout,
+            "clearance": clearance,
+            "goal_distance": d_goal,
+            **{name: getattr(terms, name) for name in terms.__dataclass_fields__},
+        }
+        done = collision | success | timeout
+        return observation.observe(new_state, params), new_state, terms.total(), done, info
+
+    def lidar(self, state: EnvState, params: EnvParams) -> jnp.ndarray:
+        """Raw beam distances (m), (num_beams,), at the state's pose and obstacles."""
+        return lidar(state.pos, state.yaw, state.obstacles, params)
+
+    def observation(self, state: EnvState, params: EnvParams, normalize: bool = True):
+        """The observation of ``state``; raw (unnormalised) values with normalize=False."""
+        return observation.observe(state, params, normalize)

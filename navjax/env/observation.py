@@ -1,0 +1,75 @@
+"""The two state spaces of the paper (SPEC 4), raw and normalised.
+
+``baseline`` (31): d_1..d_25, v_lin, v_yaw, a_lin, a_yaw, d_goal, beta.
+``proposed`` (83): d_1, theta_1, ..., d_25, theta_25, alpha | Dd_1..Dd_25, Dalpha |
+v_lin, v_yaw, a_lin, a_yaw, d_goal, beta.
+
+Normalisation divides each entry by its scale: distances and their changes by
+range_max, angles by pi, velocities by their limits, accelerations by the largest
+possible value (max_speed / dt and 2 max_yaw_rate / dt), d_goal by the field diagonal.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from navjax.env.dynamics import wrap_angle
+from navjax.env.lidar import beam_angles
+from navjax.env.params import EnvParams, observation_size
+from navjax.env.state import EnvState
+
+
+def goal_distance(state: EnvState) -> jnp.ndarray:
+    """Distance from the UAV to the goal, m, ()."""
+    return jnp.linalg.norm(state.goal - state.pos, axis=-1)
+
+
+def goal_bearing(state: EnvState) -> jnp.ndarray:
+    """beta: angle from the heading to the line UAV -> goal, in [-pi, pi), ()."""
+    d = state.goal - state.pos
+    return wrap_angle(jnp.arctan2(d[..., 1], d[..., 0]) - state.yaw)
+
+
+def observation_scales(params: EnvParams) -> jnp.ndarray:
+    """Per-entry scales: ``observe(s, p) * observation_scales(p) == observe(s, p, False)``."""
+    nb = params.num_beams
+    dist = jnp.full((nb,), params.range_max)
+    tail = jnp.stack(
+        [
+            params.max_speed,
+            params.max_yaw_rate,
+            params.max_speed / params.dt,
+            2 * params.max_yaw_rate / params.dt,
+            4 * params.field_half_size / jnp.sqrt(2.0),  # the diagonal, 2 sqrt(2) half
+            jnp.pi,
+        ]
+    )
+    if params.state_space == "baseline":
+        return jnp.concatenate([dist, tail])
+    pairs = jnp.stack([dist, jnp.full((nb,), jnp.pi)], axis=-1).reshape(-1)
+    return jnp.concatenate([pairs, jnp.array([jnp.pi]), dist, jnp.array([jnp.pi]), tail])
+
+
+def observe(state: EnvState, params: EnvParams, normalize: bool = True) -> jnp.ndarray:
+    """The observation vector, (31,) or (83,); raw values when ``normalize`` is False."""
+    tail = jnp.stack(
+        [
+            state.v_lin,
+            state.v_yaw,
+            state.a_lin,
+            state.a_yaw,
+            goal_distance(state),
+            goal_bearing(state),
+        ]
+    )
+    if params.state_space == "baseline":
+        values = jnp.concatenate([state.beam_distances, tail])
+    elif params.state_space == "proposed":
+        pairs = jnp.stack([state.beam_distances, beam_angles(params)], axis=-1).reshape(-1)
+        values = jnp.concatenate(
+            [pairs, state.yaw[None], state.beam_delta, state.yaw_delta[None], tail]
+        )
+    else:
+        raise ValueError(f"unknown state_space {params.state_space!r}")
+    assert values.shape == (observation_size(params.state_space, params.num_beams),)
+    return values / observation_scales(params) if normalize else values

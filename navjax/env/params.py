@@ -1,0 +1,190 @@
+"""Scenario parameters: everything about a scene that stays fixed for an episode.
+
+`EnvParams` is a flax struct dataclass. Its array-valued and float fields are pytree
+leaves (traced), so scenes that differ only in them (obstacle counts below the slot
+maxima, speeds, clearances, reward coefficients, the training episode counter) share
+one compiled program. Fields marked static decide array shapes or code paths; changing
+them compiles a new program.
+
+SPEC references are to the method specification (sections 1-5); values marked (ours)
+are choices the paper leaves open.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+STATE_SPACES = ("baseline", "proposed")
+REWARD_SCHEDULES = ("dynamic", "model1", "model2", "fixed")
+OBSTACLE_DIRECTIONS = ("x", "any")
+
+_TRAIN_GOALS = ((0.0, 7.0), (0.0, -7.0), (7.0, 0.0), (-7.0, 0.0))
+
+
+@struct.dataclass
+class EnvParams:
+    """Parameters of one scenario. Units: metres, seconds, radians.
+
+    World (SPEC 1)
+      field_half_size: the field is [-field_half_size, field_half_size]^2.
+      num_cylinders, num_boxes: active obstacles of each kind (<= the slot maxima).
+      cylinder_radius, box_half_size: obstacle sizes (0.15 m radius, 0.2 m side).
+      box_angle_max: box yaw uniform in [0, box_angle_max) (ours: pi/2; 0 gives
+        axis-aligned boxes).
+      obstacle_region: (x_min, x_max, y_min, y_max) of the uniform placement of centres.
+      start: start position; start_heading, start_heading_spread: heading uniform in
+        [start_heading - spread, start_heading + spread) (ours: uniform in [-pi, pi)).
+      goals: (G, 2) candidate goals, one drawn uniformly per episode.
+      start_clearance, goal_clearance: no obstacle surface within these distances of
+        the start and the goal at placement (ours: 1.0 and 0.8 m).
+      obstacle_speed: speed of every active obstacle (m/s), 0 for a static scene.
+      placement_failure_rate: the chance, per obstacle, that it is still misplaced
+        after the last rejection round (it is then deactivated and counted).
+
+    UAV (SPEC 2)
+      dt: control period (ours: 0.1 s); max_speed, max_yaw_rate: action limits.
+      goal_radius: success distance; collision_clearance: collision threshold.
+      max_steps: timeout (ours: 500).
+
+    LiDAR (SPEC 3)
+      fov: field of view (4 pi / 3); range_min, range_max: clip range.
+
+    Reward (SPEC 5)
+      r1, r2, episode_budget: the distance-reward range and E_max of the schedules.
+      arrival_reward, collision_penalty, near_penalty, warn_penalty: 100, 100, 25, 10.
+      near_distance, warn_distance: 0.5 and 0.7 m.
+      lin_accel_weight, yaw_accel_weight: eps4, eps5 (ours: 0.02, 0.01).
+      episode: the training episode counter E that the schedules read. The learner
+        sets it (``params.replace(episode=E)``) inside the compiled loop.
+
+    Static fields (shapes and code paths)
+      max_cylinders, max_boxes: obstacle slots; slots [0, max_cylinders) hold
+        cylinders and the rest boxes. num_beams: LiDAR beams (25).
+      state_space: "baseline" (31) or "proposed" (83).
+      reward_schedule: "dynamic", "model1", "model2" or "fixed".
+      obstacle_direction: "x" (along +-x, random sign) or "any" (uniform heading).
+      placement_rounds: rejection rounds of the placement, derived from the
+        clearances and placement_failure_rate when the params are built.
+    """
+
+    # World.
+    field_half_size: float = 10.0
+    num_cylinders: int = 75
+    num_boxes: int = 75
+    cylinder_radius: float = 0.15
+    box_half_size: float = 0.1
+    box_angle_max: float = math.pi / 2
+    obstacle_region: jnp.ndarray = struct.field(
+        default_factory=lambda: jnp.array([-10.0, 10.0, -10.0, 10.0])
+    )
+    start: jnp.ndarray = struct.field(default_factory=lambda: jnp.zeros(2))
+    start_heading: float = 0.0
+    start_heading_spread: float = math.pi
+    goals: jnp.ndarray = struct.field(default_factory=lambda: jnp.array(_TRAIN_GOALS))
+    start_clearance: float = 1.0
+    goal_clearance: float = 0.8
+    obstacle_speed: float = 0.0
+    placement_failure_rate: float = 1e-6
+    # UAV.
+    dt: float = 0.1
+    max_speed: float = 0.5
+    max_yaw_rate: float = 1.0
+    goal_radius: float = 0.4
+    collision_clearance: float = 0.25
+    max_steps: int = 500
+    # LiDAR.
+    fov: float = 4 * math.pi / 3
+    range_min: float = 0.14
+    range_max: float = 3.5
+    # Reward.
+    r1: float = 200.0
+    r2: float = 300.0
+    episode_budget: float = 400.0
+    arrival_reward: float = 100.0
+    collision_penalty: float = 100.0
+    near_penalty: float = 25.0
+    warn_penalty: float = 10.0
+    near_distance: float = 0.5
+    warn_distance: float = 0.7
+    lin_accel_weight: float = 0.02
+    yaw_accel_weight: float = 0.01
+    episode: float = 0.0
+    # Static.
+    max_cylinders: int = struct.field(pytree_node=False, default=75)
+    max_boxes: int = struct.field(pytree_node=False, default=75)
+    num_beams: int = struct.field(pytree_node=False, default=25)
+    state_space: str = struct.field(pytree_node=False, default="proposed")
+    reward_schedule: str = struct.field(pytree_node=False, default="dynamic")
+    obstacle_direction: str = struct.field(pytree_node=False, default="x")
+    placement_rounds: int = struct.field(pytree_node=False, default=4)
+
+    @property
+    def max_obstacles(self) -> int:
+        return self.max_cylinders + self.max_boxes
+
+    @property
+    def observation_size(self) -> int:
+        return observation_size(self.state_space, self.num_beams)
+
+
+def observation_size(state_space: str, num_beams: int = 25) -> int:
+    """Length of the observation vector: 31 (baseline) or 83 (proposed) for 25 beams."""
+    if state_space == "baseline":
+        return num_beams + 6
+    if state_space == "proposed":
+        return 2 * num_beams + 1 + num_beams + 1 + 6
+    raise ValueError(f"state_space={state_space!r} is not one of {STATE_SPACES}")
+
+
+def required_placement_rounds(params: EnvParams) -> int:
+    """Rejection rounds needed so that an obstacle is misplaced with probability
+    below ``params.placement_failure_rate``.
+
+    One round draws a centre uniformly over ``obstacle_region``; it fails when the
+    obstacle's surface comes within the start or goal clearance. The failing fraction
+    of the region is measured on a fine grid for the largest obstacle (a box counts
+    with its circumscribed radius, which over-estimates the failure and so errs on the
+    safe side), then rounds = ceil(log(rate) / log(fraction)).
+
+    Raises ValueError when no centre in the region is valid, or when the rounds would
+    exceed 64 (the region is almost covered by the clearances).
+    """
+    region = np.asarray(params.obstacle_region, dtype=np.float64)
+    x0, x1, y0, y1 = region
+    extents = []
+    if int(params.num_cylinders) > 0:
+        extents.append(float(params.cylinder_radius))
+    if int(params.num_boxes) > 0:
+        extents.append(float(params.box_half_size) * math.sqrt(2.0))
+    if not extents:
+        return 1
+    extent = max(extents)
+    n = 801
+    xs, ys = np.meshgrid(np.linspace(x0, x1, n), np.linspace(y0, y1, n))
+    centres = np.stack([xs.ravel(), ys.ravel()], axis=-1)
+    start = np.asarray(params.start, dtype=np.float64)
+    goals = np.asarray(params.goals, dtype=np.float64).reshape(-1, 2)
+    bad = np.linalg.norm(centres - start, axis=-1) - extent < float(params.start_clearance)
+    # The goal is drawn per episode; the worst candidate goal sets the rounds.
+    worst = 0.0
+    for goal in goals:
+        near_goal = np.linalg.norm(centres - goal, axis=-1) - extent < float(params.goal_clearance)
+        worst = max(worst, float(np.mean(bad | near_goal)))
+    if worst >= 1.0:
+        raise ValueError(
+            "start_clearance/goal_clearance leave no valid place for an obstacle in "
+            f"obstacle_region={region.tolist()}"
+        )
+    if worst == 0.0:
+        return 1
+    rounds = math.ceil(math.log(float(params.placement_failure_rate)) / math.log(worst))
+    if rounds > 64:
+        raise ValueError(
+            f"start_clearance/goal_clearance cover {worst:.1%} of obstacle_region="
+            f"{region.tolist()}: placement would need {rounds} rejection rounds (max 64)"
+        )
+    return max(rounds, 1)

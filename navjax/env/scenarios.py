@@ -1,0 +1,202 @@
+"""Named scenarios (SPEC 1) and `make_env`.
+
+train        75 cylinders + 75 boxes, goal one of (0, +-7), (+-7, 0), static.
+density-k    k = 1..5: 90, 120, 150, 180, 210 obstacles, half of each kind, static.
+dynamic-k    k = 1..5: start (0, -7), goal (0, 7), 15 + 15 obstacles in |y| <= 5
+             moving along +-x at 0.01, 0.05, 0.10, 0.15, 0.20 m/s.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import jax.numpy as jnp
+import numpy as np
+
+from navjax.env.nav_env import NavEnv
+from navjax.env.params import (
+    OBSTACLE_DIRECTIONS,
+    REWARD_SCHEDULES,
+    STATE_SPACES,
+    EnvParams,
+    required_placement_rounds,
+)
+
+DENSITY_OBSTACLES = (90, 120, 150, 180, 210)
+DYNAMIC_SPEEDS = (0.01, 0.05, 0.10, 0.15, 0.20)
+DYNAMIC_OBSTACLES = 30
+DYNAMIC_BAND = 5.0  # ours: obstacle centres in |y| <= 5 m
+
+
+def _scenario_defaults() -> dict[str, dict[str, Any]]:
+    table: dict[str, dict[str, Any]] = {"train": {}}
+    for k, n in enumerate(DENSITY_OBSTACLES, start=1):
+        table[f"density-{k}"] = {"num_cylinders": n // 2, "num_boxes": n - n // 2}
+    for k, v in enumerate(DYNAMIC_SPEEDS, start=1):
+        half = DYNAMIC_OBSTACLES // 2
+        table[f"dynamic-{k}"] = {
+            "num_cylinders": half,
+            "num_boxes": DYNAMIC_OBSTACLES - half,
+            "start": [0.0, -7.0],
+            "goals": [[0.0, 7.0]],
+            "obstacle_region": [-10.0, 10.0, -DYNAMIC_BAND, DYNAMIC_BAND],
+            "obstacle_speed": v,
+            "obstacle_direction": "x",
+        }
+    return table
+
+
+SCENARIOS = _scenario_defaults()
+SCENARIO_NAMES = tuple(SCENARIOS)
+
+_FIELDS = {f.name: f for f in dataclasses.fields(EnvParams)}
+_ARRAY_SHAPES = {"obstacle_region": (4,), "start": (2,), "goals": (None, 2)}
+_CHOICES = {
+    "state_space": STATE_SPACES,
+    "reward_schedule": REWARD_SCHEDULES,
+    "obstacle_direction": OBSTACLE_DIRECTIONS,
+}
+_COUNTS = ("num_cylinders", "num_boxes", "max_cylinders", "max_boxes")
+_POSITIVE = (
+    "field_half_size",
+    "cylinder_radius",
+    "box_half_size",
+    "dt",
+    "max_speed",
+    "max_yaw_rate",
+    "goal_radius",
+    "collision_clearance",
+    "fov",
+    "range_max",
+    "episode_budget",
+    "num_beams",
+    "max_steps",
+    "placement_rounds",
+)
+_NON_NEGATIVE = (
+    "box_angle_max",
+    "start_heading_spread",
+    "start_clearance",
+    "goal_clearance",
+    "obstacle_speed",
+    "range_min",
+    "episode",
+    "lin_accel_weight",
+    "yaw_accel_weight",
+    "arrival_reward",
+    "collision_penalty",
+    "near_penalty",
+    "warn_penalty",
+)
+
+
+def _convert(name: str, value: Any, scenario: str) -> Any:
+    field = _FIELDS[name]
+    where = f"{scenario}: {name}={value!r}"
+    if name in _ARRAY_SHAPES:
+        arr = np.asarray(value, dtype=np.float64)
+        shape = _ARRAY_SHAPES[name]
+        fits = arr.ndim == len(shape) and all(
+            s is None or s == a for s, a in zip(shape, arr.shape, strict=True)
+        )
+        if not fits:
+            raise ValueError(f"{where}: expected an array of shape {shape}, got {arr.shape}")
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"{where}: must be finite")
+        return jnp.asarray(arr, dtype=jnp.float32)
+    if name in _CHOICES:
+        if value not in _CHOICES[name]:
+            raise ValueError(f"{where}: must be one of {_CHOICES[name]}")
+        return value
+    if field.type in ("int", int):
+        if isinstance(value, bool) or not float(value).is_integer():
+            raise ValueError(f"{where}: must be an integer")
+        return int(value)
+    try:
+        out = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{where}: must be a number") from None
+    if not math.isfinite(out):
+        raise ValueError(f"{where}: must be finite")
+    return out
+
+
+def make_params(scenario: str = "train", **overrides: Any) -> EnvParams:
+    """The `EnvParams` of a named scenario with any field overridden by name.
+
+    Raises ValueError naming the bad scenario, field or value. The obstacle slot maxima
+    follow the counts unless given, and the placement rounds are derived (SPEC 1).
+    """
+    if scenario not in SCENARIOS:
+        raise ValueError(f"unknown scenario {scenario!r}; valid: {', '.join(SCENARIO_NAMES)}")
+    unknown = sorted(set(overrides) - set(_FIELDS))
+    if unknown:
+        raise ValueError(
+            f"unknown parameter {unknown[0]!r} for scenario {scenario!r}; valid: "
+            + ", ".join(sorted(_FIELDS))
+        )
+    values = {**SCENARIOS[scenario], **overrides}
+    values = {k: _convert(k, v, scenario) for k, v in values.items()}
+    for kind in ("cylinders", "boxes"):
+        num, cap = f"num_{kind}", f"max_{kind}"
+        values.setdefault(num, _FIELDS[num].default)
+        values.setdefault(cap, values[num])
+        if values[num] > values[cap]:
+            raise ValueError(
+                f"{scenario}: {num}={values[num]} exceeds {cap}={values[cap]} (the slot count)"
+            )
+    for name in _COUNTS:
+        if values.get(name, 0) < 0:
+            raise ValueError(f"{scenario}: {name}={values[name]} must be >= 0")
+    for name in _POSITIVE:
+        if name in values and values[name] <= 0:
+            raise ValueError(f"{scenario}: {name}={values[name]} must be > 0")
+    for name in _NON_NEGATIVE:
+        if name in values and values[name] < 0:
+            raise ValueError(f"{scenario}: {name}={values[name]} must be >= 0")
+    rounds = values.pop("placement_rounds", None)
+    params = EnvParams(**values)
+    _check(params, scenario)
+    needed = required_placement_rounds(params)
+    if rounds is not None and rounds < needed:
+        raise ValueError(
+            f"{scenario}: placement_rounds={rounds} is below the {needed} rounds needed for "
+            f"a misplacement rate under {params.placement_failure_rate:g}"
+        )
+    return params.replace(placement_rounds=rounds or needed)
+
+
+def _check(p: EnvParams, scenario: str) -> None:
+    """Relations between fields."""
+    if not 0 < p.placement_failure_rate < 1:
+        raise ValueError(f"{scenario}: placement_failure_rate must be in (0, 1)")
+    if p.range_min >= p.range_max:
+        raise ValueError(f"{scenario}: range_min={p.range_min} must be below range_max")
+    if p.num_beams < 2:
+        raise ValueError(f"{scenario}: num_beams={p.num_beams} must be >= 2")
+    region = np.asarray(p.obstacle_region)
+    h = p.field_half_size
+    if not (region[0] < region[1] and region[2] < region[3]):
+        raise ValueError(f"{scenario}: obstacle_region={region.tolist()} must have min < max")
+    if np.any(np.abs(region) > h):
+        raise ValueError(
+            f"{scenario}: obstacle_region={region.tolist()} leaves the field [-{h}, {h}]^2"
+        )
+    for name in ("start", "goals"):
+        pts = np.asarray(getattr(p, name)).reshape(-1, 2)
+        if np.any(np.abs(pts) >= h):
+            raise ValueError(f"{scenario}: {name}={pts.tolist()} must lie inside the field")
+    if p.r1 > p.r2:
+        raise ValueError(f"{scenario}: r1={p.r1} must not exceed r2={p.r2}")
+
+
+def make_env(scenario: str = "train", **overrides: Any) -> tuple[NavEnv, EnvParams]:
+    """``env, params = make_env("density-3", state_space="baseline")``.
+
+    Scenario names: train, density-1 ... density-5, dynamic-1 ... dynamic-5. Any field
+    of `EnvParams` can be overridden by name; unknown names or bad values raise
+    ValueError naming the field and what is allowed.
+    """
+    return NavEnv(), make_params(scenario, **overrides)

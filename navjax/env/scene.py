@@ -1,0 +1,170 @@
+"""Obstacles: layout, exact surface distances, placement and motion (SPEC 1).
+
+A scene has a fixed number of obstacle slots. Slots [0, max_cylinders) hold cylinders
+and slots [max_cylinders, max_cylinders + max_boxes) hold square boxes; the first
+``num_cylinders`` cylinder slots and the first ``num_boxes`` box slots are active.
+The LiDAR relies on this layout to use the right intersection for each slot without
+computing both.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from navjax.env.params import EnvParams
+
+CYLINDER = 0
+BOX = 1
+
+
+@struct.dataclass
+class Obstacles:
+    """Obstacle arrays of one scene, N = max_cylinders + max_boxes slots.
+
+    center (N, 2) m; kind (N,) 0 cylinder / 1 box; size (N,) radius or half side, m;
+    angle (N,) box yaw, rad (0 for cylinders); velocity (N, 2) m/s; active (N,) bool;
+    axis (N, 2) = (cos angle, sin angle), drawn with the angle at reset so that a step
+    needs no trigonometry per obstacle (boxes do not rotate).
+    """
+
+    center: jnp.ndarray
+    kind: jnp.ndarray
+    size: jnp.ndarray
+    angle: jnp.ndarray
+    velocity: jnp.ndarray
+    active: jnp.ndarray
+    axis: jnp.ndarray
+
+    @classmethod
+    def create(cls, center, kind, size, angle, velocity=None, active=None) -> Obstacles:
+        """Obstacles from their arrays; velocity defaults to 0 and active to all."""
+        center = jnp.asarray(center)
+        angle = jnp.asarray(angle, center.dtype)
+        return cls(
+            center=center,
+            kind=jnp.asarray(kind, jnp.int32),
+            size=jnp.asarray(size, center.dtype),
+            angle=angle,
+            velocity=jnp.zeros_like(center) if velocity is None else jnp.asarray(velocity),
+            active=jnp.ones(center.shape[:-1], bool) if active is None else jnp.asarray(active),
+            axis=jnp.stack([jnp.cos(angle), jnp.sin(angle)], axis=-1),
+        )
+
+    @property
+    def num_slots(self) -> int:
+        return self.center.shape[-2]
+
+
+def square_distance(qx, qy, half):
+    """Signed distance from the point (qx, qy), given in a square's own frame, to the
+    surface of that square of half side ``half``; negative inside."""
+    dx, dy = jnp.abs(qx) - half, jnp.abs(qy) - half
+    mx, my = jnp.maximum(dx, 0.0), jnp.maximum(dy, 0.0)
+    outside = jnp.sqrt(mx * mx + my * my)  # field-sized values: no hypot scaling needed
+    return outside + jnp.minimum(jnp.maximum(dx, dy), 0.0)
+
+
+def to_box_frame(rel, axis):
+    """A vector ``rel`` (..., 2) in the frame of a box whose axis is (cos, sin) (..., 2)."""
+    c, s = axis[..., 0], axis[..., 1]
+    return rel[..., 0] * c + rel[..., 1] * s, rel[..., 1] * c - rel[..., 0] * s
+
+
+def surface_distance(point: jnp.ndarray, obstacles: Obstacles) -> jnp.ndarray:
+    """Signed distance (m) from ``point`` (2,) to each obstacle's surface, (N,).
+
+    Negative inside an obstacle. Exact for circles and for oriented squares.
+    """
+    rel = point - obstacles.center
+    circle = jnp.sqrt(rel[..., 0] ** 2 + rel[..., 1] ** 2) - obstacles.size
+    box = square_distance(*to_box_frame(rel, obstacles.axis), obstacles.size)
+    return jnp.where(obstacles.kind == CYLINDER, circle, box)
+
+
+def clearance(point: jnp.ndarray, obstacles: Obstacles, far: float = 1e3) -> jnp.ndarray:
+    """Distance (m) from ``point`` to the nearest active obstacle surface, ().
+
+    ``far`` is returned when no obstacle is active.
+    """
+    d = surface_distance(point, obstacles)
+    return jnp.min(jnp.where(obstacles.active, d, far))
+
+
+def slot_layout(params: EnvParams):
+    """Kinds, sizes and active mask of the slots, each (N,)."""
+    nc, nb = params.max_cylinders, params.max_boxes
+    kind = jnp.concatenate([jnp.zeros(nc, jnp.int32), jnp.ones(nb, jnp.int32)])
+    size = jnp.concatenate(
+        [jnp.full(nc, params.cylinder_radius), jnp.full(nb, params.box_half_size)]
+    )
+    active = jnp.concatenate(
+        [jnp.arange(nc) < params.num_cylinders, jnp.arange(nb) < params.num_boxes]
+    )
+    return kind, size, active
+
+
+def sample_obstacles(
+    key: jax.Array, params: EnvParams, goal: jnp.ndarray
+) -> tuple[Obstacles, jnp.ndarray]:
+    """Draw a scene: uniform centres by vectorised rejection rounds (SPEC 1).
+
+    Every slot draws ``params.placement_rounds`` candidate centres at once; a slot
+    keeps the first candidate whose surface clears the start by ``start_clearance``
+    and ``goal`` by ``goal_clearance``. A slot with no valid candidate is deactivated.
+
+    Returns the obstacles and the number of active obstacles that had to be
+    deactivated that way ((), int32).
+    """
+    k_pos, k_angle, k_dir = jax.random.split(key, 3)
+    kind, size, active = slot_layout(params)
+    n = kind.shape[0]
+    angle = jnp.where(
+        kind == BOX, jax.random.uniform(k_angle, (n,), maxval=params.box_angle_max), 0.0
+    )
+    lo = params.obstacle_region[jnp.array([0, 2])]
+    hi = params.obstacle_region[jnp.array([1, 3])]
+    candidates = jax.random.uniform(k_pos, (params.placement_rounds, n, 2), minval=lo, maxval=hi)
+
+    def valid(center):
+        obs = Obstacles.create(center, kind, size, angle, active=active)
+        return (surface_distance(params.start, obs) >= params.start_clearance) & (
+            surface_distance(goal, obs) >= params.goal_clearance
+        )
+
+    ok = valid(candidates[0])
+    center = candidates[0]
+    for r in range(1, params.placement_rounds):
+        center = jnp.where(ok[:, None], center, candidates[r])
+        ok = valid(center)
+    misplaced = jnp.sum(active & ~ok).astype(jnp.int32)
+
+    if params.obstacle_direction == "x":
+        sign = jnp.where(jax.random.bernoulli(k_dir, 0.5, (n,)), 1.0, -1.0)
+        direction = jnp.stack([sign, jnp.zeros(n)], axis=-1)
+    else:
+        heading = jax.random.uniform(k_dir, (n,), minval=-jnp.pi, maxval=jnp.pi)
+        direction = jnp.stack([jnp.cos(heading), jnp.sin(heading)], axis=-1)
+    velocity = params.obstacle_speed * direction
+    obstacles = Obstacles.create(
+        center, kind, size, angle, velocity.astype(center.dtype), active & ok
+    )
+    return obstacles, misplaced
+
+
+def advance(obstacles: Obstacles, dt, field_half_size) -> Obstacles:
+    """Move every obstacle by velocity * dt, reflecting off the field edges.
+
+    A centre that crosses an edge is mirrored back inside and that velocity component
+    reverses (SPEC 1: obstacles reverse when their centre reaches the edge).
+    """
+    center = obstacles.center + obstacles.velocity * dt
+    over = center > field_half_size
+    under = center < -field_half_size
+    center = jnp.where(over, 2 * field_half_size - center, center)
+    center = jnp.where(under, -2 * field_half_size - center, center)
+    velocity = jnp.where(over | under, -obstacles.velocity, obstacles.velocity)
+    # A step longer than the field (never with sane speeds) must still stay inside.
+    center = jnp.clip(center, -field_half_size, field_half_size)
+    return obstacles.replace(center=center, velocity=velocity)

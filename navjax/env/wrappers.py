@@ -1,0 +1,116 @@
+"""Many environments at once, with auto-reset.
+
+`VecEnv` vmaps `NavEnv` over ``num_envs`` environments. When an episode ends, its
+environment starts a new one in the same step; the observation returned is the new
+episode's first, and ``info["next_obs"]`` keeps the true next observation of the
+finished one, for bootstrapping.
+
+Drawing a scene (150 obstacles, several rejection rounds) costs far more random
+numbers than a step, so resets are not computed for every environment and then
+selected, as a plain ``jnp.where`` auto-reset would do: fresh episodes are drawn in
+batches of ``reset_batch`` only for the environments that finished, by a
+``lax.while_loop`` that scatters them into place (usually one round per step, none
+when no episode ended). Every finished environment gets its own fresh episode.
+
+Layout: the batched state keeps the obstacle arrays obstacle-major,
+``state.obstacles.center`` is (N, num_envs, 2) and the other obstacle fields
+(N, num_envs); every other field has the environments first. The LiDAR loops over
+obstacles, and this layout saves it a transpose of the whole scene every step (about
+20% of a step). `VecEnv.env_state` extracts one environment's `EnvState`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+
+from navjax.env.nav_env import NavEnv
+from navjax.env.params import EnvParams
+from navjax.env.scene import Obstacles
+from navjax.env.state import EnvState
+
+# vmap axes of the batched state: obstacle arrays obstacle-major, the rest env-major.
+STATE_AXES = EnvState(
+    pos=0,
+    yaw=0,
+    goal=0,
+    t=0,
+    obstacles=Obstacles(*(1,) * 7),
+    v_lin=0,
+    v_yaw=0,
+    a_lin=0,
+    a_yaw=0,
+    beam_distances=0,
+    beam_delta=0,
+    yaw_delta=0,
+    path_length=0,
+    misplaced=0,
+)
+
+
+class VecEnv:
+    """``num_envs`` auto-resetting copies of ``env``. Shapes carry a leading (num_envs,).
+
+    reset_batch: episodes drawn per round of the reset loop; default ceil(num_envs / 64),
+    a little above the share of environments that finish in a typical step.
+    """
+
+    def __init__(self, env: NavEnv, num_envs: int, reset_batch: int | None = None):
+        if num_envs < 1:
+            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        self.env = env
+        self.num_envs = int(num_envs)
+        self.reset_batch = int(reset_batch or max(1, math.ceil(num_envs / 64)))
+        if not 1 <= self.reset_batch <= self.num_envs:
+            raise ValueError(f"reset_batch must be in [1, num_envs={num_envs}], got {reset_batch}")
+
+    def reset(self, key: jax.Array, params: EnvParams) -> tuple[jnp.ndarray, EnvState]:
+        """Start every environment: obs (num_envs, obs_size) and the batched state."""
+        return self._reset(key, self.num_envs, params)
+
+    def _reset(self, key, n, params):
+        keys = jax.random.split(key, n)
+        return jax.vmap(self.env.reset, in_axes=(0, None), out_axes=(0, STATE_AXES))(keys, params)
+
+    @staticmethod
+    def env_state(state: EnvState, i) -> EnvState:
+        """Environment ``i``'s `EnvState` out of a batched state."""
+        return jax.tree.map(lambda x, ax: jnp.take(x, i, axis=ax), state, STATE_AXES)
+
+    def step(self, key: jax.Array, state: EnvState, action: jnp.ndarray, params: EnvParams):
+        """Step every environment; finished ones start a new episode.
+
+        Returns (obs, state, reward, done, info), each with a leading (num_envs,);
+        ``info["next_obs"]`` is the pre-reset next observation.
+        """
+        k_step, k_reset = jax.random.split(key)
+        keys = jax.random.split(k_step, self.num_envs)
+        obs, state, reward, done, info = jax.vmap(
+            self.env.step, in_axes=(0, STATE_AXES, 0, None), out_axes=(0, STATE_AXES, 0, 0, 0)
+        )(keys, state, action, params)
+        info = dict(info, next_obs=obs)
+        obs, state = self.reset_done(k_reset, done, obs, state, params)
+        return obs, state, reward, done, info
+
+    def reset_done(self, key, done, obs, state, params):
+        """Replace the environments where ``done`` (num_envs,) with fresh episodes."""
+        size, n = self.reset_batch, self.num_envs
+
+        def pending(carry):
+            return jnp.any(carry[0])
+
+        def draw(carry):
+            todo, obs, state, i = carry
+            idx = jnp.nonzero(todo, size=size, fill_value=n)[0]
+            fresh_obs, fresh = self._reset(jax.random.fold_in(key, i), size, params)
+
+            def put(old, new, axis=0):
+                return old.at[(slice(None),) * axis + (idx,)].set(new, mode="drop")
+
+            state = jax.tree.map(put, state, fresh, STATE_AXES)
+            return put(todo, jnp.zeros(size, bool)), put(obs, fresh_obs), state, i + 1
+
+        _, obs, state, _ = jax.lax.while_loop(pending, draw, (done, obs, state, 0))
+        return obs, state

@@ -1,0 +1,146 @@
+"""Scene generation, exact surface distances and obstacle motion."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+import navjax
+from navjax.env import scene
+from navjax.env.params import required_placement_rounds
+
+
+@pytest.fixture(scope="module")
+def train_scenes():
+    env, params = navjax.make_env("train")
+    keys = jax.random.split(jax.random.key(1), 512)
+    _, states = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(keys, params)
+    return params, states
+
+
+def test_layout_and_counts(train_scenes):
+    params, states = train_scenes
+    o = states.obstacles
+    assert o.center.shape == (512, 150, 2)
+    assert np.all(np.asarray(o.kind[:, :75]) == 0) and np.all(np.asarray(o.kind[:, 75:]) == 1)
+    np.testing.assert_allclose(o.size[:, :75], 0.15)
+    np.testing.assert_allclose(o.size[:, 75:], 0.1)
+    assert int(states.misplaced.sum()) == 0
+    assert np.all(np.asarray(o.active))
+    angles = np.asarray(o.angle[:, 75:])
+    assert angles.min() >= 0 and angles.max() < math.pi / 2
+    assert np.all(np.asarray(o.angle[:, :75]) == 0)
+    np.testing.assert_allclose(o.axis[..., 0], np.cos(o.angle), atol=1e-6)
+
+
+def test_placement_respects_clearances(train_scenes):
+    params, states = train_scenes
+    dist = jax.vmap(scene.surface_distance)
+    start = dist(jnp.zeros((512, 2)), states.obstacles)
+    goal = dist(states.goal, states.obstacles)
+    assert float(start.min()) >= 1.0 - 1e-6
+    assert float(goal.min()) >= 0.8 - 1e-6
+
+
+def test_placement_is_uniform(train_scenes):
+    _, states = train_scenes
+    c = np.asarray(states.obstacles.center).reshape(-1, 2)
+    assert np.all(np.abs(c) <= 10)
+    # Quadrant counts of 76,800 centres: within 2% of a quarter each.
+    quadrants = np.histogram2d(c[:, 0], c[:, 1], bins=2, range=[[-10, 10], [-10, 10]])[0]
+    np.testing.assert_allclose(quadrants / len(c), 0.25, atol=0.005)
+
+
+def test_goals_drawn_from_the_four(train_scenes):
+    _, states = train_scenes
+    goals = {tuple(g) for g in np.round(np.asarray(states.goal), 3).tolist()}
+    assert goals == {(0.0, 7.0), (0.0, -7.0), (7.0, 0.0), (-7.0, 0.0)}
+
+
+def test_rounds_and_infeasible_clearances():
+    _, params = navjax.make_env("train")
+    assert params.placement_rounds == required_placement_rounds(params) >= 2
+    assert 0.0175 ** params.placement_rounds < 1e-6
+    with pytest.raises(ValueError, match="no valid place"):
+        navjax.make_env("train", start_clearance=40.0)
+    with pytest.raises(ValueError, match="rejection rounds"):
+        navjax.make_env("train", start_clearance=10.5)
+    with pytest.raises(ValueError, match="placement_rounds=1 is below"):
+        navjax.make_env("train", placement_rounds=1)
+
+
+def test_a_tight_scene_counts_misplaced_obstacles():
+    # One round only and a start clearance covering a big share of the field: some
+    # obstacles cannot be placed; they are deactivated and counted, never left inside.
+    env, params = navjax.make_env("train", placement_failure_rate=0.5, start_clearance=6.0)
+    assert params.placement_rounds == 1
+    _, s = jax.jit(env.reset)(jax.random.key(0), params)
+    active = np.asarray(s.obstacles.active)
+    assert int(s.misplaced) == int((~active).sum()) > 0
+    d = np.asarray(scene.surface_distance(jnp.zeros(2), s.obstacles))
+    assert d[active].min() >= 6.0 - 1e-5
+
+
+def test_surface_distance_exact():
+    o = scene.Obstacles.create(
+        jnp.array([[0.0, 0.0], [3.0, 0.0]]), [0, 1], [0.5, 0.5], [0.0, math.pi / 4]
+    )
+    d = scene.surface_distance(jnp.array([1.0, 0.0]), o)
+    assert float(d[0]) == pytest.approx(0.5)
+    assert float(d[1]) == pytest.approx(2.0 - 0.5 * math.sqrt(2), abs=1e-6)  # to a corner
+    d_in = scene.surface_distance(jnp.array([3.1, 0.0]), o)
+    assert float(d_in[1]) < 0  # inside the box
+
+
+def test_dynamic_scene_motion():
+    env, params = navjax.make_env("dynamic-3")
+    _, s = jax.jit(env.reset)(jax.random.key(2), params)
+    v = np.asarray(s.obstacles.velocity)
+    np.testing.assert_allclose(np.abs(v[:, 0]), 0.1, atol=1e-6)
+    np.testing.assert_allclose(v[:, 1], 0.0)
+    c = np.asarray(s.obstacles.center)
+    assert np.abs(c[:, 1]).max() <= 5.0
+    np.testing.assert_allclose(s.pos, [0, -7])
+    np.testing.assert_allclose(s.goal, [0, 7])
+
+
+def test_reflection_at_edges():
+    o = scene.Obstacles.create(
+        jnp.array([[9.99, 0.0], [-9.98, 9.99]]),
+        [0, 0],
+        [0.15, 0.15],
+        [0.0, 0.0],
+        velocity=jnp.array([[0.2, 0.0], [-0.3, 0.2]]),
+    )
+    o2 = scene.advance(o, 0.1, 10.0)
+    np.testing.assert_allclose(o2.center, [[9.99, 0.0], [-9.99, 9.99]], atol=1e-5)
+    np.testing.assert_allclose(o2.velocity, [[-0.2, 0.0], [0.3, -0.2]])
+
+
+ADVANCE = jax.jit(lambda o, n: jax.lax.fori_loop(0, n, lambda _, o: scene.advance(o, 0.1, 10.0), o))
+
+
+@given(
+    speed=st.floats(0.0, 5.0),
+    steps=st.integers(1, 400),
+    seed=st.integers(0, 2**31 - 1),
+)
+def test_obstacles_never_leave_the_field(speed, steps, seed):
+    rng = np.random.default_rng(seed)
+    heading = rng.uniform(-math.pi, math.pi, 32)
+    o = scene.Obstacles.create(
+        jnp.asarray(rng.uniform(-10, 10, (32, 2)), jnp.float32),
+        np.zeros(32, int),
+        np.full(32, 0.15),
+        np.zeros(32),
+        velocity=jnp.asarray(speed * np.stack([np.cos(heading), np.sin(heading)], -1), jnp.float32),
+    )
+    out = ADVANCE(o, steps)
+    c = np.asarray(out.center)
+    assert np.all(np.abs(c) <= 10.0)
+    # Speeds are kept, only directions flip.
+    np.testing.assert_allclose(np.abs(out.velocity), np.abs(o.velocity), rtol=1e-6)

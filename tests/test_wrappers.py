@@ -1,0 +1,96 @@
+"""VecEnv: vmapped stepping with auto-reset that keeps the pre-reset observation."""
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import navjax
+from navjax.env import TIMEOUT, VecEnv
+
+
+@pytest.fixture(scope="module")
+def short():
+    """8 environments whose episodes time out after 3 steps; resets 2 at a time."""
+    env, params = navjax.make_env("train", max_steps=3)
+    venv = VecEnv(env, 8, reset_batch=2)
+    return env, params, venv, jax.jit(venv.reset), jax.jit(venv.step)
+
+
+def test_shapes_and_layout(short):
+    env, params, venv, reset, step = short
+    obs, state = reset(jax.random.key(0), params)
+    chex.assert_shape(obs, (8, 83))
+    chex.assert_shape(state.pos, (8, 2))
+    chex.assert_shape(state.obstacles.center, (150, 8, 2))  # obstacle-major
+    one = VecEnv.env_state(state, 5)
+    chex.assert_shape(one.obstacles.center, (150, 2))
+    np.testing.assert_allclose(env.observation(one, params), obs[5], atol=1e-6)
+
+
+def test_auto_reset_keeps_the_true_next_observation(short):
+    env, params, venv, reset, step = short
+    obs, state = reset(jax.random.key(0), params)
+    actions = jnp.tile(jnp.array([[-1.0, 0.3]]), (8, 1))  # turn in place: no collision
+    for t in range(3):
+        prev = state
+        obs, state, reward, done, info = step(jax.random.key(t), state, actions, params)
+    assert bool(done.all())
+    assert np.all(np.asarray(info["outcome"]) == TIMEOUT)
+    assert bool(info["truncated"].all())
+    # The true next observation: what the plain step of the last state gives.
+    plain = jax.vmap(env.step, in_axes=(None, 0, 0, None))
+    unbatched = jax.vmap(VecEnv.env_state, in_axes=(None, 0))(prev, jnp.arange(8))
+    ref_obs, ref_state, *_ = plain(jax.random.key(0), unbatched, actions, params)
+    np.testing.assert_allclose(info["next_obs"], ref_obs, atol=1e-6)
+    # Every environment was reset (in four rounds of two) to a fresh, distinct episode.
+    assert np.all(np.asarray(state.t) == 0)
+    np.testing.assert_allclose(state.pos, 0.0)
+    assert not np.allclose(obs, info["next_obs"])
+    centres = np.asarray(state.obstacles.center)  # (150, 8, 2)
+    assert len({centres[:, i].tobytes() for i in range(8)}) == 8
+    for i in range(8):
+        s = VecEnv.env_state(state, i)
+        np.testing.assert_allclose(env.observation(s, params), obs[i], atol=1e-6)
+
+
+def test_only_finished_environments_reset():
+    env, params = navjax.make_env("train", start=[9.9, 0.0], start_heading_spread=0.0,
+                                  goals=[[0.0, 0.0]], start_clearance=0.0)
+    venv = VecEnv(env, 4)
+    obs, state = jax.jit(venv.reset)(jax.random.key(1), params)
+    # Env 0 and 2 fly out of the field (+x), env 1 and 3 stand still.
+    actions = jnp.array([[1.0, 0.0], [-1.0, 0.0], [1.0, 0.0], [-1.0, 0.0]])
+    step = jax.jit(venv.step)
+    for t in range(3):
+        before = state
+        obs, state, reward, done, info = step(jax.random.key(t), state, actions, params)
+    np.testing.assert_array_equal(done, [True, False, True, False])
+    np.testing.assert_array_equal(state.t, [0, 3, 0, 3])
+    for i in (1, 3):  # untouched: same scene as before the step
+        np.testing.assert_array_equal(state.obstacles.center[:, i], before.obstacles.center[:, i])
+        np.testing.assert_allclose(obs[i], info["next_obs"][i])
+
+
+def test_vmap_over_4096_environments():
+    env, params = navjax.make_env("train")
+    keys = jax.random.split(jax.random.key(0), 4096)
+    obs, state = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(keys, params)
+    step = jax.jit(jax.vmap(env.step, in_axes=(0, 0, 0, None)))
+    actions = jax.random.uniform(jax.random.key(1), (4096, 2), minval=-1, maxval=1)
+    obs, state, reward, done, info = step(keys, state, actions, params)
+    chex.assert_shape(obs, (4096, 83))
+    assert np.all(np.isfinite(np.asarray(obs)))
+    venv = VecEnv(env, 4096)
+    vobs, vstate = jax.jit(venv.reset)(jax.random.key(2), params)
+    vobs, vstate, *_ = jax.jit(venv.step)(jax.random.key(3), vstate, actions, params)
+    chex.assert_shape(vobs, (4096, 83))
+
+
+def test_bad_sizes():
+    env, _ = navjax.make_env("train")
+    with pytest.raises(ValueError, match="num_envs"):
+        VecEnv(env, 0)
+    with pytest.raises(ValueError, match="reset_batch"):
+        VecEnv(env, 4, reset_batch=9)

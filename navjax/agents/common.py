@@ -1,0 +1,54 @@
+"""What the learners share: the transition, targets, Polyak averaging, the agent API."""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple, Protocol
+
+import jax
+import jax.numpy as jnp
+import optax
+
+
+class Transition(NamedTuple):
+    """One environment step as stored in the replay buffer.
+
+    ``next_obs`` is the true next observation, never the first observation of the
+    episode an auto-reset started. ``terminal`` is 1.0 for a success or a collision
+    and 0.0 otherwise, a timeout included: targets bootstrap through timeouts.
+    """
+
+    obs: jnp.ndarray
+    action: jnp.ndarray
+    reward: jnp.ndarray
+    next_obs: jnp.ndarray
+    terminal: jnp.ndarray
+
+
+def td_target(reward, terminal, gamma, next_value):
+    """r + gamma (1 - terminal) V(s')."""
+    return reward + gamma * (1.0 - terminal) * next_value
+
+
+def polyak(target, online, tau):
+    """target <- (1 - tau) target + tau online."""
+    return jax.tree.map(lambda t, o: (1.0 - tau) * t + tau * o, target, online)
+
+
+def adam(lr: float) -> optax.GradientTransformation:
+    return optax.adam(lr)
+
+
+class Agent(Protocol):
+    """The interface every learner implements; states are flax struct dataclasses."""
+
+    def init(self, key: jax.Array, obs_size: int, action_size: int) -> Any: ...
+
+    def act(self, state: Any, obs: jnp.ndarray, key: jax.Array) -> jnp.ndarray:
+        """Exploration actions in [-1, 1], (batch, action_size)."""
+
+    def policy(self, actor_params: Any, obs: jnp.ndarray) -> jnp.ndarray:
+        """The deterministic (mean) action, (..., action_size)."""
+
+    def update(self, state: Any, batch: Transition, key: jax.Array) -> tuple[Any, dict]: ...
+
+    def actor_params(self, state: Any) -> Any: ...

@@ -1,0 +1,205 @@
+"""Typed training configuration: YAML file + ``key=value`` overrides, validated.
+
+The dataclasses below are the schema and their defaults are the shipped ``ours``
+model (``configs/ours.yaml`` repeats them for reading). OmegaConf checks keys and
+types when a YAML file or an override is merged; `validate` then checks values and
+the relations between them, including every environment override, before anything
+is compiled or written. Every problem surfaces as a `ConfigError` whose message is a
+single line that names the key.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from omegaconf import MISSING, OmegaConf  # noqa: F401
+from omegaconf.errors import OmegaConfBaseException
+
+ALGOS = ("sac", "td3", "ddpg")
+
+
+class ConfigError(ValueError):
+    """A bad configuration; the message is one line naming the key."""
+
+
+@dataclass
+class EnvConfig:
+    scenario: str = "train"
+    num_envs: int = 32
+    state_space: str = "proposed"
+    reward_schedule: str = "dynamic"
+    # E_max of the reward schedules, in episodes over all environments (ours for the
+    # default run: about the number of episodes it completes; the paper used 400).
+    episode_budget: float = 8000.0
+    # Any further EnvParams field, by name (e.g. {max_steps: 300}).
+    params: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class AgentConfig:
+    algo: str = "sac"
+    hidden: list[int] = field(default_factory=lambda: [128, 128])
+    actor_lr: float = 3e-4
+    critic_lr: float = 3e-4
+    alpha_lr: float = 3e-4
+    gamma: float = 0.99
+    tau: float = 0.005
+    batch_size: int = 256
+    buffer_size: int = 1_000_000
+    init_alpha: float = 1.0
+    target_entropy: float = -2.0
+    policy_delay: int = 2
+    target_noise: float = 0.2
+    noise_clip: float = 0.5
+    explore_noise: float = 0.1
+    reward_scale: float = 1.0
+
+
+@dataclass
+class TrainConfig:
+    total_env_steps: int = 2_000_000
+    # Stop at the end of the chunk in which this many episodes have ended (0: no limit).
+    max_episodes: int = 0
+    # Environment steps of uniformly random actions before the first update.
+    learning_starts: int = 5000
+    updates_per_iter: int = 2
+    iters_per_chunk: int = 500
+    # Checkpoint every this many chunks (and always at the end); 0: only at the end.
+    checkpoint_every: int = 20
+    eval_episodes: int = 1000
+    eval_scenario: str = "train"
+    eval_seed: int = 1_000_003
+
+
+@dataclass
+class Config:
+    name: str = "ours"
+    seed: int = 0
+    run_dir: str = "runs"
+    env: EnvConfig = field(default_factory=EnvConfig)
+    agent: AgentConfig = field(default_factory=AgentConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+
+
+def _one_line(err: Exception) -> str:
+    msg = str(err).strip().splitlines()
+    head = msg[0] if msg else type(err).__name__
+    key = getattr(err, "full_key", None)
+    return f"{key}: {head}" if key and key not in head else head
+
+
+def load(path: str | Path | None = None, overrides: list[str] | tuple[str, ...] = ()) -> Config:
+    """The config of a YAML file (or the defaults) with ``key=value`` overrides applied.
+
+    Raises ConfigError, naming the key, for an unknown key, a wrong type, or a bad value.
+    """
+    schema = OmegaConf.structured(Config)
+    try:
+        merged = schema
+        if path is not None:
+            path = Path(path)
+            if not path.is_file():
+                raise ConfigError(f"config file {str(path)!r} does not exist")
+            merged = OmegaConf.merge(merged, OmegaConf.load(path))
+        bad = [o for o in overrides if "=" not in o]
+        if bad:
+            raise ConfigError(f"override {bad[0]!r} is not of the form key=value")
+        if overrides:
+            merged = OmegaConf.merge(merged, OmegaConf.from_dotlist(list(overrides)))
+        cfg = OmegaConf.to_object(merged)
+    except OmegaConfBaseException as err:
+        raise ConfigError(_one_line(err)) from None
+    validate(cfg)
+    return cfg
+
+
+def to_dict(cfg: Config) -> dict:
+    return dataclasses.asdict(cfg)
+
+
+def to_yaml(cfg: Config) -> str:
+    return OmegaConf.to_yaml(OmegaConf.structured(cfg))
+
+
+def from_dict(data: dict) -> Config:
+    try:
+        cfg = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(Config), data))
+    except OmegaConfBaseException as err:
+        raise ConfigError(_one_line(err)) from None
+    validate(cfg)
+    return cfg
+
+
+def _require(ok: bool, message: str) -> None:
+    if not ok:
+        raise ConfigError(message)
+
+
+def validate(cfg: Config) -> None:
+    """Check values and relations; raise ConfigError naming the first bad key."""
+    from navjax.env import SCENARIO_NAMES, make_params
+    from navjax.env.params import REWARD_SCHEDULES, STATE_SPACES
+
+    a, e, t = cfg.agent, cfg.env, cfg.train
+    _require(bool(cfg.name) and "/" not in cfg.name, f"name={cfg.name!r} must be a plain name")
+    _require(cfg.seed >= 0, f"seed={cfg.seed} must be >= 0")
+    _require(e.num_envs >= 1, f"env.num_envs={e.num_envs} must be >= 1")
+    _require(
+        e.state_space in STATE_SPACES,
+        f"env.state_space={e.state_space!r} must be one of {STATE_SPACES}",
+    )
+    _require(
+        e.reward_schedule in REWARD_SCHEDULES,
+        f"env.reward_schedule={e.reward_schedule!r} must be one of {REWARD_SCHEDULES}",
+    )
+    _require(e.episode_budget > 0, f"env.episode_budget={e.episode_budget} must be > 0")
+    _require(a.algo in ALGOS, f"agent.algo={a.algo!r} must be one of {ALGOS}")
+    _require(
+        len(a.hidden) >= 1 and all(h >= 1 for h in a.hidden),
+        f"agent.hidden={list(a.hidden)} must be a non-empty list of positive sizes",
+    )
+    for name in ("actor_lr", "critic_lr", "alpha_lr", "tau", "init_alpha", "reward_scale"):
+        value = getattr(a, name)
+        _require(value > 0, f"agent.{name}={value} must be > 0")
+    _require(0 < a.gamma <= 1, f"agent.gamma={a.gamma} must be in (0, 1]")
+    _require(a.tau <= 1, f"agent.tau={a.tau} must be <= 1")
+    _require(a.batch_size >= 1, f"agent.batch_size={a.batch_size} must be >= 1")
+    _require(a.buffer_size >= 1, f"agent.buffer_size={a.buffer_size} must be >= 1")
+    _require(
+        a.batch_size <= a.buffer_size,
+        f"agent.batch_size={a.batch_size} exceeds agent.buffer_size={a.buffer_size}",
+    )
+    _require(a.policy_delay >= 1, f"agent.policy_delay={a.policy_delay} must be >= 1")
+    for name in ("target_noise", "noise_clip", "explore_noise"):
+        value = getattr(a, name)
+        _require(value >= 0, f"agent.{name}={value} must be >= 0")
+    _require(t.total_env_steps >= 1, f"train.total_env_steps={t.total_env_steps} must be >= 1")
+    _require(t.max_episodes >= 0, f"train.max_episodes={t.max_episodes} must be >= 0")
+    _require(t.learning_starts >= 0, f"train.learning_starts={t.learning_starts} must be >= 0")
+    _require(t.updates_per_iter >= 0, f"train.updates_per_iter={t.updates_per_iter} must be >= 0")
+    _require(t.iters_per_chunk >= 1, f"train.iters_per_chunk={t.iters_per_chunk} must be >= 1")
+    _require(t.checkpoint_every >= 0, f"train.checkpoint_every={t.checkpoint_every} must be >= 0")
+    _require(t.eval_episodes >= 0, f"train.eval_episodes={t.eval_episodes} must be >= 0")
+    for where, scenario in (("env.scenario", e.scenario), ("train.eval_scenario", t.eval_scenario)):
+        _require(
+            scenario in SCENARIO_NAMES,
+            f"{where}={scenario!r} must be one of {', '.join(SCENARIO_NAMES)}",
+        )
+        try:
+            make_params(scenario, **env_overrides(cfg))
+        except ValueError as err:
+            raise ConfigError(f"env.params: {err}") from None
+
+
+def env_overrides(cfg: Config) -> dict[str, Any]:
+    """The EnvParams overrides a config asks for (its scenario is separate)."""
+    e = cfg.env
+    return {
+        **dict(e.params),
+        "state_space": e.state_space,
+        "reward_schedule": e.reward_schedule,
+        "episode_budget": e.episode_budget,
+    }

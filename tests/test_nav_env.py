@@ -22,8 +22,13 @@ FORWARD = jnp.array([1.0, 0.0])  # full speed, no turn
 def empty(**kw):
     """An obstacle-free scene starting at the origin heading +x, goal far ahead."""
     base = dict(
-        num_cylinders=1, num_boxes=1, start_heading=0.0, start_heading_spread=0.0,
-        goals=[[9.0, 0.0]], start_clearance=0.0, goal_clearance=0.0,
+        num_cylinders=1,
+        num_boxes=1,
+        start_heading=0.0,
+        start_heading_spread=0.0,
+        goals=[[9.0, 0.0]],
+        start_clearance=0.0,
+        goal_clearance=0.0,
     )
     base.update(kw)
     env, params = navjax.make_env("train", **base)
@@ -64,8 +69,9 @@ def test_observation_layout(space, size):
     obs, state, *_ = env.step(jax.random.key(0), state, jnp.array([0.2, 0.4]), params)
     chex.assert_shape(obs, (size,))
     raw = np.asarray(env.observation(state, params, normalize=False))
-    np.testing.assert_allclose(raw, np.asarray(obs) * np.asarray(observation_scales(params)),
-                               rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(
+        raw, np.asarray(obs) * np.asarray(observation_scales(params)), rtol=1e-5, atol=1e-6
+    )
     beams = np.asarray(state.beam_distances)
     tail = [state.v_lin, state.v_yaw, state.a_lin, state.a_yaw]
     if space == "proposed":

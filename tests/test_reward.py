@@ -65,7 +65,9 @@ def test_distance_step_and_laser_terms():
 
 def test_collision_tiers():
     def crash(m, collision=False):
-        return float(terms(beam_distances=jnp.full(25, 3.5).at[0].set(m), collision=collision).r_cra)
+        return float(
+            terms(beam_distances=jnp.full(25, 3.5).at[0].set(m), collision=collision).r_cra
+        )
 
     assert crash(0.8) == 0.0
     assert crash(0.6) == pytest.approx(-10.0)

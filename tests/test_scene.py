@@ -64,7 +64,7 @@ def test_goals_drawn_from_the_four(train_scenes):
 def test_rounds_and_infeasible_clearances():
     _, params = navjax.make_env("train")
     assert params.placement_rounds == required_placement_rounds(params) >= 2
-    assert 0.0175 ** params.placement_rounds < 1e-6
+    assert 0.0175**params.placement_rounds < 1e-6
     with pytest.raises(ValueError, match="no valid place"):
         navjax.make_env("train", start_clearance=40.0)
     with pytest.raises(ValueError, match="rejection rounds"):

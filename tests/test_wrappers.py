@@ -56,8 +56,9 @@ def test_auto_reset_keeps_the_true_next_observation(short):
 
 
 def test_only_finished_environments_reset():
-    env, params = navjax.make_env("train", start=[9.9, 0.0], start_heading_spread=0.0,
-                                  goals=[[0.0, 0.0]], start_clearance=0.0)
+    env, params = navjax.make_env(
+        "train", start=[9.9, 0.0], start_heading_spread=0.0, goals=[[0.0, 0.0]], start_clearance=0.0
+    )
     venv = VecEnv(env, 4)
     obs, state = jax.jit(venv.reset)(jax.random.key(1), params)
     # Env 0 and 2 fly out of the field (+x), env 1 and 3 stand still.

@@ -89,7 +89,9 @@ class SAC:
         next_action, next_logp = sample_tanh_gaussian(mean, log_std, k_next)
         next_q = self.critic_net.apply(state.target_critic, batch.next_obs, next_action).min(0)
         target = td_target(
-            self.reward_scale * batch.reward, batch.terminal, self.gamma,
+            self.reward_scale * batch.reward,
+            batch.terminal,
+            self.gamma,
             next_q - alpha * next_logp,
         )
         target = jax.lax.stop_gradient(target)

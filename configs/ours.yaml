@@ -1,0 +1,36 @@
+# The paper's proposed model, SAC + proposed (83-d) state + dynamic reward, with
+# navjax's defaults tuned for wall-clock on a 2-core CPU (about 8 minutes).
+# These values equal the schema's defaults in navjax/config.py; they are spelled out
+# here to be read and copied. (ours) marks a choice the paper does not make.
+name: ours
+seed: 0
+run_dir: runs
+env:
+  scenario: train
+  num_envs: 32              # ours: the paper trained one environment
+  state_space: proposed
+  reward_schedule: dynamic
+  episode_budget: 8000      # E_max, ours: about the episodes this run completes (paper 400)
+  params: {}
+agent:
+  algo: sac
+  hidden: [128, 128]        # ours: 2 x 128 for speed on a CPU (SPEC: 2 x 256)
+  actor_lr: 3.0e-4
+  critic_lr: 3.0e-4
+  alpha_lr: 3.0e-4
+  gamma: 0.99
+  tau: 0.005
+  batch_size: 256           # paper 512
+  buffer_size: 1000000      # paper 10,000: far too small to learn here (see README)
+  init_alpha: 1.0
+  target_entropy: -2.0
+  reward_scale: 1.0
+train:
+  total_env_steps: 2000000
+  max_episodes: 0
+  learning_starts: 5000
+  updates_per_iter: 2
+  iters_per_chunk: 500
+  checkpoint_every: 20
+  eval_episodes: 1000
+  eval_scenario: train

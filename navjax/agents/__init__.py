@@ -1,0 +1,42 @@
+"""The learners: SAC, TD3 and DDPG as pure functions over struct-dataclass states."""
+
+from __future__ import annotations
+
+from navjax.agents.common import Agent, Transition
+from navjax.agents.ddpg import DDPG
+from navjax.agents.sac import SAC
+from navjax.agents.td3 import TD3
+
+
+def make_agent(cfg) -> Agent:
+    """The learner an `AgentConfig` names, with its hyperparameters."""
+    hidden = tuple(cfg.hidden)
+    common = dict(
+        hidden=hidden,
+        actor_lr=cfg.actor_lr,
+        critic_lr=cfg.critic_lr,
+        gamma=cfg.gamma,
+        tau=cfg.tau,
+        reward_scale=cfg.reward_scale,
+    )
+    if cfg.algo == "sac":
+        return SAC(
+            alpha_lr=cfg.alpha_lr,
+            init_alpha=cfg.init_alpha,
+            target_entropy=cfg.target_entropy,
+            **common,
+        )
+    if cfg.algo == "td3":
+        return TD3(
+            policy_delay=cfg.policy_delay,
+            target_noise=cfg.target_noise,
+            noise_clip=cfg.noise_clip,
+            explore_noise=cfg.explore_noise,
+            **common,
+        )
+    if cfg.algo == "ddpg":
+        return DDPG(explore_noise=cfg.explore_noise, **common)
+    raise ValueError(f"agent.algo={cfg.algo!r} must be one of ('sac', 'td3', 'ddpg')")
+
+
+__all__ = ["DDPG", "SAC", "TD3", "Agent", "Transition", "make_agent"]

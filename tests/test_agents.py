@@ -1,0 +1,163 @@
+"""The learners on fixed batches: losses, targets, temperature, policy delay."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from navjax.agents import DDPG, SAC, TD3, Transition
+from navjax.agents.common import td_target
+
+OBS = 12
+
+
+def fixed_batch(n=64, seed=0):
+    k = jax.random.split(jax.random.key(seed), 4)
+    return Transition(
+        obs=jax.random.normal(k[0], (n, OBS)),
+        action=jax.random.uniform(k[1], (n, 2), minval=-1, maxval=1),
+        reward=jax.random.normal(k[2], (n,)),
+        next_obs=jax.random.normal(k[3], (n, OBS)),
+        terminal=(jnp.arange(n) % 5 == 0).astype(jnp.float32),
+    )
+
+
+AGENTS = {
+    "sac": SAC(hidden=(32, 32)),
+    "td3": TD3(hidden=(32, 32)),
+    "ddpg": DDPG(hidden=(32, 32)),
+}
+
+
+@pytest.fixture(scope="module")
+def trained():
+    """Each learner after 300 updates on one fixed batch, with its metric history."""
+    batch = fixed_batch()
+    out = {}
+    for name, agent in AGENTS.items():
+        state0 = agent.init(jax.random.key(1), OBS, 2)
+
+        def run(state, agent=agent):
+            def body(s, k):
+                return agent.update(s, batch, k)
+
+            return jax.lax.scan(body, state, jax.random.split(jax.random.key(2), 300))
+
+        state, history = jax.jit(run)(state0)
+        out[name] = (agent, state0, state, history)
+    return out
+
+
+@pytest.mark.parametrize("name", sorted(AGENTS))
+def test_critic_loss_decreases_on_a_fixed_batch(trained, name):
+    _, _, _, history = trained[name]
+    loss = np.asarray(history["critic_loss"])
+    assert loss[-20:].mean() < 0.5 * loss[:5].mean(), (loss[:5], loss[-20:])
+
+
+@pytest.mark.parametrize("name", sorted(AGENTS))
+def test_actions_in_range(trained, name):
+    agent, _, state, _ = trained[name]
+    obs = fixed_batch().obs
+    for a in (
+        agent.act(state, obs, jax.random.key(3)),
+        agent.policy(agent.actor_params(state), obs),
+    ):
+        assert a.shape == (64, 2)
+        assert float(jnp.abs(a).max()) <= 1.0
+
+
+def test_sac_target_moves_by_tau():
+    agent = AGENTS["sac"]
+    s0 = agent.init(jax.random.key(0), OBS, 2)
+    s1, _ = jax.jit(agent.update)(s0, fixed_batch(), jax.random.key(1))
+    expected = jax.tree.map(
+        lambda t, o: (1 - agent.tau) * t + agent.tau * o, s0.target_critic, s1.critic
+    )
+    for got, want in zip(jax.tree.leaves(s1.target_critic), jax.tree.leaves(expected), strict=True):
+        np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-7)
+    moved = [
+        float(jnp.abs(a - b).max())
+        for a, b in zip(
+            jax.tree.leaves(s1.target_critic), jax.tree.leaves(s0.target_critic), strict=True
+        )
+    ]
+    assert max(moved) > 0
+
+
+@pytest.mark.parametrize("target_entropy,direction", [(-2.0, -1), (10.0, +1)])
+def test_sac_temperature_moves_toward_the_entropy_target(target_entropy, direction):
+    # A fresh tanh-Gaussian policy has entropy above -2 (alpha falls) and below 10
+    # (alpha rises).
+    agent = SAC(hidden=(32, 32), target_entropy=target_entropy, alpha_lr=1e-2)
+    s = agent.init(jax.random.key(0), OBS, 2)
+    step = jax.jit(agent.update)
+    for i in range(20):
+        s, m = step(s, fixed_batch(seed=i), jax.random.key(i))
+    assert direction * (float(jnp.exp(s.log_alpha)) - 1.0) > 0.05
+
+
+def test_td3_updates_its_actor_every_second_step():
+    agent = AGENTS["td3"]
+    s = agent.init(jax.random.key(0), OBS, 2)
+    step = jax.jit(agent.update)
+    changed = []
+    for i in range(6):
+        new, _ = step(s, fixed_batch(seed=i), jax.random.key(i))
+        diff = max(
+            float(jnp.abs(a - b).max())
+            for a, b in zip(jax.tree.leaves(new.actor), jax.tree.leaves(s.actor), strict=True)
+        )
+        tdiff = max(
+            float(jnp.abs(a - b).max())
+            for a, b in zip(
+                jax.tree.leaves(new.target_actor), jax.tree.leaves(s.target_actor), strict=True
+            )
+        )
+        changed.append((diff > 0, tdiff > 0))
+        s = new
+    assert changed == [(True, True), (False, False)] * 3
+
+
+def test_ddpg_updates_its_actor_every_step_with_one_critic():
+    agent = AGENTS["ddpg"]
+    s = agent.init(jax.random.key(0), OBS, 2)
+    q = agent.critic_net.apply(s.critic, fixed_batch().obs, fixed_batch().action)
+    assert q.shape == (1, 64)
+    step = jax.jit(agent.update)
+    for i in range(3):
+        new, _ = step(s, fixed_batch(seed=i), jax.random.key(i))
+        assert any(
+            float(jnp.abs(a - b).max()) > 0
+            for a, b in zip(jax.tree.leaves(new.actor), jax.tree.leaves(s.actor), strict=True)
+        )
+        s = new
+
+
+def test_timeouts_bootstrap_and_terminals_do_not():
+    reward, value, gamma = jnp.array([1.0, 1.0]), jnp.array([10.0, 10.0]), 0.99
+    timeout, collision = 0.0, 1.0
+    y = td_target(reward, jnp.array([timeout, collision]), gamma, value)
+    np.testing.assert_allclose(y, [1.0 + 0.99 * 10.0, 1.0])
+
+
+@pytest.mark.parametrize("name", sorted(AGENTS))
+def test_terminal_transitions_do_not_bootstrap_in_the_update(name):
+    # Same batch, but one with all transitions terminal: the critic then regresses to
+    # the bare reward, so its loss against r alone is smaller.
+    agent = AGENTS[name]
+    s = agent.init(jax.random.key(0), OBS, 2)
+    batch = fixed_batch()
+    big = batch._replace(next_obs=batch.next_obs * 0 + 5.0)  # would give large V(s')
+    term = big._replace(terminal=jnp.ones(64))
+    boot = big._replace(terminal=jnp.zeros(64))
+
+    def fit(b):
+        def body(st, k):
+            return agent.update(st, b, k)
+
+        st, _ = jax.lax.scan(body, s, jax.random.split(jax.random.key(1), 200))
+        q = agent.critic_net.apply(st.critic, b.obs, b.action)[0]
+        return float(jnp.abs(q - b.reward).mean())
+
+    assert fit(term) < fit(boot)

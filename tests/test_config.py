@@ -1,0 +1,99 @@
+"""Configs: the shipped YAML files, overrides, and one-line errors for bad values."""
+
+from pathlib import Path
+
+import pytest
+
+from navjax import config
+
+CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+
+
+@pytest.mark.parametrize(
+    "name", ["ours", "sac", "td3", "ddpg", "model1", "model2", "paper", "smoke"]
+)
+def test_shipped_configs_load(name):
+    cfg = config.load(CONFIGS / f"{name}.yaml")
+    assert cfg.name == name
+
+
+def test_ours_yaml_is_the_default():
+    assert config.to_dict(config.load(CONFIGS / "ours.yaml")) == config.to_dict(config.load())
+
+
+def test_the_six_models():
+    models = {
+        n: config.load(CONFIGS / f"{n}.yaml")
+        for n in ("ours", "sac", "td3", "ddpg", "model1", "model2")
+    }
+    got = {n: (c.agent.algo, c.env.state_space, c.env.reward_schedule) for n, c in models.items()}
+    assert got == {
+        "ours": ("sac", "proposed", "dynamic"),
+        "sac": ("sac", "baseline", "fixed"),
+        "td3": ("td3", "baseline", "fixed"),
+        "ddpg": ("ddpg", "baseline", "fixed"),
+        "model1": ("sac", "proposed", "model1"),
+        "model2": ("sac", "proposed", "model2"),
+    }
+
+
+def test_paper_settings():
+    cfg = config.load(CONFIGS / "paper.yaml")
+    assert (
+        cfg.env.num_envs,
+        cfg.train.max_episodes,
+        cfg.agent.buffer_size,
+        cfg.agent.batch_size,
+        list(cfg.agent.hidden),
+        cfg.env.episode_budget,
+    ) == (1, 400, 10_000, 512, [256, 256], 400)
+    assert (cfg.agent.gamma, cfg.agent.tau, cfg.agent.actor_lr) == (0.99, 0.005, 3e-4)
+
+
+def test_overrides_apply_and_round_trip():
+    cfg = config.load(
+        CONFIGS / "td3.yaml",
+        [
+            "agent.batch_size=128",
+            "env.num_envs=4",
+            "seed=3",
+            "env.params.max_steps=300",
+            "agent.hidden=[64,64,64]",
+        ],
+    )
+    assert (cfg.agent.batch_size, cfg.env.num_envs, cfg.seed) == (128, 4, 3)
+    assert cfg.env.params == {"max_steps": 300} and list(cfg.agent.hidden) == [64, 64, 64]
+    again = config.from_dict(config.to_dict(cfg))
+    assert config.to_dict(again) == config.to_dict(cfg)
+
+
+@pytest.mark.parametrize(
+    "override,match",
+    [
+        ("agent.batchsize=3", r"agent.batchsize.*not in 'AgentConfig'"),
+        ("train.epochs=3", r"train.epochs"),
+        ("agent.batch_size=abc", r"agent.batch_size.*'abc'"),
+        ("env.num_envs=0", r"env.num_envs=0 must be >= 1"),
+        ("agent.buffer_size=-5", r"agent.buffer_size=-5 must be >= 1"),
+        ("agent.batch_size=4096", r"agent.batch_size=4096 exceeds agent.buffer_size"),
+        ("env.reward_schedule=greedy", r"env.reward_schedule='greedy' must be one of"),
+        ("env.state_space=full", r"env.state_space='full' must be one of"),
+        ("agent.algo=ppo", r"agent.algo='ppo' must be one of \('sac', 'td3', 'ddpg'\)"),
+        ("env.scenario=forest", r"env.scenario='forest' must be one of train, density-1"),
+        ("env.params.max_stepz=3", r"env.params: unknown parameter 'max_stepz'"),
+        ("env.params.dt=-1", r"env.params: .*dt=-1.0 must be > 0"),
+        ("train.total_env_steps=-1", r"train.total_env_steps=-1 must be >= 1"),
+        ("agent.gamma=1.5", r"agent.gamma=1.5 must be in \(0, 1\]"),
+        ("seed", r"override 'seed' is not of the form key=value"),
+    ],
+)
+def test_bad_values_give_one_line_errors(override, match):
+    overrides = ["agent.buffer_size=1000"] if "batch_size=4096" in override else []
+    with pytest.raises(config.ConfigError, match=match) as info:
+        config.load(CONFIGS / "ours.yaml", [*overrides, override])
+    assert "\n" not in str(info.value)
+
+
+def test_missing_file():
+    with pytest.raises(config.ConfigError, match="does not exist"):
+        config.load("no/such.yaml")

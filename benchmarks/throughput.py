@@ -14,8 +14,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import sys
 import time
 from pathlib import Path
@@ -29,16 +27,20 @@ import numpy as np  # noqa: E402
 
 import navjax  # noqa: E402
 from navjax.env.reference import NumpyNavEnv  # noqa: E402
+from navjax.xla import machine  # noqa: E402
 
 DEFAULT_SIZES = (1, 4, 16, 64, 256, 1024, 2048, 4096, 8192, 16384)
 
 
-def jax_throughput(scenario: str, num_envs: int, target_steps: int, repeats: int, overrides):
+def jax_throughput(
+    scenario: str, num_envs: int, target_steps: int, repeats: int, overrides, max_devices=None
+):
     """Best env-steps/s over ``repeats`` calls of a scan of about ``target_steps``
     env-steps (at least 20 scan steps). The environments are split evenly over as many
     local devices as divide ``num_envs`` (`jax.pmap`; one device per core on a CPU)."""
     env, params = navjax.make_env(scenario, **overrides)
-    devices = max(d for d in range(1, jax.local_device_count() + 1) if num_envs % d == 0)
+    limit = min(max_devices or jax.local_device_count(), jax.local_device_count())
+    devices = max(d for d in range(1, limit + 1) if num_envs % d == 0)
     per_device = num_envs // devices
     venv = navjax.VecEnv(env, per_device)
     length = max(20, target_steps // num_envs)
@@ -92,26 +94,6 @@ def numpy_throughput(scenario: str, steps: int, overrides) -> float:
     return steps / (time.perf_counter() - t0)
 
 
-def machine() -> dict:
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return {
-        "cpu": cpu,
-        "cores": os.cpu_count(),
-        "jax": jax.__version__,
-        "backend": jax.default_backend(),
-        "devices": [str(d) for d in jax.devices()],
-        "xla_flags": os.environ.get("XLA_FLAGS", ""),
-        "python": sys.version.split()[0],
-    }
-
-
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--scenario", default="train")
@@ -130,6 +112,8 @@ def main(argv=None) -> None:
         default=None,
         help="override the box yaw range (0 for axis-aligned boxes)",
     )
+    ap.add_argument("--devices", type=int, default=None,
+                    help="use at most this many devices (default: all, one per core)")
     ap.add_argument("--out", default="results/throughput.json")
     args = ap.parse_args(argv)
     overrides = {} if args.box_angle_max is None else {"box_angle_max": args.box_angle_max}
@@ -148,7 +132,9 @@ def main(argv=None) -> None:
     )
     rows = []
     for n in args.sizes:
-        row = jax_throughput(args.scenario, n, args.target_steps, args.repeats, overrides)
+        row = jax_throughput(
+            args.scenario, n, args.target_steps, args.repeats, overrides, args.devices
+        )
         row["speedup_vs_numpy"] = row["env_steps_per_s"] / np_rate
         rows.append(row)
         print(

@@ -41,3 +41,29 @@ def configure_cpu() -> bool:
     if extra:
         os.environ["XLA_FLAGS"] = " ".join([flags, *extra]).strip()
     return bool(extra)
+
+
+def machine() -> dict:
+    """What the figures of a benchmark were measured on."""
+    import platform
+    from pathlib import Path
+
+    import jax
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "jax": jax.__version__,
+        "backend": jax.default_backend(),
+        "devices": [str(d) for d in jax.devices()],
+        "xla_flags": os.environ.get("XLA_FLAGS", ""),
+        "python": sys.version.split()[0],
+    }

@@ -1,0 +1,100 @@
+"""Speed of the fused training program: env-steps/s and gradient updates/s.
+
+Each setting is the default (``ours``) config with a few overrides. The benchmark
+compiles one chunk, runs it once to warm up (with updates from the first step), then
+times ``--chunks`` chunks and prints the rates; figures also go to a JSON file.
+
+    python benchmarks/train_speed.py
+    python benchmarks/train_speed.py --chunks 5 --settings "env.num_envs=64"
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from navjax.xla import configure_cpu
+
+configure_cpu()
+
+import jax  # noqa: E402
+
+from navjax import config  # noqa: E402
+from navjax.train import make_train  # noqa: E402
+from navjax.xla import machine  # noqa: E402
+
+SETTINGS = (
+    "",  # the shipped default: 32 envs, 2 x 128, batch 256, 2 updates per iteration
+    "agent.hidden=[256,256]",
+    "agent.batch_size=512",
+    "train.updates_per_iter=1",
+    "env.num_envs=128",
+    "env.num_envs=128 train.updates_per_iter=8",
+    "agent.algo=td3",
+    "agent.algo=ddpg",
+    "env.num_envs=1 agent.hidden=[256,256] agent.batch_size=512 train.updates_per_iter=1",
+)
+
+
+def measure(overrides: list[str], chunks: int, iters: int) -> dict:
+    cfg = config.load(
+        None,
+        [
+            "train.learning_starts=0",
+            f"train.iters_per_chunk={iters}",
+            "agent.buffer_size=200000",
+            *overrides,
+        ],
+    )
+    trainer = make_train(cfg)
+    chunk = jax.jit(trainer.chunk, donate_argnums=0)
+    rs = jax.jit(trainer.init)(jax.random.key(0))
+    t0 = time.perf_counter()
+    rs, m = chunk(rs)
+    jax.block_until_ready(m)
+    first = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    updates = 0
+    for _ in range(chunks):
+        rs, m = chunk(rs)
+        updates += int(m["updates"])
+    jax.block_until_ready(m)
+    dt = time.perf_counter() - t0
+    steps = chunks * iters * cfg.env.num_envs
+    return {
+        "overrides": " ".join(overrides) or "(default)",
+        "env_steps_per_s": steps / dt,
+        "updates_per_s": updates / dt,
+        "first_chunk_s": first,
+    }
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--settings", nargs="+", default=list(SETTINGS),
+                    help="each a space-separated list of key=value overrides")
+    ap.add_argument("--chunks", type=int, default=3)
+    ap.add_argument("--iters", type=int, default=500, help="iterations per chunk")
+    ap.add_argument("--out", default="results/train_speed.json")
+    args = ap.parse_args(argv)
+    info = machine()
+    print(f"# {info['cpu']}, {info['cores']} cores, jax {info['jax']} ({info['backend']})")
+    print(f"{'env-steps/s':>12} {'updates/s':>10} {'compile s':>10}  setting")
+    rows = []
+    for setting in args.settings:
+        row = measure(setting.split(), args.chunks, args.iters)
+        rows.append(row)
+        print(f"{row['env_steps_per_s']:>12,.0f} {row['updates_per_s']:>10,.0f} "
+              f"{row['first_chunk_s']:>10.1f}  {row['overrides']}", flush=True)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({"machine": info, "rows": rows, "command": " ".join(
+        ["python", "benchmarks/train_speed.py", *(argv or sys.argv[1:])])}, indent=2))
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()

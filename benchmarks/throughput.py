@@ -112,8 +112,12 @@ def main(argv=None) -> None:
         default=None,
         help="override the box yaw range (0 for axis-aligned boxes)",
     )
-    ap.add_argument("--devices", type=int, default=None,
-                    help="use at most this many devices (default: all, one per core)")
+    ap.add_argument(
+        "--devices",
+        type=int,
+        default=None,
+        help="use at most this many devices (default: all, one per core)",
+    )
     ap.add_argument("--out", default="results/throughput.json")
     args = ap.parse_args(argv)
     overrides = {} if args.box_angle_max is None else {"box_angle_max": args.box_angle_max}

@@ -74,8 +74,12 @@ def measure(overrides: list[str], chunks: int, iters: int) -> dict:
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("--settings", nargs="+", default=list(SETTINGS),
-                    help="each a space-separated list of key=value overrides")
+    ap.add_argument(
+        "--settings",
+        nargs="+",
+        default=list(SETTINGS),
+        help="each a space-separated list of key=value overrides",
+    )
     ap.add_argument("--chunks", type=int, default=3)
     ap.add_argument("--iters", type=int, default=500, help="iterations per chunk")
     ap.add_argument("--out", default="results/train_speed.json")
@@ -87,12 +91,25 @@ def main(argv=None) -> None:
     for setting in args.settings:
         row = measure(setting.split(), args.chunks, args.iters)
         rows.append(row)
-        print(f"{row['env_steps_per_s']:>12,.0f} {row['updates_per_s']:>10,.0f} "
-              f"{row['first_chunk_s']:>10.1f}  {row['overrides']}", flush=True)
+        print(
+            f"{row['env_steps_per_s']:>12,.0f} {row['updates_per_s']:>10,.0f} "
+            f"{row['first_chunk_s']:>10.1f}  {row['overrides']}",
+            flush=True,
+        )
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"machine": info, "rows": rows, "command": " ".join(
-        ["python", "benchmarks/train_speed.py", *(argv or sys.argv[1:])])}, indent=2))
+    out.write_text(
+        json.dumps(
+            {
+                "machine": info,
+                "rows": rows,
+                "command": " ".join(
+                    ["python", "benchmarks/train_speed.py", *(argv or sys.argv[1:])]
+                ),
+            },
+            indent=2,
+        )
+    )
     print(f"wrote {out}")
 
 

@@ -194,6 +194,13 @@ def validate(cfg: Config) -> None:
             raise ConfigError(f"env.params: {err}") from None
 
 
+def observation_size(cfg: Config) -> int:
+    """Length of the observation the config's agent sees."""
+    from navjax.env.params import observation_size as size
+
+    return size(cfg.env.state_space, int(cfg.env.params.get("num_beams", 25)))
+
+
 def env_overrides(cfg: Config) -> dict[str, Any]:
     """The EnvParams overrides a config asks for (its scenario is separate)."""
     e = cfg.env

@@ -7,6 +7,7 @@ successful episodes, with Student-t 95% intervals.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 
@@ -20,6 +21,15 @@ from navjax.env import COLLISION, SUCCESS, TIMEOUT, EnvParams, NavEnv
 Z95 = 1.959963984540054
 
 
+# Evaluation keys come from their own stream: jax.random.key(seed) folded with this
+# constant, never a key that training derives from the same seed.
+EVAL_STREAM = 0x5EED_E7A1
+
+
+def eval_key(seed: int) -> jax.Array:
+    return jax.random.fold_in(jax.random.key(seed), EVAL_STREAM)
+
+
 def run_episodes(
     policy: Callable[[jnp.ndarray], jnp.ndarray],
     env: NavEnv,
@@ -28,44 +38,58 @@ def run_episodes(
     episodes: int,
     batch: int = 1000,
     trajectories: bool = False,
+    same_scene: bool = False,
 ) -> dict[str, np.ndarray]:
     """Run ``episodes`` fresh episodes of ``policy`` (obs (n, obs) -> actions (n, 2)).
 
-    Episodes run ``batch`` at a time, all of a batch vmapped in one compiled loop that
-    stops when every episode has ended. Returns per-episode ``outcome`` (1 success,
-    2 collision, 3 timeout), ``length`` (steps), ``path_length`` (m), ``return``, and
-    with ``trajectories`` the positions (episodes, max_steps + 1, 2).
+    Episodes run ``batch`` at a time, vmapped in one compiled loop that stops when every
+    episode of the batch has ended. A `navjax.Policy` (or any pytree callable) is an
+    argument of the compiled loop, so policies of one architecture share a program.
+
+    Returns per-episode ``outcome`` (1 success, 2 collision, 3 timeout), ``length``
+    (steps), ``path_length`` (m) and ``return``; with ``trajectories`` also ``path``,
+    the positions (episodes, max_steps + 1, 2), and ``obstacles`` and ``goal``, the
+    first episode's obstacles at reset and its goal. With ``same_scene`` every episode flies the first episode's
+    scene and goal, from its own start heading (for trajectory figures).
     """
-    run = _compiled_batch(policy, env, params.max_steps, trajectories)
+    if not isinstance(policy, jax.tree_util.Partial) and not hasattr(policy, "params"):
+        policy = jax.tree_util.Partial(policy)
+    run = _batch_runner(env, int(params.max_steps), trajectories, same_scene)
     out: dict[str, list] = {}
+    first = None
     for i, start in enumerate(range(0, episodes, batch)):
         n = min(batch, episodes - start)
         keys = jax.random.split(jax.random.fold_in(key, i), batch)
-        res = jax.device_get(run(keys, params))
+        res = jax.device_get(run(policy, keys, params))
+        scene = (res.pop("obstacles", None), res.pop("goal", None))
+        if first is None:
+            first = scene
         for k, v in res.items():
             out.setdefault(k, []).append(np.asarray(v)[:n])
-    return {k: np.concatenate(v) for k, v in out.items()}
+    result = {k: np.concatenate(v) for k, v in out.items()}
+    if trajectories:
+        result["obstacles"], result["goal"] = first
+    return result
 
 
-_CACHE: dict = {}
-
-
-def _compiled_batch(policy, env, max_steps, trajectories):
-    cache_key = (policy, id(env), int(max_steps), trajectories)
-    if cache_key in _CACHE:
-        return _CACHE[cache_key]
-
-    def run(keys, params):
+@functools.lru_cache(maxsize=64)
+def _batch_runner(env: NavEnv, max_steps: int, trajectories: bool, same_scene: bool):
+    def run(policy, keys, params):
         obs, state = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
+        if same_scene:
+            one = jax.tree.map(lambda x: x[0], state)
+            state = jax.vmap(lambda s: s.replace(obstacles=one.obstacles, goal=one.goal))(state)
+            beams = jax.vmap(env.lidar, in_axes=(0, None))(state, params)
+            state = state.replace(beam_distances=beams)
+            obs = jax.vmap(env.observation, in_axes=(0, None))(state, params)
         n = keys.shape[0]
-        zeros = jnp.zeros(n)
         carry0 = dict(
             obs=obs,
             state=state,
             done=jnp.zeros(n, bool),
             outcome=jnp.zeros(n, jnp.int32),
             length=jnp.zeros(n, jnp.int32),
-            ret=zeros,
+            ret=jnp.zeros(n),
             t=jnp.zeros((), jnp.int32),
         )
         if trajectories:
@@ -80,9 +104,10 @@ def _compiled_batch(policy, env, max_steps, trajectories):
                 keys[0], c["state"], action, params
             )
             live = ~c["done"]
-            keep = lambda new, old: jnp.where(  # noqa: E731
-                live.reshape((-1,) + (1,) * (new.ndim - 1)), new, old
-            )
+
+            def keep(new, old):
+                return jnp.where(live.reshape((-1,) + (1,) * (new.ndim - 1)), new, old)
+
             new = dict(
                 obs=keep(obs, c["obs"]),
                 state=jax.tree.map(keep, state, c["state"]),
@@ -105,11 +130,11 @@ def _compiled_batch(policy, env, max_steps, trajectories):
         )
         if trajectories:
             res["path"] = c["path"]
+            res["obstacles"] = jax.tree.map(lambda x: x[0], state.obstacles)
+            res["goal"] = state.goal[0]
         return res
 
-    fn = jax.jit(run)
-    _CACHE[cache_key] = fn
-    return fn
+    return jax.jit(run)
 
 
 def wilson(successes: int, n: int) -> tuple[float, float]:
@@ -167,3 +192,124 @@ def evaluate(
     out = metrics(res["outcome"], res["length"], res["path_length"])
     out["scenario"] = scenario
     return out
+
+
+def record_episode(policy, env: NavEnv, params: EnvParams, key: jax.Array) -> dict:
+    """One episode step by step, for animations: pos, yaw, beams, obstacle centres
+    (T + 1 frames, up to the step where it ended) and its outcome."""
+
+    steps = int(params.max_steps)
+
+    @jax.jit
+    def run(policy, key, params):
+        obs, state = env.reset(key, params)
+
+        def body(carry, _):
+            obs, state, done, outcome = carry
+            action = policy(obs[None])[0]
+            obs2, state2, _, d, info = env.step(key, state, action, params)
+            keep = lambda new, old: jnp.where(done, old, new)  # noqa: E731
+            state2 = jax.tree.map(keep, state2, state)
+            outcome = jnp.where(done, outcome, info["outcome"])
+            frame = (state2.pos, state2.yaw, state2.beam_distances, state2.obstacles.center)
+            return (keep(obs2, obs), state2, done | d, outcome), frame
+
+        first = (state.pos, state.yaw, state.beam_distances, state.obstacles.center)
+        carry = (obs, state, jnp.zeros((), bool), jnp.zeros((), jnp.int32))
+        (_, _, _, outcome), frames = jax.lax.scan(body, carry, None, steps)
+        frames = jax.tree.map(lambda f, x: jnp.concatenate([f[None], x]), first, frames)
+        return frames, outcome, state.obstacles, state.goal
+
+    frames, outcome, obstacles, goal = jax.device_get(run(policy, key, params))
+    pos = np.asarray(frames[0])
+    moved = np.flatnonzero(np.any(np.diff(pos, axis=0) != 0, axis=1))
+    end = int(moved[-1]) + 2 if moved.size else 1
+    names = ("pos", "yaw", "beams", "center")
+    return {
+        **{n: np.asarray(f)[:end] for n, f in zip(names, frames, strict=True)},
+        "outcome": int(outcome),
+        "obstacles": obstacles,
+        "goal": np.asarray(goal),
+    }
+
+
+def _table(result: dict) -> str:
+    rows = [f"{result['scenario']}: {result['episodes']} episodes"]
+    for name, unit in (("Rs", "%"), ("Rc", "%"), ("Rl", "%"), ("L_dis", " m"), ("N_step", "")):
+        m = result[name]
+        rows.append(
+            f"  {name:<7}{m['value']:9.2f}{unit:<3} 95% CI [{m['ci95'][0]:.2f}, {m['ci95'][1]:.2f}]"
+        )
+    return "\n".join(rows)
+
+
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+    import json
+    import sys
+    from pathlib import Path
+
+    from navjax.policy import PolicyError, load_policy
+
+    ap = argparse.ArgumentParser(
+        prog="python -m navjax.evaluate", description="Evaluate a trained policy on a scenario."
+    )
+    ap.add_argument("--run", required=True, help="run directory (or policy directory)")
+    ap.add_argument("--scenario", default="train")
+    ap.add_argument("--episodes", type=int, default=1000)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--json", help="write the metrics here")
+    ap.add_argument("--gif", help="write an animation of one episode here")
+    ap.add_argument("--trajectories", help="write a trajectory figure (PNG) here")
+    args = ap.parse_args(argv)
+    if args.episodes < 1:
+        print(f"error: --episodes={args.episodes} must be >= 1", file=sys.stderr)
+        return 2
+    try:
+        policy = load_policy(args.run)
+        env, params = navjax.make_env(args.scenario, state_space=policy.state_space)
+    except (PolicyError, ValueError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    key = eval_key(args.seed)
+    res = run_episodes(policy, env, params, key, args.episodes)
+    result = metrics(res["outcome"], res["length"], res["path_length"])
+    result.update(scenario=args.scenario, seed=args.seed, run=str(args.run))
+    print(_table(result))
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(result, indent=2))
+    if args.trajectories:
+        from navjax import plots
+
+        n = min(args.episodes, 100)
+        tr = run_episodes(policy, env, params, key, n, trajectories=True, same_scene=True)
+        plots.trajectories(
+            tr["obstacles"],
+            tr["path"],
+            tr["outcome"],
+            tr["length"],
+            args.trajectories,
+            start=params.start,
+            goals=tr["goal"],
+            title=f"{policy.name or args.run} on {args.scenario}, {n} flights",
+        )
+    if args.gif:
+        from navjax import plots
+        from navjax.env.lidar import beam_angles
+
+        ep = record_episode(policy, env, params, key)
+        plots.episode_gif(
+            ep, ep["obstacles"], np.asarray(beam_angles(params)), args.gif, goal=ep["goal"]
+        )
+        print(
+            f"wrote {args.gif} ({len(ep['pos'])} frames, outcome "
+            f"{('running', 'success', 'collision', 'timeout')[ep['outcome']]})"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())

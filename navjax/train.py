@@ -241,15 +241,10 @@ def _unique_run_dir(root: Path, name: str) -> Path:
 
 
 def export_policy(run_dir: Path, trainer: Trainer, rs: RunnerState) -> Path:
-    """Write the actor's parameters and what is needed to rebuild it, under policy/."""
-    from flax import serialization
+    """Write the trained actor and the run's config as ``run_dir/policy``."""
+    from navjax.policy import save_policy
 
-    out = run_dir / "policy"
-    out.mkdir(parents=True, exist_ok=True)
-    actor = jax.device_get(trainer.agent.actor_params(rs.agent))
-    (out / "actor.msgpack").write_bytes(serialization.to_bytes(actor))
-    (out / "config.yaml").write_text(config_lib.to_yaml(trainer.cfg))
-    return out
+    return save_policy(run_dir / "policy", trainer.cfg, trainer.agent.actor_params(rs.agent))
 
 
 def main(argv: list[str] | None = None) -> int:

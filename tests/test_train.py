@@ -42,16 +42,20 @@ def test_schedule_inside_the_compiled_program(trainer):
 
     @jax.jit
     def coefficients(rs, episode):
-        # One compiled iteration; the episode counter is traced state.
-        rs = rs.replace(episode=episode, env_steps=jnp.zeros((), jnp.int32))
-        params = t.params.replace(episode=rs.episode)
-        _, _, _, _, info = t.venv.step(jax.random.key(1), rs.env_state, rs.obs[:, :2] * 0, params)
-        return -info["r_step"][0], -info["r_cra"], info["r_dis"]
+        # The training step with a traced episode counter: the schedule lives in the graph.
+        params = t.params.replace(episode=episode)
+        action = jnp.zeros((t.cfg.env.num_envs, 2))  # 0.25 m/s straight on
+        _, _, _, _, info = t.venv.step(jax.random.key(1), rs.env_state, action, params)
+        before = jnp.linalg.norm(rs.env_state.goal - rs.env_state.pos, axis=-1)
+        eps1 = info["r_dis"] / (before - info["goal_distance"])
+        return eps1[0], -info["r_step"][0]
 
-    expected = {0.0: 1.0, e_max / 4: 0.75, e_max / 2: 0.5, e_max: 0.5}  # eps3
-    for episode, eps3 in expected.items():
-        got, _, _ = coefficients(rs, jnp.float32(episode))
-        assert float(got) == pytest.approx(eps3, rel=1e-6)
+    # (eps1, eps3) at E = 0, E_max/4, E_max/2, E_max (SPEC 5, dynamic schedule).
+    expected = {0.0: (200, 1.0), e_max / 4: (250, 0.75), e_max / 2: (300, 0.5), e_max: (300, 0.5)}
+    for episode, (eps1, eps3) in expected.items():
+        got1, got3 = coefficients(rs, jnp.float32(episode))
+        assert float(got1) == pytest.approx(eps1, rel=1e-3)
+        assert float(got3) == pytest.approx(eps3, rel=1e-6)
 
 
 def test_chunk_summary_reports_the_schedule_and_counts(trainer):

@@ -140,7 +140,7 @@ def _sense_batched(pos, yaw, center, size, axis, active, angles, num_cylinders):
     surface = jnp.concatenate(
         [jnp.sqrt(rx[:nc] ** 2 + ry[:nc] ** 2) - size[:nc], square_distance(ox, oy, size[nc:])]
     )
-    clearance = jnp.min(jnp.where(active, surface, jnp.inf), axis=0)
+    clearance = jnp.min(jnp.where(active, surface, jnp.inf), axis=0, initial=jnp.inf)
 
     cylinders = (
         jnp.where(active[:nc], rx[:nc], _FAR),

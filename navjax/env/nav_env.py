@@ -34,6 +34,14 @@ class NavEnv:
 
     num_actions = 2
 
+    # Stateless: every NavEnv is interchangeable, so compiled programs keyed on the
+    # environment are shared between make_env calls.
+    def __eq__(self, other) -> bool:
+        return type(self) is type(other)
+
+    def __hash__(self) -> int:
+        return hash(type(self))
+
     def observation_size(self, params: EnvParams) -> int:
         return params.observation_size
 

@@ -89,7 +89,7 @@ def clearance(point: jnp.ndarray, obstacles: Obstacles, far: float = 1e3) -> jnp
     ``far`` is returned when no obstacle is active.
     """
     d = surface_distance(point, obstacles)
-    return jnp.min(jnp.where(obstacles.active, d, far))
+    return jnp.min(jnp.where(obstacles.active, d, far), initial=far)
 
 
 def slot_layout(params: EnvParams):

@@ -1,0 +1,205 @@
+"""Evaluate trained runs over obstacle density and speed; write tables and figures.
+
+Every run (a run directory or a policy directory) is evaluated on the five density
+scenes and the five dynamic scenes of the paper, and on a finer grid: N_obs from 30
+to 300 (static, half of each kind) and obstacle speed from 0 to 0.4 m/s (the dynamic
+layout). Scenes of one family share their obstacle slot counts, so one compiled
+program serves a family for every policy of one architecture.
+
+    python benchmarks/sweep.py --runs runs/ours runs/sac --episodes 1000
+
+Writes under --out (default results/): sweep.csv, tables.md (Tables 1-4 with the
+paper's rows) and figures/ (training curves, trajectories, L_dis / N_step bars,
+success against density and speed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import time
+from pathlib import Path
+
+from navjax.xla import configure_cpu
+
+configure_cpu()
+
+import numpy as np  # noqa: E402
+from tqdm import tqdm  # noqa: E402
+
+import navjax  # noqa: E402
+from navjax import plots, tables  # noqa: E402
+from navjax.env import COLLISION, SUCCESS, TIMEOUT  # noqa: E402
+from navjax.evaluate import eval_key, metrics, run_episodes  # noqa: E402
+
+DENSITY_GRID = tuple(range(30, 301, 30))
+SPEED_GRID = tuple(round(0.05 * k, 2) for k in range(9))
+# Slot counts per family: the largest scene of the family fits.
+DENSITY_SLOTS = dict(max_cylinders=150, max_boxes=150)
+
+
+def scenes(fine: bool):
+    """(name, family, n_obs, speed, make_env kwargs) for every scene of the sweep."""
+    out = []
+    for k, n in enumerate((90, 120, 150, 180, 210), start=1):
+        out.append(
+            (f"density-{k}", "density", n, 0.0, dict(scenario=f"density-{k}", **DENSITY_SLOTS))
+        )
+    for k, v in enumerate((0.01, 0.05, 0.10, 0.15, 0.20), start=1):
+        out.append((f"dynamic-{k}", "dynamic", 30, v, dict(scenario=f"dynamic-{k}")))
+    if fine:
+        for n in DENSITY_GRID:
+            out.append(
+                (
+                    f"grid-n{n}",
+                    "density-grid",
+                    n,
+                    0.0,
+                    dict(
+                        scenario="train",
+                        num_cylinders=n // 2,
+                        num_boxes=n - n // 2,
+                        **DENSITY_SLOTS,
+                    ),
+                )
+            )
+        for v in SPEED_GRID:
+            out.append(
+                (
+                    f"grid-v{v:.2f}",
+                    "speed-grid",
+                    30,
+                    v,
+                    dict(scenario="dynamic-1", obstacle_speed=v),
+                )
+            )
+    return out
+
+
+def model_name(run: Path, policy) -> str:
+    return policy.name or run.name.split("-seed")[0]
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--runs", nargs="+", required=True, help="run or policy directories")
+    ap.add_argument("--episodes", type=int, default=1000, help="episodes per paper scene")
+    ap.add_argument(
+        "--grid-episodes",
+        type=int,
+        default=None,
+        help="episodes per scene of the finer grid (default: --episodes)",
+    )
+    ap.add_argument("--no-grid", action="store_true", help="only the paper's ten scenes")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default="results")
+    args = ap.parse_args(argv)
+    out = Path(args.out)
+    fig_dir = out / "figures"
+    grid_episodes = args.grid_episodes or args.episodes
+
+    runs = [Path(r) for r in args.runs]
+    policies = [navjax.load_policy(r) for r in runs]
+    todo = [
+        (r, p, s) for r, p in zip(runs, policies, strict=True) for s in scenes(not args.no_grid)
+    ]
+    rows = []
+    t0 = time.perf_counter()
+    traj_scenes = {"density-3", "density-5", "dynamic-3", "dynamic-5"}
+    trajectories: dict = {}
+    bar = tqdm(todo, unit="scene")
+    for run, policy, (name, family, n_obs, speed, kw) in bar:
+        model = model_name(run, policy)
+        bar.set_description(f"{model} {name}")
+        kw = dict(kw)
+        scenario = kw.pop("scenario")
+        env, params = navjax.make_env(scenario, state_space=policy.state_space, **kw)
+        episodes = args.episodes if family in ("density", "dynamic") else grid_episodes
+        res = run_episodes(policy, env, params, eval_key(args.seed), episodes)
+        m = metrics(res["outcome"], res["length"], res["path_length"])
+        row = dict(
+            run=str(run),
+            model=model,
+            scene=name,
+            family=family,
+            n_obs=n_obs,
+            speed=speed,
+            episodes=m["episodes"],
+            successes=int(np.sum(res["outcome"] == SUCCESS)),
+            collisions=int(np.sum(res["outcome"] == COLLISION)),
+            timeouts=int(np.sum(res["outcome"] == TIMEOUT)),
+        )
+        for k in ("Rs", "Rc", "Rl", "L_dis", "N_step"):
+            row[k] = m[k]["value"]
+            row[f"{k}_lo"], row[f"{k}_hi"] = m[k]["ci95"]
+        rows.append(row)
+        if name in traj_scenes and (model, name) not in trajectories:
+            tr = run_episodes(
+                policy, env, params, eval_key(args.seed), 100, trajectories=True, same_scene=True
+            )
+            trajectories[(model, name)] = (tr, params)
+    elapsed = time.perf_counter() - t0
+
+    out.mkdir(parents=True, exist_ok=True)
+    with (out / "sweep.csv").open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    (out / "tables.md").write_text(tables.markdown(rows))
+
+    # Figures.
+    by_model: dict[str, list[Path]] = {}
+    for run, policy in zip(runs, policies, strict=True):
+        if (run / "metrics.jsonl").is_file():
+            by_model.setdefault(model_name(run, policy), []).append(run)
+    if by_model:
+        plots.training_curves(by_model, fig_dir / "training_curves.png")
+    for (model, name), (tr, params) in trajectories.items():
+        plots.trajectories(
+            tr["obstacles"],
+            tr["path"],
+            tr["outcome"],
+            tr["length"],
+            fig_dir / f"trajectories_{model}_{name}.png",
+            start=params.start,
+            goals=tr["goal"],
+            title=f"{model} on {name}: 100 flights, one scene",
+        )
+    pooled = tables.pool(rows)
+    for family in ("density", "dynamic"):
+        bar_rows = []
+        for (model, scene), c in pooled.items():
+            if not scene.startswith(family):
+                continue
+            sel = [r for r in rows if r["model"] == model and r["scene"] == scene]
+            rec = {"run": model, "scene": scene}
+            for k in ("L_dis", "N_step"):
+                rec[k] = float(np.nanmean([r[k] for r in sel]))
+                rec[f"{k}_lo"] = float(np.nanmin([r[f"{k}_lo"] for r in sel]))
+                rec[f"{k}_hi"] = float(np.nanmax([r[f"{k}_hi"] for r in sel]))
+            bar_rows.append(rec)
+        if bar_rows:
+            plots.bars(bar_rows, fig_dir / f"bars_{family}.png")
+    for family, key, xlabel in (
+        ("density-grid", "n_obs", "number of obstacles (N_obs)"),
+        ("speed-grid", "speed", "obstacle speed (m/s)"),
+    ):
+        series: dict[str, list] = {}
+        for (model, scene), c in pooled.items():
+            r = next(r for r in rows if r["scene"] == scene)
+            if r["family"] != family:
+                continue
+            lo, hi = tables.wilson(c["successes"], c["episodes"])
+            series.setdefault(model, []).append(
+                (r[key], 100 * c["successes"] / c["episodes"], 100 * lo, 100 * hi)
+            )
+        if series:
+            plots.success_curve(series, fig_dir / f"success_vs_{key}.png", xlabel)
+    print(
+        f"evaluated {len(todo)} (run, scene) pairs in {elapsed:.0f} s; wrote {out}/sweep.csv, "
+        f"{out}/tables.md, {fig_dir}/"
+    )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,243 @@
+"""Figures (matplotlib, PNG): training curves, trajectories, bars, success curves, GIFs.
+
+Every function writes its file and returns the matplotlib Figure, so that callers and
+tests can look at what was drawn.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib import patches  # noqa: E402
+
+OUTCOME_COLOURS = {1: "tab:green", 2: "tab:red", 3: "tab:orange"}
+OUTCOME_NAMES = {1: "success", 2: "collision", 3: "timeout"}
+
+
+def _save(fig, path) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120, bbox_inches="tight")
+
+
+def read_metrics(path: str | Path) -> list[dict]:
+    """The chunk records of a run's metrics.jsonl (path to the file or its run dir)."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / "metrics.jsonl"
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def smooth(y: np.ndarray, window: int) -> np.ndarray:
+    """Trailing moving average that ignores NaNs."""
+    y = np.asarray(y, float)
+    if window <= 1 or y.size == 0:
+        return y
+    out = np.empty_like(y)
+    for i in range(y.size):
+        part = y[max(0, i - window + 1) : i + 1]
+        part = part[np.isfinite(part)]
+        out[i] = part.mean() if part.size else np.nan
+    return out
+
+
+def training_curves(
+    runs: Mapping[str, Sequence[str | Path]], path, window: int = 5, points: int = 200
+):
+    """Episode return and success rate against episodes, one line per label (the
+    mean over its seeds' runs) with the band between the lowest and highest seed."""
+    fig, (ax_r, ax_s) = plt.subplots(1, 2, figsize=(11, 4))
+    for label, seeds in runs.items():
+        curves = []
+        for run in seeds:
+            m = read_metrics(run)
+            ep = np.array([r["episodes"] for r in m], float)
+            ret = np.array(
+                [np.nan if r["episode_return"] is None else r["episode_return"] for r in m]
+            )
+            suc = np.array([np.nan if r["success_rate"] is None else r["success_rate"] for r in m])
+            curves.append((ep, smooth(ret, window), smooth(100 * suc, window)))
+        top = min(c[0][-1] for c in curves)
+        grid = np.linspace(0, top, points)
+        for ax, k in ((ax_r, 1), (ax_s, 2)):
+            ys = np.array([np.interp(grid, c[0], c[k]) for c in curves])
+            (line,) = ax.plot(grid, np.nanmean(ys, 0), label=f"{label} ({len(curves)} seeds)")
+            if len(curves) > 1:
+                ax.fill_between(
+                    grid, np.nanmin(ys, 0), np.nanmax(ys, 0), alpha=0.2, color=line.get_color()
+                )
+    ax_r.set(xlabel="episodes", ylabel="episode return", title="Return")
+    ax_s.set(xlabel="episodes", ylabel="success rate (%)", title="Success", ylim=(0, 100))
+    for ax in (ax_r, ax_s):
+        ax.grid(alpha=0.3)
+    ax_s.legend(loc="lower right", fontsize=8)
+    _save(fig, path)
+    return fig
+
+
+def draw_scene(ax, obstacles, field_half_size=10.0, alpha=1.0, show_motion=True):
+    """Obstacles to scale (one environment's arrays, numpy): cylinders as circles,
+    boxes as rotated squares, motion as arrows of 5 s of travel."""
+    center = np.asarray(obstacles.center)
+    kind, size = np.asarray(obstacles.kind), np.asarray(obstacles.size)
+    angle, active = np.asarray(obstacles.angle), np.asarray(obstacles.active)
+    velocity = np.asarray(obstacles.velocity)
+    for c, k, s, a, on, v in zip(center, kind, size, angle, active, velocity, strict=True):
+        if not on:
+            continue
+        if k == 0:
+            ax.add_patch(patches.Circle(c, s, color="0.3", alpha=alpha, lw=0))
+        else:
+            corner = c - s * np.array([math.cos(a) - math.sin(a), math.sin(a) + math.cos(a)])
+            ax.add_patch(
+                patches.Rectangle(
+                    corner, 2 * s, 2 * s, angle=math.degrees(a), color="0.3", alpha=alpha, lw=0
+                )
+            )
+        if show_motion and np.any(v != 0):
+            ax.annotate(
+                "",
+                xy=c + 5 * v,
+                xytext=c,
+                arrowprops=dict(arrowstyle="->", color="tab:blue", lw=0.8),
+            )
+    h = field_half_size
+    ax.set(xlim=(-h, h), ylim=(-h, h), aspect="equal")
+
+
+def trajectories(
+    obstacles,
+    paths,
+    outcomes,
+    lengths,
+    path,
+    start=None,
+    goals=None,
+    title: str = "",
+    field_half_size: float = 10.0,
+):
+    """Flight paths of many episodes over one drawn scene, coloured by outcome.
+
+    paths (episodes, steps + 1, 2); lengths (episodes,) steps flown; the scene drawn
+    is ``obstacles`` (one episode's, at its start; moving ones with arrows)."""
+    fig, ax = plt.subplots(figsize=(6, 6))
+    draw_scene(ax, obstacles, field_half_size)
+    for p, o, n in zip(paths, outcomes, lengths, strict=True):
+        ax.plot(
+            p[: int(n) + 1, 0],
+            p[: int(n) + 1, 1],
+            color=OUTCOME_COLOURS.get(int(o), "k"),
+            lw=0.7,
+            alpha=0.6,
+        )
+    if start is not None:
+        ax.plot(*np.asarray(start), marker="o", color="k", ms=6, ls="none")
+    if goals is not None:
+        g = np.asarray(goals).reshape(-1, 2)
+        ax.plot(g[:, 0], g[:, 1], marker="*", color="gold", mec="k", ms=12, ls="none")
+    handles = [patches.Patch(color=c, label=OUTCOME_NAMES[k]) for k, c in OUTCOME_COLOURS.items()]
+    ax.legend(handles=handles, loc="upper right", fontsize=8)
+    ax.set_title(title)
+    _save(fig, path)
+    return fig
+
+
+def bars(rows: Sequence[Mapping], path, metrics=("L_dis", "N_step")):
+    """Grouped bars of L_dis and N_step per scene and run, with 95% CI whiskers.
+
+    rows: {"run", "scene", "<metric>", "<metric>_lo", "<metric>_hi"} dicts."""
+    runs = list(dict.fromkeys(r["run"] for r in rows))
+    scenes = list(dict.fromkeys(r["scene"] for r in rows))
+    fig, axes = plt.subplots(1, len(metrics), figsize=(5.5 * len(metrics), 4), squeeze=False)
+    width = 0.8 / max(len(runs), 1)
+    for ax, metric in zip(axes[0], metrics, strict=True):
+        for i, run in enumerate(runs):
+            vals, lo, hi = [], [], []
+            for scene in scenes:
+                r = next((r for r in rows if r["run"] == run and r["scene"] == scene), None)
+                v = np.nan if r is None else r[metric]
+                vals.append(v)
+                lo.append(0 if r is None else v - r[f"{metric}_lo"])
+                hi.append(0 if r is None else r[f"{metric}_hi"] - v)
+            x = np.arange(len(scenes)) + (i - (len(runs) - 1) / 2) * width
+            ax.bar(
+                x, vals, width, yerr=[np.nan_to_num(lo), np.nan_to_num(hi)], label=run, capsize=2
+            )
+        ax.set_xticks(np.arange(len(scenes)), scenes, rotation=30, ha="right")
+        ax.set(ylabel={"L_dis": "L_dis (m)", "N_step": "N_step"}.get(metric, metric))
+        ax.grid(axis="y", alpha=0.3)
+    axes[0][0].legend(fontsize=8)
+    _save(fig, path)
+    return fig
+
+
+def success_curve(
+    series: Mapping[str, Sequence[tuple[float, float, float, float]]],
+    path,
+    xlabel: str,
+    title: str = "",
+):
+    """Success rate against a scene parameter, one line per run with its CI band.
+
+    series: run -> [(x, Rs, lo, hi), ...] in %."""
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for run, pts in series.items():
+        pts = sorted(pts)
+        x, y, lo, hi = (np.array(v, float) for v in zip(*pts, strict=True))
+        (line,) = ax.plot(x, y, marker="o", ms=3, label=run)
+        ax.fill_between(x, lo, hi, alpha=0.2, color=line.get_color())
+    ax.set(xlabel=xlabel, ylabel="Rs (%)", ylim=(0, 100), title=title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    _save(fig, path)
+    return fig
+
+
+def episode_gif(
+    frames: Mapping[str, np.ndarray],
+    obstacles0,
+    beam_angles,
+    path,
+    field_half_size: float = 10.0,
+    goal=None,
+    every: int = 2,
+    fps: int = 20,
+):
+    """An animated GIF of one episode: the UAV, its LiDAR beams and the obstacles.
+
+    frames: "pos" (T, 2), "yaw" (T,), "beams" (T, num_beams), "center" (T, N, 2)."""
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    fig, ax = plt.subplots(figsize=(5, 5))
+    idx = np.arange(0, len(frames["pos"]), every)
+
+    def draw(i):
+        ax.clear()
+        t = idx[i]
+        draw_scene(
+            ax, obstacles0.replace(center=frames["center"][t]), field_half_size, show_motion=False
+        )
+        p, yaw = frames["pos"][t], frames["yaw"][t]
+        for a, d in zip(beam_angles, frames["beams"][t], strict=True):
+            e = p + d * np.array([math.cos(yaw + a), math.sin(yaw + a)])
+            ax.plot([p[0], e[0]], [p[1], e[1]], color="tab:cyan", lw=0.5)
+        ax.plot(frames["pos"][: t + 1, 0], frames["pos"][: t + 1, 1], color="tab:green", lw=1)
+        ax.add_patch(patches.Circle(p, 0.25, fill=False, color="k"))
+        if goal is not None:
+            ax.plot(*goal, marker="*", color="gold", mec="k", ms=12)
+        ax.set_title(f"step {t}")
+
+    anim = FuncAnimation(fig, draw, frames=len(idx))
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    anim.save(path, writer=PillowWriter(fps=fps))
+    plt.close(fig)
+    return fig

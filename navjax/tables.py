@@ -1,0 +1,148 @@
+"""The paper's Tables 1-4 with our rows beside theirs, as Markdown.
+
+PAPER holds the published Rs / Rc / Rl (%) of SPEC 8 (100 test flights per cell).
+Our cells read ``Rs/Rc/Rl`` with the 95% interval of Rs; seeds of one model are pooled.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+
+from navjax.evaluate import wilson
+
+DENSITY = [f"density-{k}" for k in range(1, 6)]
+DYNAMIC = [f"dynamic-{k}" for k in range(1, 6)]
+
+PAPER: dict[str, dict[str, tuple[int, int, int]]] = {
+    "DDPG": dict(
+        zip(DENSITY, [(87, 12, 1), (81, 18, 1), (65, 34, 1), (64, 36, 0), (59, 41, 0)], strict=True)
+    )
+    | dict(
+        zip(
+            DYNAMIC,
+            [(70, 16, 14), (63, 16, 21), (52, 28, 20), (48, 40, 12), (34, 60, 6)],
+            strict=True,
+        )
+    ),
+    "TD3": dict(
+        zip(DENSITY, [(73, 27, 0), (59, 41, 0), (49, 51, 0), (32, 68, 0), (25, 75, 0)], strict=True)
+    )
+    | dict(
+        zip(DYNAMIC, [(61, 38, 1), (61, 38, 1), (53, 46, 1), (40, 60, 0), (24, 72, 4)], strict=True)
+    ),
+    "SAC": dict(
+        zip(DENSITY, [(94, 6, 0), (93, 7, 0), (87, 13, 0), (73, 27, 0), (65, 35, 0)], strict=True)
+    )
+    | dict(
+        zip(
+            DYNAMIC, [(80, 4, 16), (79, 7, 14), (68, 20, 12), (51, 44, 5), (29, 63, 8)], strict=True
+        )
+    ),
+    "Ours": dict(
+        zip(DENSITY, [(97, 3, 0), (96, 4, 0), (93, 7, 0), (86, 14, 0), (79, 21, 0)], strict=True)
+    )
+    | dict(
+        zip(DYNAMIC, [(100, 0, 0), (94, 6, 0), (81, 19, 0), (63, 37, 0), (42, 58, 0)], strict=True)
+    ),
+    "Model 1": {
+        "density-3": (88, 12, 0),
+        "density-4": (81, 19, 0),
+        "density-5": (77, 23, 0),
+        "dynamic-3": (79, 21, 0),
+        "dynamic-4": (52, 48, 0),
+        "dynamic-5": (37, 63, 0),
+    },
+    "Model 2": {
+        "density-3": (88, 12, 0),
+        "density-4": (77, 23, 0),
+        "density-5": (75, 25, 0),
+        "dynamic-3": (62, 37, 1),
+        "dynamic-4": (36, 64, 0),
+        "dynamic-5": (26, 74, 0),
+    },
+}
+
+# Our model names against the paper's row names.
+PAPER_NAME = {
+    "ddpg": "DDPG",
+    "td3": "TD3",
+    "sac": "SAC",
+    "ours": "Ours",
+    "model1": "Model 1",
+    "model2": "Model 2",
+}
+
+TABLES = (
+    (
+        "Table 1: density scenes 1-5 (N_obs 90, 120, 150, 180, 210)",
+        DENSITY,
+        ["ddpg", "td3", "sac", "ours", "navjax"],
+    ),
+    (
+        "Table 2: dynamic scenes 1-5 (obstacle speed 0.01, 0.05, 0.10, 0.15, 0.20 m/s)",
+        DYNAMIC,
+        ["ddpg", "td3", "sac", "ours", "navjax"],
+    ),
+    ("Table 3: reward models, density scenes 3-5", DENSITY[2:], ["model1", "model2", "ours"]),
+    ("Table 4: reward models, dynamic scenes 3-5", DYNAMIC[2:], ["model1", "model2", "ours"]),
+)
+
+
+def pool(rows: Iterable[Mapping]) -> dict[tuple[str, str], dict]:
+    """(model, scene) -> pooled counts over seeds: episodes, successes, collisions, timeouts."""
+    out: dict[tuple[str, str], dict] = {}
+    for r in rows:
+        cell = out.setdefault(
+            (r["model"], r["scene"]),
+            dict(episodes=0, successes=0, collisions=0, timeouts=0, seeds=0),
+        )
+        for k in ("episodes", "successes", "collisions", "timeouts"):
+            cell[k] += int(r[k])
+        cell["seeds"] += 1
+    return out
+
+
+def cell(c: Mapping) -> str:
+    n = c["episodes"]
+    rs, rc, rl = (100 * c[k] / n for k in ("successes", "collisions", "timeouts"))
+    lo, hi = wilson(c["successes"], n)
+    return f"{rs:.1f}/{rc:.1f}/{rl:.1f} [{100 * lo:.1f}-{100 * hi:.1f}]"
+
+
+def markdown(rows: Iterable[Mapping]) -> str:
+    """Tables 1-4 with the paper's rows and ours (Rs/Rc/Rl in %, [95% CI of Rs])."""
+    pooled = pool(rows)
+    models = {m for m, _ in pooled}
+    parts = [
+        "Rs/Rc/Rl in %. Paper rows: 100 test flights per cell, no intervals. navjax rows: "
+        "episodes pooled over seeds, [95% Wilson interval of Rs]. The `navjax` model is "
+        "our own design, not the paper's method.",
+    ]
+    for title, scenes, order in TABLES:
+        head = (
+            "| | "
+            + " | ".join(
+                s.replace("density-", "scene ").replace("dynamic-", "scene ") for s in scenes
+            )
+            + " |"
+        )
+        lines = [f"### {title}", "", head, "|" + " --- |" * (len(scenes) + 1)]
+        for model in order:
+            paper = PAPER.get(PAPER_NAME.get(model, ""), {})
+            if paper:
+                lines.append(
+                    f"| paper {PAPER_NAME[model]} | "
+                    + " | ".join("/".join(map(str, paper[s])) for s in scenes)
+                    + " |"
+                )
+            seeds = max(
+                (pooled[(model, s)]["seeds"] for s in scenes if (model, s) in pooled), default=0
+            )
+            if seeds:
+                cells = [cell(pooled[(model, s)]) if (model, s) in pooled else "-" for s in scenes]
+                plural = "s" if seeds > 1 else ""
+                lines.append(
+                    f"| **navjax {model}** ({seeds} seed{plural}) | " + " | ".join(cells) + " |"
+                )
+        parts.append("\n".join(lines))
+    return "\n\n".join(parts) + "\n"

@@ -1,0 +1,93 @@
+"""The figures write non-empty PNGs with what they should show."""
+
+import json
+
+import jax
+import numpy as np
+
+import navjax
+from navjax import plots
+
+
+def fake_run(path, seed):
+    rng = np.random.default_rng(seed)
+    path.mkdir(parents=True)
+    lines = []
+    for k in range(1, 21):
+        lines.append(
+            json.dumps(
+                {
+                    "chunk": k,
+                    "episodes": 50 * k + seed,
+                    "episode_return": float(rng.normal(10 * k, 5)),
+                    "success_rate": min(1.0, 0.05 * k),
+                }
+            )
+        )
+    (path / "metrics.jsonl").write_text("\n".join(lines))
+    return path
+
+
+def nonempty_png(path):
+    data = path.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 2000
+
+
+def test_training_curves(tmp_path):
+    runs = {
+        "ours": [fake_run(tmp_path / f"o{s}", s) for s in range(3)],
+        "sac": [fake_run(tmp_path / "s0", 7)],
+    }
+    fig = plots.training_curves(runs, tmp_path / "curves.png")
+    nonempty_png(tmp_path / "curves.png")
+    ax_return, ax_success = fig.axes
+    assert len(ax_return.lines) == 2 and len(ax_success.lines) == 2
+    assert len(ax_return.collections) == 1  # a band only where there are several seeds
+
+
+def test_trajectories(tmp_path):
+    env, params = navjax.make_env("dynamic-3")
+    _, state = env.reset(jax.random.key(0), params)
+    paths = np.cumsum(np.random.default_rng(0).normal(0, 0.05, (10, 51, 2)), axis=1)
+    outcomes = np.array([1] * 5 + [2] * 4 + [3])
+    fig = plots.trajectories(
+        jax.device_get(state.obstacles),
+        paths,
+        outcomes,
+        np.full(10, 50),
+        tmp_path / "traj.png",
+        start=params.start,
+        goals=params.goals,
+    )
+    nonempty_png(tmp_path / "traj.png")
+    ax = fig.axes[0]
+    assert len(ax.lines) == 10 + 2  # flights, start, goal
+    assert len(ax.patches) >= 30  # every obstacle drawn
+    assert sum(1 for t in ax.texts) >= 30  # and its motion arrow
+
+
+def test_bars_and_success_curve(tmp_path):
+    rows = [
+        dict(
+            run=r,
+            scene=s,
+            L_dis=7.0 + i,
+            L_dis_lo=6.5 + i,
+            L_dis_hi=7.5 + i,
+            N_step=150.0,
+            N_step_lo=140.0,
+            N_step_hi=160.0,
+        )
+        for i, r in enumerate(("ours", "sac"))
+        for s in ("density-1", "density-2")
+    ]
+    fig = plots.bars(rows, tmp_path / "bars.png")
+    nonempty_png(tmp_path / "bars.png")
+    assert len(fig.axes[0].patches) == 4 and len(fig.axes[1].patches) == 4
+    series = {
+        m: [(x, 90 - x / 10, 85 - x / 10, 95 - x / 10) for x in (30, 90, 150)]
+        for m in ("ours", "sac", "td3")
+    }
+    fig = plots.success_curve(series, tmp_path / "rs.png", "N_obs")
+    nonempty_png(tmp_path / "rs.png")
+    assert len(fig.axes[0].lines) == 3

@@ -168,7 +168,7 @@ def main(argv=None) -> None:
     pooled = tables.pool(rows)
     for family in ("density", "dynamic"):
         bar_rows = []
-        for (model, scene), c in pooled.items():
+        for model, scene in pooled:
             if not scene.startswith(family):
                 continue
             sel = [r for r in rows if r["model"] == model and r["scene"] == scene]

@@ -49,8 +49,9 @@ def run_episodes(
     Returns per-episode ``outcome`` (1 success, 2 collision, 3 timeout), ``length``
     (steps), ``path_length`` (m) and ``return``; with ``trajectories`` also ``path``,
     the positions (episodes, max_steps + 1, 2), and ``obstacles`` and ``goal``, the
-    first episode's obstacles at reset and its goal. With ``same_scene`` every episode flies the first episode's
-    scene and goal, from its own start heading (for trajectory figures).
+    first episode's obstacles at reset and its goal. With ``same_scene`` every episode
+    flies the first episode's scene and goal, from its own start heading (for
+    trajectory figures).
     """
     if not isinstance(policy, jax.tree_util.Partial) and not hasattr(policy, "params"):
         policy = jax.tree_util.Partial(policy)

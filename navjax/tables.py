@@ -112,7 +112,6 @@ def cell(c: Mapping) -> str:
 def markdown(rows: Iterable[Mapping]) -> str:
     """Tables 1-4 with the paper's rows and ours (Rs/Rc/Rl in %, [95% CI of Rs])."""
     pooled = pool(rows)
-    models = {m for m, _ in pooled}
     parts = [
         "Rs/Rc/Rl in %. Paper rows: 100 test flights per cell, no intervals. navjax rows: "
         "episodes pooled over seeds, [95% Wilson interval of Rs]. The `navjax` model is "

@@ -110,7 +110,8 @@ def test_smoke_run_writes_everything(tmp_path):
     assert lines[-1]["env_steps"] == 1600
     assert list((run / "tb").iterdir())
     assert checkpoint.latest_step(run) == 4
-    assert (run / "policy" / "actor.msgpack").stat().st_size > 0
+    assert (run / "policy" / "actor" / "_CHECKPOINT_METADATA").is_file()
+    assert (run / "policy" / "config.yaml").is_file()
     summary = json.loads((run / "summary.json").read_text())
     ev = summary["eval"]
     assert ev["episodes"] == 20

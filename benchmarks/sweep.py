@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import csv
 import time
+import warnings
 from pathlib import Path
 
 from navjax.xla import configure_cpu
@@ -173,10 +174,12 @@ def main(argv=None) -> None:
                 continue
             sel = [r for r in rows if r["model"] == model and r["scene"] == scene]
             rec = {"run": model, "scene": scene}
-            for k in ("L_dis", "N_step"):
-                rec[k] = float(np.nanmean([r[k] for r in sel]))
-                rec[f"{k}_lo"] = float(np.nanmin([r[f"{k}_lo"] for r in sel]))
-                rec[f"{k}_hi"] = float(np.nanmax([r[f"{k}_hi"] for r in sel]))
+            with warnings.catch_warnings():  # a model with no success has NaN distances
+                warnings.simplefilter("ignore", RuntimeWarning)
+                for k in ("L_dis", "N_step"):
+                    rec[k] = float(np.nanmean([r[k] for r in sel]))
+                    rec[f"{k}_lo"] = float(np.nanmin([r[f"{k}_lo"] for r in sel]))
+                    rec[f"{k}_hi"] = float(np.nanmax([r[f"{k}_hi"] for r in sel]))
             bar_rows.append(rec)
         if bar_rows:
             plots.bars(bar_rows, fig_dir / f"bars_{family}.png")

@@ -144,3 +144,34 @@ def test_obstacles_never_leave_the_field(speed, steps, seed):
     assert np.all(np.abs(c) <= 10.0)
     # Speeds are kept, only directions flip.
     np.testing.assert_allclose(np.abs(out.velocity), np.abs(o.velocity), rtol=1e-6)
+
+
+def test_per_episode_counts_and_speeds():
+    env, params = navjax.make_env(
+        "train",
+        min_active_fraction=0.5,
+        obstacle_speed=0.05,
+        obstacle_speed_max=0.2,
+        obstacle_direction="any",
+    )
+    keys = jax.random.split(jax.random.key(4), 400)
+    _, s = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(keys, params)
+    active = np.asarray(s.obstacles.active)
+    cylinders, boxes = active[:, :75].sum(1), active[:, 75:].sum(1)
+    assert cylinders.min() == 38 and cylinders.max() == 75  # ceil(0.5 * 75) .. 75
+    assert boxes.min() >= 38 and boxes.max() == 75
+    assert len(np.unique(cylinders)) > 30
+    speed = np.linalg.norm(np.asarray(s.obstacles.velocity), axis=-1)
+    per_episode = speed.max(1)
+    np.testing.assert_allclose(speed.min(1), per_episode, rtol=1e-5)  # one speed per episode
+    assert per_episode.min() >= 0.05 - 1e-6 and per_episode.max() <= 0.2 + 1e-6
+    assert per_episode.std() > 0.03
+    with pytest.raises(ValueError, match="min_active_fraction"):
+        navjax.make_env("train", min_active_fraction=1.5)
+
+
+def test_defaults_draw_every_obstacle_at_the_set_speed():
+    env, params = navjax.make_env("dynamic-2")
+    _, s = jax.jit(env.reset)(jax.random.key(0), params)
+    assert bool(s.obstacles.active.all())
+    np.testing.assert_allclose(np.abs(s.obstacles.velocity[:, 0]), 0.05, rtol=1e-6)

@@ -85,7 +85,7 @@ class NavEnv:
         pos, yaw = dynamics.integrate(state.pos, state.yaw, v_lin, v_yaw, params.dt)
         # Static scenes skip the motion update (a real branch unless params are batched).
         obstacles = jax.lax.cond(
-            params.obstacle_speed > 0,
+            (params.obstacle_speed > 0) | (params.obstacle_speed_max > 0),
             lambda o: scene.advance(o, params.dt, params.field_half_size),
             lambda o: o,
             state.obstacles,

@@ -42,6 +42,10 @@ class EnvParams:
       start_clearance, goal_clearance: no obstacle surface within these distances of
         the start and the goal at placement (ours: 1.0 and 0.8 m).
       obstacle_speed: speed of every active obstacle (m/s), 0 for a static scene.
+      obstacle_speed_max: if above obstacle_speed, each episode draws its speed
+        uniformly in [obstacle_speed, obstacle_speed_max] (ours, for mixed training).
+      min_active_fraction: below 1, each episode draws the active count of each kind
+        uniformly in [ceil(fraction * num), num] (ours, for mixed training).
       placement_failure_rate: the chance, per obstacle, that it is still misplaced
         after the last rejection round (it is then deactivated and counted).
 
@@ -88,6 +92,8 @@ class EnvParams:
     start_clearance: float = 1.0
     goal_clearance: float = 0.8
     obstacle_speed: float = 0.0
+    obstacle_speed_max: float = 0.0
+    min_active_fraction: float = 1.0
     placement_failure_rate: float = 1e-6
     # UAV.
     dt: float = 0.1

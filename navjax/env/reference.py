@@ -140,7 +140,12 @@ class NumpyNavEnv:
         nc, nb = p.max_cylinders, p.max_boxes
         kind = np.r_[np.zeros(nc, int), np.ones(nb, int)]
         size = np.r_[np.full(nc, p.cylinder_radius), np.full(nb, p.box_half_size)]
-        active = np.r_[np.arange(nc) < p.num_cylinders, np.arange(nb) < p.num_boxes]
+        nums = np.array([p.num_cylinders, p.num_boxes])
+        lows = np.ceil(p.min_active_fraction * nums).astype(int)
+        counts = np.minimum(
+            lows + np.floor(rng.uniform(size=2) * (nums - lows + 1)).astype(int), nums
+        )
+        active = np.r_[np.arange(nc) < counts[0], np.arange(nb) < counts[1]]
         angle = np.where(kind == 1, rng.uniform(0, p.box_angle_max, len(kind)), 0.0)
         x0, x1, y0, y1 = np.asarray(p.obstacle_region, dtype=np.float64)
         start = np.asarray(p.start, dtype=np.float64)
@@ -165,11 +170,12 @@ class NumpyNavEnv:
                 self.surface(goal, *geom) >= p.goal_clearance
             )
         s.active &= placed
+        speed = p.obstacle_speed + max(p.obstacle_speed_max - p.obstacle_speed, 0) * rng.uniform()
         if p.obstacle_direction == "x":
-            s.velocity[:, 0] = p.obstacle_speed * rng.choice([-1.0, 1.0], len(kind))
+            s.velocity[:, 0] = speed * rng.choice([-1.0, 1.0], len(kind))
         else:
             h = rng.uniform(-math.pi, math.pi, len(kind))
-            s.velocity = p.obstacle_speed * np.stack([np.cos(h), np.sin(h)], axis=1)
+            s.velocity = speed * np.stack([np.cos(h), np.sin(h)], axis=1)
         s.beams = self.lidar(start, yaw, s)
         s.beam_delta = np.zeros(p.num_beams)
         return self.observe(s), s
@@ -184,7 +190,7 @@ class NumpyNavEnv:
         yaw = _wrap(s.yaw + v_yaw * p.dt)
         pos = s.pos + v_lin * p.dt * np.array([math.cos(yaw), math.sin(yaw)])
         center, velocity = s.center, s.velocity
-        if p.obstacle_speed > 0:
+        if p.obstacle_speed > 0 or p.obstacle_speed_max > 0:
             h = p.field_half_size
             center = center + velocity * p.dt
             over, under = center > h, center < -h

@@ -170,6 +170,10 @@ def make_params(scenario: str = "train", **overrides: Any) -> EnvParams:
 
 def _check(p: EnvParams, scenario: str) -> None:
     """Relations between fields."""
+    if not 0 <= p.min_active_fraction <= 1:
+        raise ValueError(
+            f"{scenario}: min_active_fraction={p.min_active_fraction} must be in [0, 1]"
+        )
     if not 0 < p.placement_failure_rate < 1:
         raise ValueError(f"{scenario}: placement_failure_rate must be in (0, 1)")
     if p.range_min >= p.range_max:

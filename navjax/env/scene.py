@@ -105,6 +105,17 @@ def slot_layout(params: EnvParams):
     return kind, size, active
 
 
+def _episode_counts(key, params: EnvParams) -> jnp.ndarray:
+    """Slots active this episode, (N,): of each kind the first c, with c uniform in
+    [ceil(min_active_fraction * num), num] (all of them when the fraction is 1)."""
+    nums = jnp.array([params.num_cylinders, params.num_boxes])
+    lows = jnp.ceil(params.min_active_fraction * nums).astype(jnp.int32)
+    counts = lows + jnp.floor(jax.random.uniform(key, (2,)) * (nums - lows + 1)).astype(jnp.int32)
+    counts = jnp.minimum(counts, nums)
+    nc, nb = params.max_cylinders, params.max_boxes
+    return jnp.concatenate([jnp.arange(nc) < counts[0], jnp.arange(nb) < counts[1]])
+
+
 def sample_obstacles(
     key: jax.Array, params: EnvParams, goal: jnp.ndarray
 ) -> tuple[Obstacles, jnp.ndarray]:
@@ -118,8 +129,12 @@ def sample_obstacles(
     deactivated that way ((), int32).
     """
     k_pos, k_angle, k_dir = jax.random.split(key, 3)
+    # Side streams, so that scenes without per-episode counts or speeds stay as they were.
+    k_count, k_speed = jax.random.fold_in(key, 101), jax.random.fold_in(key, 102)
     kind, size, active = slot_layout(params)
     n = kind.shape[0]
+    if params.max_obstacles:
+        active = active & _episode_counts(k_count, params)
     angle = jnp.where(
         kind == BOX, jax.random.uniform(k_angle, (n,), maxval=params.box_angle_max), 0.0
     )
@@ -146,7 +161,9 @@ def sample_obstacles(
     else:
         heading = jax.random.uniform(k_dir, (n,), minval=-jnp.pi, maxval=jnp.pi)
         direction = jnp.stack([jnp.cos(heading), jnp.sin(heading)], axis=-1)
-    velocity = params.obstacle_speed * direction
+    spread = jnp.maximum(params.obstacle_speed_max - params.obstacle_speed, 0.0)
+    speed = params.obstacle_speed + spread * jax.random.uniform(k_speed)
+    velocity = speed * direction
     obstacles = Obstacles.create(
         center, kind, size, angle, velocity.astype(center.dtype), active & ok
     )

@@ -247,3 +247,23 @@ def test_obstacles_create_defaults():
     np.testing.assert_allclose(o.velocity, 0.0)
     assert bool(o.active.all())
     np.testing.assert_allclose(o.axis[1], [math.cos(0.5), math.sin(0.5)], rtol=1e-6)
+
+
+def test_ablated_parts_of_the_proposed_state_are_zero():
+    env, params = navjax.make_env("train", ablate="beam_angles,deltas")
+    _, s = env.reset(jax.random.key(1), params)
+    _, s, *_ = env.step(jax.random.key(0), s, jnp.array([0.5, 0.7]), params)
+    full = np.asarray(env.observation(s, params.replace(ablate="")))
+    obs = np.asarray(env.observation(s, params))
+    assert obs.shape == (83,)
+    np.testing.assert_array_equal(obs[1:50:2], 0.0)  # beam angles
+    np.testing.assert_array_equal(obs[51:77], 0.0)  # Dd and Dalpha
+    keep = np.ones(83, bool)
+    keep[1:50:2] = False
+    keep[51:77] = False
+    np.testing.assert_allclose(obs[keep], full[keep])
+    assert np.abs(full[51:77]).max() > 0
+    with pytest.raises(ValueError, match="'speed' is not one of"):
+        navjax.make_env("train", ablate="speed")
+    with pytest.raises(ValueError, match="proposed' only"):
+        navjax.make_env("train", ablate="yaw", state_space="baseline")

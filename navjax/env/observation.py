@@ -65,9 +65,13 @@ def observe(state: EnvState, params: EnvParams, normalize: bool = True) -> jnp.n
     if params.state_space == "baseline":
         values = jnp.concatenate([state.beam_distances, tail])
     elif params.state_space == "proposed":
-        pairs = jnp.stack([state.beam_distances, beam_angles(params)], axis=-1).reshape(-1)
+        off = set(filter(None, params.ablate.split(",")))
+        theta = beam_angles(params) * (0.0 if "beam_angles" in off else 1.0)
+        yaw = state.yaw * (0.0 if "yaw" in off else 1.0)
+        delta = 0.0 if "deltas" in off else 1.0
+        pairs = jnp.stack([state.beam_distances, theta], axis=-1).reshape(-1)
         values = jnp.concatenate(
-            [pairs, state.yaw[None], state.beam_delta, state.yaw_delta[None], tail]
+            [pairs, yaw[None], delta * state.beam_delta, delta * state.yaw_delta[None], tail]
         )
     else:
         raise ValueError(f"unknown state_space {params.state_space!r}")

@@ -21,6 +21,7 @@ from flax import struct
 STATE_SPACES = ("baseline", "proposed")
 REWARD_SCHEDULES = ("dynamic", "model1", "model2", "fixed")
 OBSTACLE_DIRECTIONS = ("x", "any")
+ABLATIONS = ("beam_angles", "yaw", "deltas")
 
 _TRAIN_GOALS = ((0.0, 7.0), (0.0, -7.0), (7.0, 0.0), (-7.0, 0.0))
 
@@ -69,6 +70,8 @@ class EnvParams:
       max_cylinders, max_boxes: obstacle slots; slots [0, max_cylinders) hold
         cylinders and the rest boxes. num_beams: LiDAR beams (25).
       state_space: "baseline" (31) or "proposed" (83).
+      ablate: parts of the proposed state to zero, comma-separated from "beam_angles",
+        "yaw", "deltas" (ablation studies; the observation keeps its size).
       reward_schedule: "dynamic", "model1", "model2" or "fixed".
       obstacle_direction: "x" (along +-x, random sign) or "any" (uniform heading).
       placement_rounds: rejection rounds of the placement, derived from the
@@ -124,6 +127,7 @@ class EnvParams:
     max_boxes: int = struct.field(pytree_node=False, default=75)
     num_beams: int = struct.field(pytree_node=False, default=25)
     state_space: str = struct.field(pytree_node=False, default="proposed")
+    ablate: str = struct.field(pytree_node=False, default="")
     reward_schedule: str = struct.field(pytree_node=False, default="dynamic")
     obstacle_direction: str = struct.field(pytree_node=False, default="x")
     placement_rounds: int = struct.field(pytree_node=False, default=4)

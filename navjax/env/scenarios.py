@@ -17,6 +17,7 @@ import numpy as np
 
 from navjax.env.nav_env import NavEnv
 from navjax.env.params import (
+    ABLATIONS,
     OBSTACLE_DIRECTIONS,
     REWARD_SCHEDULES,
     STATE_SPACES,
@@ -110,6 +111,10 @@ def _convert(name: str, value: Any, scenario: str) -> Any:
         if value not in _CHOICES[name]:
             raise ValueError(f"{where}: must be one of {_CHOICES[name]}")
         return value
+    if field.type in ("str", str):
+        if not isinstance(value, str):
+            raise ValueError(f"{where}: must be a string")
+        return value
     if field.type in ("int", int):
         if isinstance(value, bool) or not float(value).is_integer():
             raise ValueError(f"{where}: must be an integer")
@@ -170,6 +175,11 @@ def make_params(scenario: str = "train", **overrides: Any) -> EnvParams:
 
 def _check(p: EnvParams, scenario: str) -> None:
     """Relations between fields."""
+    bad = [a for a in filter(None, p.ablate.split(",")) if a not in ABLATIONS]
+    if bad:
+        raise ValueError(f"{scenario}: ablate={p.ablate!r}: {bad[0]!r} is not one of {ABLATIONS}")
+    if p.ablate and p.state_space != "proposed":
+        raise ValueError(f"{scenario}: ablate={p.ablate!r} applies to state_space='proposed' only")
     if not 0 <= p.min_active_fraction <= 1:
         raise ValueError(
             f"{scenario}: min_active_fraction={p.min_active_fraction} must be in [0, 1]"

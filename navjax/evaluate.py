@@ -42,8 +42,8 @@ def run_episodes(
 ) -> dict[str, np.ndarray]:
     """Run ``episodes`` fresh episodes of ``policy`` (obs (n, obs) -> actions (n, 2)).
 
-    Episodes run ``batch`` at a time, vmapped in one compiled loop that stops when every
-    episode of the batch has ended. A `navjax.Policy` (or any pytree callable) is an
+    Episodes run ``batch`` at a time (fewer if fewer are asked for), vmapped in one
+    compiled loop that stops when every episode of the batch has ended. A `navjax.Policy` (or any pytree callable) is an
     argument of the compiled loop, so policies of one architecture share a program.
 
     Returns per-episode ``outcome`` (1 success, 2 collision, 3 timeout), ``length``
@@ -56,6 +56,7 @@ def run_episodes(
     if not isinstance(policy, jax.tree_util.Partial) and not hasattr(policy, "params"):
         policy = jax.tree_util.Partial(policy)
     run = _batch_runner(env, int(params.max_steps), trajectories, same_scene)
+    batch = max(1, min(batch, episodes))
     out: dict[str, list] = {}
     first = None
     for i, start in enumerate(range(0, episodes, batch)):

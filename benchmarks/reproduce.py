@@ -33,7 +33,7 @@ from tqdm import tqdm  # noqa: E402
 from navjax import config as config_lib  # noqa: E402
 from navjax.evaluate import eval_key, evaluate  # noqa: E402
 from navjax.policy import Policy, save_policy  # noqa: E402
-from navjax.train import _summarise, make_train  # noqa: E402
+from navjax.train import make_train, summarise_chunk  # noqa: E402
 from navjax.xla import machine  # noqa: E402
 
 MODELS = ("ours", "sac", "td3", "ddpg", "model1", "model2", "navjax")
@@ -66,12 +66,8 @@ def train_seeds(model: str, seeds: list[int], out: Path, overrides: list[str]) -
         raw = jax.device_get(raw)
         dt = time.perf_counter() - t_chunk
         for i in range(len(seeds)):
-            m = _summarise(
-                {n: v[i] for n, v in raw.items()},
-                k + 1,
-                time.perf_counter() - t0,
-                per_chunk,
-                recents[i],
+            m = summarise_chunk(
+                {n: v[i] for n, v in raw.items()}, k + 1, time.perf_counter() - t0, recents[i]
             )
             m["env_steps_per_s"] = per_chunk / dt
             records[i].append(m)

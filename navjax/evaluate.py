@@ -43,8 +43,9 @@ def run_episodes(
     """Run ``episodes`` fresh episodes of ``policy`` (obs (n, obs) -> actions (n, 2)).
 
     Episodes run ``batch`` at a time (fewer if fewer are asked for), vmapped in one
-    compiled loop that stops when every episode of the batch has ended. A `navjax.Policy` (or any pytree callable) is an
-    argument of the compiled loop, so policies of one architecture share a program.
+    compiled loop that stops when every episode of the batch has ended. A
+    `navjax.Policy` (or any pytree callable) is an argument of the compiled loop, so
+    policies of one architecture share a program.
 
     Returns per-episode ``outcome`` (1 success, 2 collision, 3 timeout), ``length``
     (steps), ``path_length`` (m) and ``return``; with ``trajectories`` also ``path``,

@@ -202,7 +202,9 @@ def make_train(cfg: config_lib.Config) -> Trainer:
 # The command -------------------------------------------------------------------------
 
 
-def _summarise(raw: dict, chunk_index: int, seconds: float, steps: int, recent) -> dict:
+def summarise_chunk(raw: dict, chunk_index: int, seconds: float, recent) -> dict:
+    """One metrics record from a chunk's raw sums; ``recent`` collects (episodes,
+    successes) of the chunks so far for the success rate over the last >= 200 episodes."""
     m = {k: float(np.asarray(v)) for k, v in raw.items()}
     n = m["episodes"]
     out = {
@@ -345,7 +347,7 @@ def run(cfg: config_lib.Config, resume_dir: Path | None = None, progress: bool =
             dt = time.perf_counter() - t0
             if compile_s is None:
                 compile_s = dt
-            m = _summarise(raw, k, time.perf_counter() - t_start, per_chunk, recent)
+            m = summarise_chunk(raw, k, time.perf_counter() - t_start, recent)
             m["env_steps_per_s"] = per_chunk / dt
             m["updates_per_s"] = m["updates"] / dt
             metrics_file.write(json.dumps(m) + "\n")

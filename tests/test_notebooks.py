@@ -14,8 +14,9 @@ def test_notebook_runs_with_a_tiny_budget(name, tmp_path):
     pm.execute_notebook(
         str(NOTEBOOKS / f"{name}.ipynb"),
         str(tmp_path / f"{name}.ipynb"),
-        parameters=dict(BUDGET_STEPS=1600, EPISODES=20, OUT=str(out),
-                        SHIPPED=str(tmp_path / "no-shipped-runs")),
+        parameters=dict(
+            BUDGET_STEPS=1600, EPISODES=20, OUT=str(out), SHIPPED=str(tmp_path / "no-shipped-runs")
+        ),
         cwd=str(NOTEBOOKS),
         kernel_name="python3",
         progress_bar=False,

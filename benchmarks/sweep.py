@@ -146,7 +146,12 @@ def main(argv=None) -> None:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
-    (out / "tables.md").write_text(tables.markdown(rows))
+    metrics_by_model: dict[str, list] = {}
+    for run, policy in zip(runs, policies, strict=True):
+        if (run / "metrics.jsonl").is_file():
+            metrics_by_model.setdefault(model_name(run, policy), []).append(plots.read_metrics(run))
+    speed = tables.learning_speed(metrics_by_model) if metrics_by_model else ""
+    (out / "tables.md").write_text(tables.markdown(rows) + ("\n" + speed if speed else ""))
 
     # Figures.
     by_model: dict[str, list[Path]] = {}

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
 
+import numpy as np
+
 from navjax.evaluate import wilson
 
 DENSITY = [f"density-{k}" for k in range(1, 6)]
@@ -145,3 +147,57 @@ def markdown(rows: Iterable[Mapping]) -> str:
                 )
         parts.append("\n".join(lines))
     return "\n\n".join(parts) + "\n"
+
+
+def first_reaching(records: list[dict], threshold: float) -> dict | None:
+    """The first chunk record whose success rate over the last episodes reaches
+    ``threshold`` (a fraction), or None."""
+    for r in records:
+        rate = r.get("recent_success_rate")
+        if rate is not None and rate >= threshold:
+            return r
+    return None
+
+
+def learning_speed(
+    metrics_by_model: Mapping[str, list[list[dict]]], thresholds=(0.5, 0.8, 0.9)
+) -> str:
+    """Markdown: training episodes (and seconds) until the success rate over the last
+    >= 200 episodes first reaches each threshold, per model (mean and range over seeds),
+    and the final training success rate."""
+    head = (
+        "| model | seeds | "
+        + " | ".join(f"episodes to {int(100 * t)}%" for t in thresholds)
+        + " | seconds to 90% | final training success |"
+    )
+    lines = [
+        "### Learning speed (training episodes, mean [min-max] over seeds)",
+        "",
+        head,
+        "|" + " --- |" * (len(thresholds) + 4),
+    ]
+
+    def fmt(values):
+        if not values:
+            return "never"
+        if len(values) == 1:
+            return f"{values[0]:.0f}"
+        return f"{np.mean(values):.0f} [{min(values):.0f}-{max(values):.0f}]"
+
+    for model, seeds in metrics_by_model.items():
+        cells = []
+        for t in thresholds:
+            hits = [first_reaching(rec, t) for rec in seeds]
+            vals = [h["episodes"] for h in hits if h is not None]
+            missed = len(seeds) - len(vals)
+            cells.append(fmt(vals) + (f" ({missed} never)" if vals and missed else ""))
+        secs = [h["time_s"] for h in (first_reaching(rec, 0.9) for rec in seeds) if h]
+        final = [
+            100 * rec[-1]["recent_success_rate"]
+            for rec in seeds
+            if rec and rec[-1].get("recent_success_rate") is not None
+        ]
+        lines.append(
+            f"| {model} | {len(seeds)} | " + " | ".join(cells) + f" | {fmt(secs)} | {fmt(final)}% |"
+        )
+    return "\n".join(lines) + "\n"

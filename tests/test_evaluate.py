@@ -224,3 +224,18 @@ def test_tables_pool_seeds_and_show_the_paper_rows():
     assert "| paper DDPG | 87/12/1 |" in md
     assert "**navjax ours** (2 seeds) | 97.0/3.0/0.0 [" in md
     assert md.count("### Table") == 4
+
+
+def test_learning_speed_table():
+    def seed(rates):
+        return [
+            dict(episodes=100 * (k + 1), time_s=10.0 * (k + 1), recent_success_rate=r)
+            for k, r in enumerate(rates)
+        ]
+
+    md = tables.learning_speed(
+        {"ours": [seed([0.2, 0.6, 0.95]), seed([0.5, 0.85, 0.9])], "td3": [seed([0.1, 0.2, 0.3])]}
+    )
+    assert "| ours | 2 | 150 [100-200] | 250 [200-300] | 300 [300-300] | 30 [30-30] | " in md
+    assert "92 [90-95]% |" in md
+    assert "| td3 | 1 | never | never | never | never | 30% |" in md

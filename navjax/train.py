@@ -315,7 +315,16 @@ def run(cfg: config_lib.Config, resume_dir: Path | None = None, progress: bool =
         rs = init(key)
     mgr = checkpoint.manager(run_dir)
 
-    metrics_file = (run_dir / "metrics.jsonl").open("a")
+    metrics_path = run_dir / "metrics.jsonl"
+    if resume_dir is not None and metrics_path.is_file():
+        # Chunks after the checkpoint will run again: drop their old records.
+        kept = [
+            line
+            for line in metrics_path.read_text().splitlines()
+            if line.strip() and json.loads(line)["chunk"] <= done_chunks
+        ]
+        metrics_path.write_text("".join(line + "\n" for line in kept))
+    metrics_file = metrics_path.open("a")
     writer = SummaryWriter(str(run_dir / "tb"))
     recent: deque = deque(maxlen=64)
     per_chunk = cfg.env.num_envs * cfg.train.iters_per_chunk
@@ -342,8 +351,8 @@ def run(cfg: config_lib.Config, resume_dir: Path | None = None, progress: bool =
         while k < trainer.num_chunks:
             t0 = time.perf_counter()
             rs, raw = chunk(rs)
+            k += 1  # rs is chunk k's result from here on, even if interrupted below
             raw = jax.device_get(raw)
-            k += 1
             dt = time.perf_counter() - t0
             if compile_s is None:
                 compile_s = dt
@@ -371,9 +380,12 @@ def run(cfg: config_lib.Config, resume_dir: Path | None = None, progress: bool =
         save(k)
     except KeyboardInterrupt:
         bar.close()
-        save(k)
+        try:
+            save(k)
+        except RuntimeError:  # interrupted inside a dispatch: its donated input is gone
+            k = saved_at
         print(
-            f"\ninterrupted after chunk {k}; continue with: python -m navjax.train "
+            f"\ninterrupted; checkpoint at chunk {k}; continue with: python -m navjax.train "
             f"--resume {run_dir}",
             file=sys.stderr,
         )

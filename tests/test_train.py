@@ -156,6 +156,16 @@ def test_command_resume(tmp_path):
     assert train_lib.main(["--resume", str(run), "--no-progress"]) == 0
     chunks = [json.loads(x)["chunk"] for x in (run / "metrics.jsonl").read_text().splitlines()]
     assert chunks == [1, 2, 3, 4]
+    # Records past the checkpoint resumed from are dropped, not duplicated.
+    with (run / "metrics.jsonl").open("a") as f:
+        f.write(json.dumps({"chunk": 5}) + "\n")
+    text = (
+        (run / "config.yaml").read_text().replace("total_env_steps: 1600", "total_env_steps: 2000")
+    )
+    (run / "config.yaml").write_text(text)
+    assert train_lib.main(["--resume", str(run), "--no-progress"]) == 0
+    chunks = [json.loads(x)["chunk"] for x in (run / "metrics.jsonl").read_text().splitlines()]
+    assert chunks == [1, 2, 3, 4, 5]
 
 
 def test_resume_errors(tmp_path, capsys):

@@ -7,7 +7,9 @@ then run the density x speed sweep and write everything under results/.
 
 The seeds of one model train together in one program (``jax.vmap`` of the training
 chunk). A model whose policies are all in ``results/policies/<model>-seed<k>/`` is
-skipped, so an interrupted or budget-limited reproduction continues where it stopped.
+skipped, so an interrupted or budget-limited reproduction continues where it stopped;
+the model in progress is checkpointed every 25 chunks under ``runs/reproduce/`` and
+continues from its last checkpoint.
 Each policy directory holds the actor (orbax), its resolved config, the per-chunk
 metrics and a summary with the wall-clock of its training; ``results/reproduce.json``
 records the whole run.
@@ -30,6 +32,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
+from navjax import checkpoint  # noqa: E402
 from navjax import config as config_lib  # noqa: E402
 from navjax.evaluate import eval_key, evaluate  # noqa: E402
 from navjax.policy import Policy, save_policy  # noqa: E402
@@ -48,18 +51,72 @@ def done(out: Path, model: str, seed: int) -> bool:
     return (policy_dir(out, model, seed) / "summary.json").is_file()
 
 
-def train_seeds(model: str, seeds: list[int], out: Path, overrides: list[str]) -> float:
-    """Train ``seeds`` of ``model`` in one vmapped program; returns its wall-clock (s)."""
+def _write_json(path: Path, obj) -> None:
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(obj))
+    tmp.replace(path)
+
+
+def train_seeds(
+    model: str,
+    seeds: list[int],
+    out: Path,
+    overrides: list[str],
+    work: Path | None = None,
+    checkpoint_every: int = 25,
+    stop_after: int | None = None,
+) -> float | None:
+    """Train ``seeds`` of ``model`` in one vmapped program; returns its wall-clock (s).
+
+    With ``work``, the vmapped training state is checkpointed to ``work/<model>`` every
+    ``checkpoint_every`` chunks and a later call with the same seeds and config
+    continues from there (bit for bit); the checkpoints are deleted once the policies
+    are written. ``stop_after`` stops after that many chunks of this call (after a
+    checkpoint) and returns None, as an interruption would."""
     cfg = config_lib.load(CONFIGS / f"{model}.yaml", overrides)
     trainer = make_train(cfg)
-    t0 = time.perf_counter()
     init = jax.jit(jax.vmap(lambda s: trainer.init(jax.random.key(s))))
     chunk = jax.jit(jax.vmap(trainer.chunk), donate_argnums=0)
-    rs = init(jnp.asarray(seeds))
+    seeds_array = jnp.asarray(seeds)
     records: list[list[dict]] = [[] for _ in seeds]
-    recents = [[] for _ in seeds]
+    done_chunks, prior_s, rs = 0, 0.0, None
+    wdir = None if work is None else Path(work) / model
+    identity = {"seeds": list(seeds), "config": config_lib.to_dict(cfg)}
+    if wdir is not None and (wdir / "progress.json").is_file():
+        progress = json.loads((wdir / "progress.json").read_text())
+        step = checkpoint.latest_step(wdir)
+        if progress["identity"] == identity and step is not None:
+            done_chunks, rs = checkpoint.restore(wdir, jax.eval_shape(init, seeds_array))
+            records = [r[:done_chunks] for r in progress["records"]]
+            prior_s = records[0][-1]["time_s"] if done_chunks else 0.0
+            print(f"{model}: continuing after chunk {done_chunks} of {trainer.num_chunks}")
+        else:
+            print(
+                f"{model}: checkpoint in {wdir} is for other seeds or another config; "
+                "starting again",
+                flush=True,
+            )
+    if rs is None:
+        if wdir is not None and wdir.exists():
+            shutil.rmtree(wdir)
+        rs = init(seeds_array)
+    mgr = None if wdir is None else checkpoint.manager(wdir, max_to_keep=1)
+    recents = [
+        [
+            (r["episodes_in_chunk"], round((r["success_rate"] or 0.0) * r["episodes_in_chunk"]))
+            for r in seed_records
+        ]
+        for seed_records in records
+    ]
+    t0 = time.perf_counter() - prior_s
     per_chunk = cfg.env.num_envs * cfg.train.iters_per_chunk
-    bar = tqdm(range(trainer.num_chunks), desc=f"{model} x{len(seeds)} seeds", unit="chunk")
+    bar = tqdm(
+        range(done_chunks, trainer.num_chunks),
+        desc=f"{model} x{len(seeds)} seeds",
+        unit="chunk",
+        initial=done_chunks,
+        total=trainer.num_chunks,
+    )
     for k in bar:
         t_chunk = time.perf_counter()
         rs, raw = chunk(rs)
@@ -73,6 +130,17 @@ def train_seeds(model: str, seeds: list[int], out: Path, overrides: list[str]) -
             records[i].append(m)
         rates = [r[-1]["recent_success_rate"] or 0.0 for r in records]
         bar.set_postfix(success=" ".join(f"{100 * r:.0f}%" for r in rates))
+        stopping = stop_after is not None and k + 1 - done_chunks >= stop_after
+        if (
+            mgr is not None
+            and k + 1 < trainer.num_chunks
+            and (stopping or (k + 1) % checkpoint_every == 0)
+        ):
+            checkpoint.save(mgr, k + 1, rs)
+            _write_json(wdir / "progress.json", {"identity": identity, "records": records})
+        if stopping and k + 1 < trainer.num_chunks:
+            bar.close()
+            return None
     train_s = time.perf_counter() - t0
     for i, seed in enumerate(seeds):
         seed_cfg = config_lib.from_dict({**config_lib.to_dict(cfg), "seed": seed})
@@ -83,13 +151,15 @@ def train_seeds(model: str, seeds: list[int], out: Path, overrides: list[str]) -
         save_policy(pdir, seed_cfg, actor)
         (pdir / "metrics.jsonl").write_text("".join(json.dumps(m) + "\n" for m in records[i]))
         policy = Policy(actor, trainer.agent, cfg.env.state_space, model)
-        result = evaluate(
-            policy,
-            "train",
-            eval_key(cfg.train.eval_seed),
-            cfg.train.eval_episodes,
-            state_space=cfg.env.state_space,
-        )
+        result = None
+        if cfg.train.eval_episodes:
+            result = evaluate(
+                policy,
+                "train",
+                eval_key(cfg.train.eval_seed),
+                cfg.train.eval_episodes,
+                state_space=cfg.env.state_space,
+            )
         summary = {
             "model": model,
             "seed": seed,
@@ -101,11 +171,10 @@ def train_seeds(model: str, seeds: list[int], out: Path, overrides: list[str]) -
             "eval_train_scene": result,
         }
         (pdir / "summary.json").write_text(json.dumps(summary, indent=2))
-        print(
-            f"{model} seed {seed}: Rs {result['Rs']['value']:.1f}% on train "
-            f"({summary['episodes']} training episodes)",
-            flush=True,
-        )
+        score = "" if result is None else f"Rs {result['Rs']['value']:.1f}% on train "
+        print(f"{model} seed {seed}: {score}({summary['episodes']} training episodes)", flush=True)
+    if wdir is not None and wdir.exists():
+        shutil.rmtree(wdir)
     return train_s
 
 
@@ -123,8 +192,16 @@ def main(argv=None) -> int:
     ap.add_argument("--grid-episodes", type=int, default=300, help="per finer-grid scene")
     ap.add_argument("--out", default="results")
     ap.add_argument("--no-sweep", action="store_true")
+    ap.add_argument(
+        "--work-dir",
+        default="runs/reproduce",
+        help="training checkpoints of the model in progress (deleted when it is done)",
+    )
+    ap.add_argument("--checkpoint-every", type=int, default=25, help="chunks between checkpoints")
     ap.add_argument("overrides", nargs="*", help="key=value applied to every model's config")
     args = ap.parse_args(argv)
+    if args.seeds < 1 or args.checkpoint_every < 1:
+        ap.error("--seeds and --checkpoint-every must be >= 1")
     out = Path(args.out)
     start = time.perf_counter()
     log_path = out / "reproduce.json"
@@ -145,7 +222,9 @@ def main(argv=None) -> int:
                 flush=True,
             )
             break
-        seconds = train_seeds(model, todo, out, args.overrides)
+        seconds = train_seeds(
+            model, todo, out, args.overrides, Path(args.work_dir), args.checkpoint_every
+        )
         estimate = seconds
         log["models"][model] = {"seeds": todo, "train_seconds": seconds}
         out.mkdir(parents=True, exist_ok=True)

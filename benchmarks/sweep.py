@@ -81,31 +81,10 @@ def model_name(run: Path, policy) -> str:
     return policy.name or run.name.split("-seed")[0]
 
 
-def main(argv=None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("--runs", nargs="+", required=True, help="run or policy directories")
-    ap.add_argument("--episodes", type=int, default=1000, help="episodes per paper scene")
-    ap.add_argument(
-        "--grid-episodes",
-        type=int,
-        default=None,
-        help="episodes per scene of the finer grid (default: --episodes)",
-    )
-    ap.add_argument("--no-grid", action="store_true", help="only the paper's ten scenes")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--out", default="results")
-    args = ap.parse_args(argv)
-    out = Path(args.out)
-    fig_dir = out / "figures"
-    grid_episodes = args.grid_episodes or args.episodes
-
-    runs = [Path(r) for r in args.runs]
-    policies = [navjax.load_policy(r) for r in runs]
-    todo = [
-        (r, p, s) for r, p in zip(runs, policies, strict=True) for s in scenes(not args.no_grid)
-    ]
+def evaluate_all(todo, args, grid_episodes):
+    """Evaluate every (run, policy, scene) of ``todo``; returns the CSV rows and the
+    trajectories flown for the figures."""
     rows = []
-    t0 = time.perf_counter()
     traj_scenes = {"density-3", "density-5", "dynamic-3", "dynamic-5"}
     trajectories: dict = {}
     bar = tqdm(todo, unit="scene")
@@ -139,19 +118,69 @@ def main(argv=None) -> None:
                 policy, env, params, eval_key(args.seed), 100, trajectories=True, same_scene=True
             )
             trajectories[(model, name)] = (tr, params)
+
+    return rows, trajectories
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--runs", nargs="+", required=True, help="run or policy directories")
+    ap.add_argument("--episodes", type=int, default=1000, help="episodes per paper scene")
+    ap.add_argument(
+        "--grid-episodes",
+        type=int,
+        default=None,
+        help="episodes per scene of the finer grid (default: --episodes)",
+    )
+    ap.add_argument("--no-grid", action="store_true", help="only the paper's ten scenes")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default="results")
+    ap.add_argument(
+        "--from-csv",
+        action="store_true",
+        help="rebuild tables and figures (not trajectories) from --out/sweep.csv; no evaluation",
+    )
+    args = ap.parse_args(argv)
+    out = Path(args.out)
+    fig_dir = out / "figures"
+    grid_episodes = args.grid_episodes or args.episodes
+
+    runs = [Path(r) for r in args.runs]
+    policies = [navjax.load_policy(r) for r in runs]
+    todo = [
+        (r, p, s) for r, p in zip(runs, policies, strict=True) for s in scenes(not args.no_grid)
+    ]
+    rows = []
+    trajectories: dict = {}
+    t0 = time.perf_counter()
+    if args.from_csv:
+        csv_path = out / "sweep.csv"
+        if not csv_path.is_file():
+            raise SystemExit(f"error: --from-csv: no {csv_path}")
+        with csv_path.open(newline="") as f:
+            rows = [r for r in csv.DictReader(f) if r["run"] in set(map(str, runs))]
+        for r in rows:
+            for k, v in r.items():
+                if k not in ("run", "model", "scene", "family"):
+                    r[k] = float(v) if v != "" else float("nan")
+    else:
+        rows, trajectories = evaluate_all(todo, args, grid_episodes)
     elapsed = time.perf_counter() - t0
 
-    out.mkdir(parents=True, exist_ok=True)
-    with (out / "sweep.csv").open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    if not args.from_csv:
+        out.mkdir(parents=True, exist_ok=True)
+        with (out / "sweep.csv").open("w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+            writer.writeheader()
+            writer.writerows(rows)
     metrics_by_model: dict[str, list] = {}
     for run, policy in zip(runs, policies, strict=True):
         if (run / "metrics.jsonl").is_file():
             metrics_by_model.setdefault(model_name(run, policy), []).append(plots.read_metrics(run))
     speed = tables.learning_speed(metrics_by_model) if metrics_by_model else ""
-    (out / "tables.md").write_text(tables.markdown(rows) + ("\n" + speed if speed else ""))
+    (out / "tables.md").write_text(
+        tables.markdown(rows) + "\n" + tables.comparisons(rows) + ("\n" + speed if speed else "")
+    )
 
     # Figures.
     by_model: dict[str, list[Path]] = {}
@@ -203,9 +232,10 @@ def main(argv=None) -> None:
             )
         if series:
             plots.success_curve(series, fig_dir / f"success_vs_{key}.png", xlabel)
+    what = "read" if args.from_csv else "evaluated"
     print(
-        f"evaluated {len(todo)} (run, scene) pairs in {elapsed:.0f} s; wrote {out}/sweep.csv, "
-        f"{out}/tables.md, {fig_dir}/"
+        f"{what} {len(rows)} (run, scene) pairs in {elapsed:.0f} s; wrote "
+        f"{'' if args.from_csv else f'{out}/sweep.csv, '}{out}/tables.md, {fig_dir}/"
     )
 
 

@@ -2,6 +2,8 @@
 
 PAPER holds the published Rs / Rc / Rl (%) of SPEC 8 (100 test flights per cell).
 Our cells read ``Rs/Rc/Rl`` with the 95% interval of Rs; seeds of one model are pooled.
+``comparisons`` tests the paper's orderings with the seeds as the unit (Welch intervals
+of the difference in mean Rs).
 """
 
 from __future__ import annotations
@@ -11,6 +13,9 @@ from collections.abc import Iterable, Mapping
 import numpy as np
 
 from navjax.evaluate import wilson
+
+# Models that are not the paper's method: marked in every table.
+OWN_DESIGN = {"navjax"}
 
 DENSITY = [f"density-{k}" for k in range(1, 6)]
 DYNAMIC = [f"dynamic-{k}" for k in range(1, 6)]
@@ -85,9 +90,34 @@ TABLES = (
         DYNAMIC,
         ["ddpg", "td3", "sac", "ours", "navjax"],
     ),
-    ("Table 3: reward models, density scenes 3-5", DENSITY[2:], ["model1", "model2", "ours"]),
-    ("Table 4: reward models, dynamic scenes 3-5", DYNAMIC[2:], ["model1", "model2", "ours"]),
+    (
+        "Table 3: reward models, density scenes 3-5",
+        DENSITY[2:],
+        ["model1", "model2", "ours", "navjax"],
+    ),
+    (
+        "Table 4: reward models, dynamic scenes 3-5",
+        DYNAMIC[2:],
+        ["model1", "model2", "ours", "navjax"],
+    ),
 )
+
+# The paper's claims as (better, worse) pairs, tested by ``comparisons``.
+CLAIMS = (
+    ("ours", "sac"),
+    ("sac", "td3"),
+    ("sac", "ddpg"),
+    ("ours", "model1"),
+    ("ours", "model2"),
+    ("navjax", "ours"),
+)
+
+
+def label(model: str) -> str:
+    """The row name of one of our models."""
+    if model in OWN_DESIGN:
+        return f"**{model} model** (own design, not the paper's)"
+    return f"**navjax {model}**"
 
 
 def pool(rows: Iterable[Mapping]) -> dict[tuple[str, str], dict]:
@@ -116,8 +146,9 @@ def markdown(rows: Iterable[Mapping]) -> str:
     pooled = pool(rows)
     parts = [
         "Rs/Rc/Rl in %. Paper rows: 100 test flights per cell, no intervals. navjax rows: "
-        "episodes pooled over seeds, [95% Wilson interval of Rs]. The `navjax` model is "
-        "our own design, not the paper's method.",
+        "episodes pooled over seeds, [95% Wilson interval of Rs]. The `navjax model` row is "
+        "our own design (trained on mixed densities and moving obstacles), not the paper's "
+        "method.",
     ]
     for title, scenes, order in TABLES:
         head = (
@@ -143,10 +174,74 @@ def markdown(rows: Iterable[Mapping]) -> str:
                 cells = [cell(pooled[(model, s)]) if (model, s) in pooled else "-" for s in scenes]
                 plural = "s" if seeds > 1 else ""
                 lines.append(
-                    f"| **navjax {model}** ({seeds} seed{plural}) | " + " | ".join(cells) + " |"
+                    f"| {label(model)} ({seeds} seed{plural}) | " + " | ".join(cells) + " |"
                 )
         parts.append("\n".join(lines))
     return "\n\n".join(parts) + "\n"
+
+
+def seed_rates(rows: Iterable[Mapping]) -> dict[tuple[str, str], list[float]]:
+    """(model, scene) -> Rs (%) of each seed (each run) in ``rows``."""
+    out: dict[tuple[str, str], list[float]] = {}
+    for r in rows:
+        out.setdefault((r["model"], r["scene"]), []).append(
+            100 * int(r["successes"]) / int(r["episodes"])
+        )
+    return out
+
+
+def welch(a: list[float], b: list[float]) -> tuple[float, float, float]:
+    """mean(a) - mean(b) with its 95% Welch t interval (seeds as samples); the interval
+    is (nan, nan) with fewer than two seeds on a side, and the difference itself when
+    neither side varies."""
+    from scipy import stats
+
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    diff = float(a.mean() - b.mean())
+    if len(a) < 2 or len(b) < 2:
+        return diff, float("nan"), float("nan")
+    va, vb = a.var(ddof=1) / len(a), b.var(ddof=1) / len(b)
+    se = float(np.sqrt(va + vb))
+    if se == 0:
+        return diff, diff, diff
+    df = (va + vb) ** 2 / (va**2 / (len(a) - 1) + vb**2 / (len(b) - 1))
+    half = float(stats.t.ppf(0.975, df)) * se
+    return diff, diff - half, diff + half
+
+
+def comparisons(rows: Iterable[Mapping], claims=CLAIMS, scenes=DENSITY + DYNAMIC) -> str:
+    """Markdown: for each claim "a > b" and scene, the difference in mean Rs over seeds
+    (points) with its 95% Welch interval, and a verdict: ``>`` (interval above 0),
+    ``<`` (below 0), ``~`` (contains 0)."""
+    rates = seed_rates(rows)
+    short = [s.replace("density-", "den ").replace("dynamic-", "dyn ") for s in scenes]
+    lines = [
+        "### The paper's orderings, seeds as the unit",
+        "",
+        "Difference in mean Rs over seeds (points) [95% Welch interval]; `>`: the claim "
+        "holds (interval above 0), `<`: the opposite holds, `~`: not resolved.",
+        "",
+        "| claim | " + " | ".join(short) + " | holds on |",
+        "|" + " --- |" * (len(scenes) + 2),
+    ]
+    header = len(lines)
+    for a, b in claims:
+        cells, held, tested = [], 0, 0
+        for scene in scenes:
+            if (a, scene) not in rates or (b, scene) not in rates:
+                cells.append("-")
+                continue
+            d, lo, hi = welch(rates[(a, scene)], rates[(b, scene)])
+            tested += 1
+            verdict = ">" if lo > 0 else "<" if hi < 0 else "~"
+            held += verdict == ">"
+            ci = "" if np.isnan(lo) else f" [{lo:+.1f}, {hi:+.1f}]"
+            cells.append(f"{verdict} {d:+.1f}{ci}")
+        if tested:
+            lines.append(f"| {a} > {b} | " + " | ".join(cells) + f" | {held} of {tested} |")
+    if len(lines) == header:
+        return ""
+    return "\n".join(lines) + "\n"
 
 
 def first_reaching(records: list[dict], threshold: float) -> dict | None:

@@ -239,3 +239,54 @@ def test_learning_speed_table():
     assert "| ours | 2 | 150 [100-200] | 250 [200-300] | 300 [300-300] | 30 [30-30] | " in md
     assert "92 [90-95]% |" in md
     assert "| td3 | 1 | never | never | never | never | 30% |" in md
+
+
+def test_welch_interval_against_scipy():
+    from scipy import stats
+
+    a, b = [97.0, 95.5, 98.2], [90.1, 93.0, 91.4]
+    d, lo, hi = tables.welch(a, b)
+    ref = stats.ttest_ind(a, b, equal_var=False).confidence_interval(0.95)
+    assert d == pytest.approx(np.mean(a) - np.mean(b))
+    assert (lo, hi) == pytest.approx((ref.low, ref.high))
+    assert np.isnan(tables.welch([90.0], [80.0, 85.0])[1])
+    assert tables.welch([90.0, 90.0], [80.0, 80.0]) == (10.0, 10.0, 10.0)
+
+
+def test_comparisons_give_a_verdict_per_scene():
+    def rows(model, scene, successes):
+        return [
+            dict(model=model, scene=scene, episodes=1000, successes=s, run=f"{model}-{k}")
+            for k, s in enumerate(successes)
+        ]
+
+    data = (
+        rows("ours", "density-1", [970, 960, 975])
+        + rows("sac", "density-1", [900, 910, 890])
+        + rows("ours", "density-2", [900, 960, 930])
+        + rows("sac", "density-2", [920, 940, 930])
+        + rows("sac", "dynamic-1", [500, 510, 505])
+        + rows("td3", "dynamic-1", [800, 810, 790])
+    )
+    md = tables.comparisons(data)
+    ours_sac = next(line for line in md.splitlines() if line.startswith("| ours > sac"))
+    cells = [c.strip() for c in ours_sac.split("|")[2:-1]]
+    assert cells[0].startswith("> +6.8 [") and cells[1].startswith("~ +0.0 [")
+    assert cells[-1] == "1 of 2"
+    sac_td3 = next(line for line in md.splitlines() if line.startswith("| sac > td3"))
+    assert "< -29.5 [" in sac_td3 and sac_td3.endswith("| 0 of 1 |")
+    assert "ddpg" not in md  # claims without data are left out
+    assert tables.comparisons(rows("ours", "density-1", [900])) == ""
+
+
+def test_own_design_rows_are_marked():
+    rows = [
+        dict(model=m, scene=s, episodes=100, successes=90, collisions=10, timeouts=0)
+        for m in ("ours", "navjax")
+        for s in tables.DENSITY + tables.DYNAMIC
+    ]
+    md = tables.markdown(rows)
+    marked = [
+        line for line in md.splitlines() if "navjax model** (own design, not the paper's)" in line
+    ]
+    assert len(marked) == 4  # one row in each of Tables 1-4

@@ -192,6 +192,7 @@ def main(argv=None) -> int:
     ap.add_argument("--grid-episodes", type=int, default=300, help="per finer-grid scene")
     ap.add_argument("--out", default="results")
     ap.add_argument("--no-sweep", action="store_true")
+    ap.add_argument("--no-grid", action="store_true", help="sweep only the paper's ten scenes")
     ap.add_argument(
         "--work-dir",
         default="runs/reproduce",
@@ -249,6 +250,7 @@ def main(argv=None) -> int:
                 str(args.grid_episodes),
                 "--out",
                 str(out),
+                *(["--no-grid"] if args.no_grid else []),
             ]
         )
         log["sweep_seconds"] = time.perf_counter() - t0

@@ -179,7 +179,12 @@ def main(argv=None) -> None:
             metrics_by_model.setdefault(model_name(run, policy), []).append(plots.read_metrics(run))
     speed = tables.learning_speed(metrics_by_model) if metrics_by_model else ""
     (out / "tables.md").write_text(
-        tables.markdown(rows) + "\n" + tables.comparisons(rows) + ("\n" + speed if speed else "")
+        tables.at_a_glance(rows)
+        + "\n"
+        + tables.markdown(rows)
+        + "\n"
+        + tables.comparisons(rows)
+        + ("\n" + speed if speed else "")
     )
 
     # Figures.

@@ -180,6 +180,39 @@ def markdown(rows: Iterable[Mapping]) -> str:
     return "\n\n".join(parts) + "\n"
 
 
+def at_a_glance(
+    rows: Iterable[Mapping], order=("ddpg", "td3", "sac", "model1", "model2", "ours", "navjax")
+) -> str:
+    """Markdown: Rs (%) of every model on the ten paper scenes, seeds pooled, each of our
+    rows under the paper's row of the same model (where the paper has one)."""
+    pooled = pool(rows)
+    scenes = DENSITY + DYNAMIC
+    short = [s.replace("density-", "den ").replace("dynamic-", "dyn ") for s in scenes]
+    lines = [
+        "### Rs at a glance (%, seeds pooled; paper: 100 flights per cell)",
+        "",
+        "| | " + " | ".join(short) + " |",
+        "|" + " --- |" * (len(scenes) + 1),
+    ]
+    for model in order:
+        paper = PAPER.get(PAPER_NAME.get(model, ""), {})
+        if paper:
+            lines.append(
+                f"| paper {PAPER_NAME[model]} | "
+                + " | ".join(str(paper[s][0]) if s in paper else "-" for s in scenes)
+                + " |"
+            )
+        cells = [
+            f"{100 * pooled[(model, s)]['successes'] / pooled[(model, s)]['episodes']:.1f}"
+            if (model, s) in pooled
+            else "-"
+            for s in scenes
+        ]
+        if any(c != "-" for c in cells):
+            lines.append(f"| {label(model)} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def seed_rates(rows: Iterable[Mapping]) -> dict[tuple[str, str], list[float]]:
     """(model, scene) -> Rs (%) of each seed (each run) in ``rows``."""
     out: dict[tuple[str, str], list[float]] = {}

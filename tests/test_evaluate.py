@@ -290,3 +290,14 @@ def test_own_design_rows_are_marked():
         line for line in md.splitlines() if "navjax model** (own design, not the paper's)" in line
     ]
     assert len(marked) == 4  # one row in each of Tables 1-4
+
+
+def test_at_a_glance_puts_each_row_under_the_papers():
+    rows = [
+        dict(model="ours", scene=s, episodes=200, successes=180, collisions=20, timeouts=0)
+        for s in tables.DENSITY + tables.DYNAMIC
+    ]
+    lines = tables.at_a_glance(rows).splitlines()
+    paper = lines.index("| paper Ours | 97 | 96 | 93 | 86 | 79 | 100 | 94 | 81 | 63 | 42 |")
+    assert lines[paper + 1] == "| **navjax ours** | " + " | ".join(["90.0"] * 10) + " |"
+    assert not any("**navjax sac**" in line for line in lines)  # no data, no row

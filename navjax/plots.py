@@ -8,12 +8,14 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import matplotlib
 
-matplotlib.use("Agg")
+if "ipykernel" not in sys.modules:  # keep a notebook's inline backend
+    matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib import patches  # noqa: E402
@@ -69,7 +71,10 @@ def training_curves(
         grid = np.linspace(0, top, points)
         for ax, k in ((ax_r, 1), (ax_s, 2)):
             ys = np.array([np.interp(grid, c[0], c[k]) for c in curves])
-            (line,) = ax.plot(grid, np.nanmean(ys, 0), label=f"{label} ({len(curves)} seeds)")
+            n = len(curves)
+            (line,) = ax.plot(
+                grid, np.nanmean(ys, 0), label=f"{label} ({n} seed{'' if n == 1 else 's'})"
+            )
             if len(curves) > 1:
                 ax.fill_between(
                     grid, np.nanmin(ys, 0), np.nanmax(ys, 0), alpha=0.2, color=line.get_color()

@@ -81,6 +81,19 @@ def model_name(run: Path, policy) -> str:
     return policy.name or run.name.split("-seed")[0]
 
 
+def read_csv(path: Path) -> list[dict]:
+    """The rows of a sweep.csv, numbers as floats (NaN where empty)."""
+    with path.open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    for r in rows:
+        for k, v in r.items():
+            if k in ("episodes", "successes", "collisions", "timeouts", "n_obs"):
+                r[k] = int(float(v))
+            elif k not in ("run", "model", "scene", "family"):
+                r[k] = float(v) if v != "" else float("nan")
+    return rows
+
+
 def evaluate_all(todo, args, grid_episodes):
     """Evaluate every (run, policy, scene) of ``todo``; returns the CSV rows and the
     trajectories flown for the figures."""
@@ -140,6 +153,12 @@ def main(argv=None) -> None:
         action="store_true",
         help="rebuild tables and figures (not trajectories) from --out/sweep.csv; no evaluation",
     )
+    ap.add_argument(
+        "--merge",
+        action="store_true",
+        help="keep the rows of other runs already in --out/sweep.csv (tables and figures "
+        "then cover them too)",
+    )
     args = ap.parse_args(argv)
     out = Path(args.out)
     fig_dir = out / "figures"
@@ -153,26 +172,31 @@ def main(argv=None) -> None:
     rows = []
     trajectories: dict = {}
     t0 = time.perf_counter()
+    csv_path = out / "sweep.csv"
+    if (args.from_csv or args.merge) and not csv_path.is_file():
+        raise SystemExit(f"error: --{'from-csv' if args.from_csv else 'merge'}: no {csv_path}")
     if args.from_csv:
-        csv_path = out / "sweep.csv"
-        if not csv_path.is_file():
-            raise SystemExit(f"error: --from-csv: no {csv_path}")
-        with csv_path.open(newline="") as f:
-            rows = [r for r in csv.DictReader(f) if r["run"] in set(map(str, runs))]
-        for r in rows:
-            for k, v in r.items():
-                if k not in ("run", "model", "scene", "family"):
-                    r[k] = float(v) if v != "" else float("nan")
+        rows = [r for r in read_csv(csv_path) if r["run"] in set(map(str, runs))]
     else:
         rows, trajectories = evaluate_all(todo, args, grid_episodes)
     elapsed = time.perf_counter() - t0
+    if args.merge:
+        ours = set(map(str, runs))
+        kept = [r for r in read_csv(csv_path) if r["run"] not in ours]
+        kept_runs = list(dict.fromkeys(r["run"] for r in kept))
+        rows = kept + rows
+        runs = [Path(r) for r in kept_runs] + runs
+        policies = [navjax.load_policy(r) for r in kept_runs] + policies
 
     if not args.from_csv:
         out.mkdir(parents=True, exist_ok=True)
-        with (out / "sweep.csv").open("w", newline="") as f:
+        # Write the whole table to a temporary file first: an interrupted write keeps the old.
+        tmp = csv_path.with_suffix(".csv.tmp")
+        with tmp.open("w", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=list(rows[0]))
             writer.writeheader()
             writer.writerows(rows)
+        tmp.replace(csv_path)
     metrics_by_model: dict[str, list] = {}
     for run, policy in zip(runs, policies, strict=True):
         if (run / "metrics.jsonl").is_file():

@@ -25,6 +25,7 @@ from navjax.xla import configure_cpu
 
 configure_cpu()
 
+import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
@@ -219,7 +220,7 @@ def main(argv=None) -> None:
     if by_model:
         plots.training_curves(by_model, fig_dir / "training_curves.png")
     for (model, name), (tr, params) in trajectories.items():
-        plots.trajectories(
+        fig = plots.trajectories(
             tr["obstacles"],
             tr["path"],
             tr["outcome"],
@@ -229,6 +230,7 @@ def main(argv=None) -> None:
             goals=tr["goal"],
             title=f"{model} on {name}: 100 flights, one scene",
         )
+        plt.close(fig)
     pooled = tables.pool(rows)
     for family in ("density", "dynamic"):
         bar_rows = []

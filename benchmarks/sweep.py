@@ -263,9 +263,9 @@ def main(argv=None) -> None:
             )
         if series:
             plots.success_curve(series, fig_dir / f"success_vs_{key}.png", xlabel)
-    what = "read" if args.from_csv else "evaluated"
+    what = f"read {len(rows)}" if args.from_csv else f"evaluated {len(todo)}"
     print(
-        f"{what} {len(rows)} (run, scene) pairs in {elapsed:.0f} s; wrote "
+        f"{what} (run, scene) pairs in {elapsed:.0f} s; wrote "
         f"{'' if args.from_csv else f'{out}/sweep.csv, '}{out}/tables.md, {fig_dir}/"
     )
 

@@ -166,10 +166,10 @@ def main(argv=None) -> None:
     grid_episodes = args.grid_episodes or args.episodes
 
     runs = [Path(r) for r in args.runs]
-    policies = [navjax.load_policy(r) for r in runs]
-    todo = [
-        (r, p, s) for r, p in zip(runs, policies, strict=True) for s in scenes(not args.no_grid)
-    ]
+    todo = []
+    if not args.from_csv:
+        policies = {r: navjax.load_policy(r) for r in runs}
+        todo = [(r, policies[r], s) for r in runs for s in scenes(not args.no_grid)]
     rows = []
     trajectories: dict = {}
     t0 = time.perf_counter()
@@ -187,7 +187,6 @@ def main(argv=None) -> None:
         kept_runs = list(dict.fromkeys(r["run"] for r in kept))
         rows = kept + rows
         runs = [Path(r) for r in kept_runs] + runs
-        policies = [navjax.load_policy(r) for r in kept_runs] + policies
 
     if not args.from_csv:
         out.mkdir(parents=True, exist_ok=True)
@@ -199,9 +198,10 @@ def main(argv=None) -> None:
             writer.writerows(rows)
         tmp.replace(csv_path)
     metrics_by_model: dict[str, list] = {}
-    for run, policy in zip(runs, policies, strict=True):
+    names = {r["run"]: r["model"] for r in rows}  # each run's model, as in the table
+    for run in runs:
         if (run / "metrics.jsonl").is_file():
-            metrics_by_model.setdefault(model_name(run, policy), []).append(plots.read_metrics(run))
+            metrics_by_model.setdefault(names[str(run)], []).append(plots.read_metrics(run))
     speed = tables.learning_speed(metrics_by_model) if metrics_by_model else ""
     (out / "tables.md").write_text(
         tables.at_a_glance(rows)
@@ -214,9 +214,9 @@ def main(argv=None) -> None:
 
     # Figures.
     by_model: dict[str, list[Path]] = {}
-    for run, policy in zip(runs, policies, strict=True):
+    for run in runs:
         if (run / "metrics.jsonl").is_file():
-            by_model.setdefault(model_name(run, policy), []).append(run)
+            by_model.setdefault(names[str(run)], []).append(run)
     if by_model:
         plots.training_curves(by_model, fig_dir / "training_curves.png")
     for (model, name), (tr, params) in trajectories.items():

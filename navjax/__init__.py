@@ -1,6 +1,6 @@
 """navjax: UAV navigation through dense and moving obstacle fields, end to end in JAX."""
 
-from navjax.env import EnvParams, EnvState, NavEnv, Obstacles, VecEnv, make_env
+from navjax.env import EnvParams, EnvState, NavEnv, Obstacles, VecEnv, make_env, make_mixed_env
 from navjax.policy import Policy, PolicyError, load_policy
 
 __all__ = [
@@ -13,5 +13,6 @@ __all__ = [
     "VecEnv",
     "load_policy",
     "make_env",
+    "make_mixed_env",
 ]
 __version__ = "0.1.0"

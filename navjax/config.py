@@ -36,6 +36,10 @@ class EnvConfig:
     episode_budget: float = 8000.0
     # Any further EnvParams field, by name (e.g. {max_steps: 300}).
     params: dict[str, Any] = field(default_factory=dict)
+    # ours: train on a mix of scene families instead of `scenario`, e.g.
+    # [{scenario: density-5, weight: 1}, {scenario: dynamic-5, weight: 1}]; each family
+    # takes further EnvParams overrides of its own (see navjax.env.make_mixed_params).
+    mix: list[dict[str, Any]] = field(default_factory=list)
 
 
 @dataclass
@@ -112,6 +116,8 @@ def load(path: str | Path | None = None, overrides: list[str] | tuple[str, ...] 
         cfg = OmegaConf.to_object(merged)
     except OmegaConfBaseException as err:
         raise ConfigError(_one_line(err)) from None
+    except TypeError as err:  # e.g. a dotted override into a list
+        raise ConfigError(f"{_one_line(err)} (a list, such as env.mix, is set whole)") from None
     validate(cfg)
     return cfg
 
@@ -140,7 +146,7 @@ def _require(ok: bool, message: str) -> None:
 
 def validate(cfg: Config) -> None:
     """Check values and relations; raise ConfigError naming the first bad key."""
-    from navjax.env import SCENARIO_NAMES, make_params
+    from navjax.env import SCENARIO_NAMES, make_mixed_params, make_params
     from navjax.env.params import REWARD_SCHEDULES, STATE_SPACES
 
     a, e, t = cfg.agent, cfg.env, cfg.train
@@ -192,6 +198,11 @@ def validate(cfg: Config) -> None:
             make_params(scenario, **env_overrides(cfg))
         except ValueError as err:
             raise ConfigError(f"env.params: {err}") from None
+    if e.mix:
+        try:
+            make_mixed_params(e.mix, **env_overrides(cfg))
+        except ValueError as err:
+            raise ConfigError(f"env.{err}") from None
 
 
 def observation_size(cfg: Config) -> int:
@@ -199,6 +210,15 @@ def observation_size(cfg: Config) -> int:
     from navjax.env.params import observation_size as size
 
     return size(cfg.env.state_space, int(cfg.env.params.get("num_beams", 25)))
+
+
+def make_train_env(cfg: Config):
+    """``env, params`` of the scenes the config trains on: its mix, or its scenario."""
+    from navjax.env.scenarios import make_env, make_mixed_env
+
+    if cfg.env.mix:
+        return make_mixed_env(cfg.env.mix, **env_overrides(cfg))
+    return make_env(cfg.env.scenario, **env_overrides(cfg))
 
 
 def env_overrides(cfg: Config) -> dict[str, Any]:

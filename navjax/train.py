@@ -42,7 +42,7 @@ from flax import struct  # noqa: E402
 
 from navjax import config as config_lib  # noqa: E402
 from navjax.agents import Transition, make_agent  # noqa: E402
-from navjax.env import COLLISION, SUCCESS, TIMEOUT, EnvState, VecEnv, make_env  # noqa: E402
+from navjax.env import COLLISION, SUCCESS, TIMEOUT, EnvState, VecEnv  # noqa: E402
 from navjax.env.reward import reward_coefficients  # noqa: E402
 
 COUNTS = ("episodes", "successes", "collisions", "timeouts", "return_sum", "length_sum")
@@ -71,7 +71,7 @@ class Trainer:
         config_lib.validate(cfg)
         self.cfg = cfg
         a, t = cfg.agent, cfg.train
-        self.env, self.params = make_env(cfg.env.scenario, **config_lib.env_overrides(cfg))
+        self.env, self.params = config_lib.make_train_env(cfg)
         self.venv = VecEnv(self.env, cfg.env.num_envs)
         self.agent = make_agent(a)
         self.obs_size = self.params.observation_size

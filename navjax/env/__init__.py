@@ -1,8 +1,14 @@
 """The pure-JAX 2-D LiDAR navigation environment."""
 
 from navjax.env.nav_env import COLLISION, OUTCOMES, RUNNING, SUCCESS, TIMEOUT, NavEnv
-from navjax.env.params import EnvParams, observation_size
-from navjax.env.scenarios import SCENARIO_NAMES, make_env, make_params
+from navjax.env.params import EnvParams, EpisodeMix, observation_size
+from navjax.env.scenarios import (
+    SCENARIO_NAMES,
+    make_env,
+    make_mixed_env,
+    make_mixed_params,
+    make_params,
+)
 from navjax.env.scene import Obstacles
 from navjax.env.state import EnvState
 from navjax.env.wrappers import VecEnv
@@ -16,10 +22,13 @@ __all__ = [
     "TIMEOUT",
     "EnvParams",
     "EnvState",
+    "EpisodeMix",
     "NavEnv",
     "Obstacles",
     "VecEnv",
     "make_env",
+    "make_mixed_env",
+    "make_mixed_params",
     "make_params",
     "observation_size",
 ]

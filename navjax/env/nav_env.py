@@ -22,11 +22,21 @@ import jax.numpy as jnp
 
 from navjax.env import dynamics, observation, reward, scene
 from navjax.env.lidar import lidar, sense
-from navjax.env.params import EnvParams
+from navjax.env.params import MIX_FIELDS, EnvParams
 from navjax.env.state import EnvState
 
 RUNNING, SUCCESS, COLLISION, TIMEOUT = 0, 1, 2, 3
 OUTCOMES = ("running", "success", "collision", "timeout")
+
+
+def episode_params(key: jax.Array, params: EnvParams) -> tuple[EnvParams, jnp.ndarray]:
+    """The params of one episode of a mix: a family drawn by its weight, its
+    `MIX_FIELDS` copied over ``params``, and the number of its own goals."""
+    mix = params.mix
+    k = jax.random.choice(key, mix.num_families, p=mix.weights)
+    member = jax.tree.map(lambda x: x[k], mix.members)
+    fields = {name: getattr(member, name) for name in MIX_FIELDS}
+    return params.replace(**fields), mix.num_goals[k]
 
 
 class NavEnv:
@@ -48,7 +58,12 @@ class NavEnv:
     def reset(self, key: jax.Array, params: EnvParams) -> tuple[jnp.ndarray, EnvState]:
         """Start an episode: draw the goal, the heading and the obstacles."""
         k_goal, k_heading, k_scene = jax.random.split(key, 3)
-        goal = params.goals[jax.random.randint(k_goal, (), 0, params.goals.shape[0])]
+        if params.mix is None:
+            goal = params.goals[jax.random.randint(k_goal, (), 0, params.goals.shape[0])]
+        else:
+            # A side stream, so that unmixed scenes draw exactly as they did.
+            params, num_goals = episode_params(jax.random.fold_in(key, 103), params)
+            goal = params.goals[jax.random.randint(k_goal, (), 0, num_goals)]
         heading = params.start_heading + jax.random.uniform(
             k_heading, minval=-params.start_heading_spread, maxval=params.start_heading_spread
         )
@@ -85,7 +100,7 @@ class NavEnv:
         pos, yaw = dynamics.integrate(state.pos, state.yaw, v_lin, v_yaw, params.dt)
         # Static scenes skip the motion update (a real branch unless params are batched).
         obstacles = jax.lax.cond(
-            (params.obstacle_speed > 0) | (params.obstacle_speed_max > 0),
+            params.may_move,
             lambda o: scene.advance(o, params.dt, params.field_half_size),
             lambda o: o,
             state.obstacles,

@@ -26,6 +26,43 @@ ABLATIONS = ("beam_angles", "yaw", "deltas")
 _TRAIN_GOALS = ((0.0, 7.0), (0.0, -7.0), (7.0, 0.0), (-7.0, 0.0))
 
 
+# What a scene family sets for its episodes; everything else is shared by the mix.
+MIX_FIELDS = (
+    "start",
+    "start_heading",
+    "start_heading_spread",
+    "goals",
+    "obstacle_region",
+    "num_cylinders",
+    "num_boxes",
+    "min_active_fraction",
+    "obstacle_speed",
+    "obstacle_speed_max",
+    "start_clearance",
+    "goal_clearance",
+)
+
+
+@struct.dataclass
+class EpisodeMix:
+    """Scene families that episodes are drawn from (ours).
+
+    members: an `EnvParams` whose leaves carry a leading (K,) axis, one row per family;
+      only its `MIX_FIELDS` are read. Goals are padded to a common count by repeating
+      the family's own, and ``num_goals`` says how many are its own.
+    weights: (K,) probability of each family per episode, summing to 1.
+    num_goals: (K,) int32.
+    """
+
+    members: EnvParams
+    weights: jnp.ndarray
+    num_goals: jnp.ndarray
+
+    @property
+    def num_families(self) -> int:
+        return int(self.weights.shape[-1])
+
+
 @struct.dataclass
 class EnvParams:
     """Parameters of one scenario. Units: metres, seconds, radians.
@@ -49,6 +86,9 @@ class EnvParams:
         uniformly in [ceil(fraction * num), num] (ours, for mixed training).
       placement_failure_rate: the chance, per obstacle, that it is still misplaced
         after the last rejection round (it is then deactivated and counted).
+      mix: None, or an `EpisodeMix`: each episode then draws one of several scene
+        families and takes the fields of `MIX_FIELDS` from it (ours, for training
+        one policy on several kinds of scene; built by `navjax.env.make_mixed_env`).
 
     UAV (SPEC 2)
       dt: control period (ours: 0.1 s); max_speed, max_yaw_rate: action limits.
@@ -98,6 +138,7 @@ class EnvParams:
     obstacle_speed_max: float = 0.0
     min_active_fraction: float = 1.0
     placement_failure_rate: float = 1e-6
+    mix: EpisodeMix | None = None
     # UAV.
     dt: float = 0.1
     max_speed: float = 0.5
@@ -131,6 +172,14 @@ class EnvParams:
     reward_schedule: str = struct.field(pytree_node=False, default="dynamic")
     obstacle_direction: str = struct.field(pytree_node=False, default="x")
     placement_rounds: int = struct.field(pytree_node=False, default=4)
+
+    @property
+    def may_move(self) -> jnp.ndarray:
+        """Whether obstacles can move in some episode, () bool (traced)."""
+        src = self if self.mix is None else self.mix.members
+        return jnp.any(jnp.asarray(src.obstacle_speed) > 0) | jnp.any(
+            jnp.asarray(src.obstacle_speed_max) > 0
+        )
 
     @property
     def max_obstacles(self) -> int:

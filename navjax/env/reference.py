@@ -14,7 +14,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from navjax.env.params import EnvParams
+from navjax.env.params import MIX_FIELDS, EnvParams
 
 RUNNING, SUCCESS, COLLISION, TIMEOUT = 0, 1, 2, 3
 
@@ -134,6 +134,12 @@ class NumpyNavEnv:
     def reset(self, rng: np.random.Generator) -> tuple[np.ndarray, NumpyState]:
         p = self.p
         goals = np.asarray(p.goals, dtype=np.float64).reshape(-1, 2)
+        if p.mix is not None:
+            w = np.asarray(p.mix.weights, np.float64)
+            k = rng.choice(len(w), p=w / w.sum())
+            member = {name: np.asarray(getattr(p.mix.members, name))[k] for name in MIX_FIELDS}
+            p = p.replace(**member)
+            goals = np.asarray(p.goals, dtype=np.float64)[: int(p.mix.num_goals[k])]
         goal = goals[rng.integers(len(goals))]
         spread = float(p.start_heading_spread)
         yaw = _wrap(float(p.start_heading) + rng.uniform(-spread, spread))
@@ -190,7 +196,7 @@ class NumpyNavEnv:
         yaw = _wrap(s.yaw + v_yaw * p.dt)
         pos = s.pos + v_lin * p.dt * np.array([math.cos(yaw), math.sin(yaw)])
         center, velocity = s.center, s.velocity
-        if p.obstacle_speed > 0 or p.obstacle_speed_max > 0:
+        if bool(p.may_move):
             h = p.field_half_size
             center = center + velocity * p.dt
             over, under = center > h, center < -h

@@ -4,24 +4,31 @@ train        75 cylinders + 75 boxes, goal one of (0, +-7), (+-7, 0), static.
 density-k    k = 1..5: 90, 120, 150, 180, 210 obstacles, half of each kind, static.
 dynamic-k    k = 1..5: start (0, -7), goal (0, 7), 15 + 15 obstacles in |y| <= 5
              moving along +-x at 0.01, 0.05, 0.10, 0.15, 0.20 m/s.
+
+`make_mixed_env` builds params whose every episode is drawn from one of several such
+scenes (ours, for training one policy on all of them).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Mapping, Sequence
 from typing import Any
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
 from navjax.env.nav_env import NavEnv
 from navjax.env.params import (
     ABLATIONS,
+    MIX_FIELDS,
     OBSTACLE_DIRECTIONS,
     REWARD_SCHEDULES,
     STATE_SPACES,
     EnvParams,
+    EpisodeMix,
     required_placement_rounds,
 )
 
@@ -214,3 +221,84 @@ def make_env(scenario: str = "train", **overrides: Any) -> tuple[NavEnv, EnvPara
     ValueError naming the field and what is allowed.
     """
     return NavEnv(), make_params(scenario, **overrides)
+
+
+# Fields that a mix's families may set differently: MIX_FIELDS, and the slot maxima
+# and rejection rounds, which the mix takes as the largest over its families.
+_PER_FAMILY = set(MIX_FIELDS) | {"max_cylinders", "max_boxes", "placement_rounds", "mix"}
+
+
+def make_mixed_params(families: Sequence[Mapping[str, Any]], **common: Any) -> EnvParams:
+    """Params whose episodes are each drawn from one of ``families`` (ours).
+
+    A family is a mapping ``{"scenario": name, "weight": w, **overrides}``; ``common``
+    overrides apply to every family (state space, reward schedule, ...). Each episode
+    draws a family with probability weight / sum of weights and takes its start,
+    goals, obstacle region, counts, speeds and clearances (`MIX_FIELDS`). Everything
+    a step reads must agree between the families; ValueError says which field does not.
+    """
+    if not families:
+        raise ValueError("mix: needs at least one family")
+    members, weights = [], []
+    for i, fam in enumerate(families):
+        if not isinstance(fam, Mapping):
+            raise ValueError(
+                f"mix[{i}]: expected a mapping with 'scenario' and 'weight', got {fam!r}"
+            )
+        fam = dict(fam)
+        scenario = fam.pop("scenario", None)
+        if scenario is None:
+            raise ValueError(f"mix[{i}]: missing 'scenario' (one of {', '.join(SCENARIO_NAMES)})")
+        weight = fam.pop("weight", 1.0)
+        if isinstance(weight, bool) or not isinstance(weight, (int, float)):
+            raise ValueError(f"mix[{i}]: weight={weight!r} must be a number")
+        if not (math.isfinite(weight) and weight > 0):
+            raise ValueError(f"mix[{i}]: weight={weight!r} must be > 0")
+        clash = sorted(set(fam) & set(common))
+        if clash:
+            raise ValueError(f"mix[{i}]: {clash[0]!r} is set both for the family and for all")
+        if "mix" in fam or "mix" in common:
+            raise ValueError(f"mix[{i}]: families cannot be mixes themselves")
+        try:
+            members.append(make_params(scenario, **fam, **common))
+        except ValueError as err:
+            raise ValueError(f"mix[{i}]: {err}") from None
+        weights.append(float(weight))
+    first = members[0]
+    for i, m in enumerate(members[1:], start=1):
+        for f in dataclasses.fields(EnvParams):
+            if f.name in _PER_FAMILY:
+                continue
+            a, b = getattr(first, f.name), getattr(m, f.name)
+            if not np.array_equal(np.asarray(a), np.asarray(b)):
+                raise ValueError(
+                    f"mix[{i}] ({families[i]['scenario']}): {f.name}={b!r} differs from "
+                    f"mix[0]'s {a!r}; only {', '.join(MIX_FIELDS)} may differ"
+                )
+    caps = {
+        "max_cylinders": max(m.max_cylinders for m in members),
+        "max_boxes": max(m.max_boxes for m in members),
+        "placement_rounds": max(m.placement_rounds for m in members),
+    }
+    num_goals = [int(np.asarray(m.goals).shape[0]) for m in members]
+    g = max(num_goals)
+    padded = [
+        m.replace(goals=jnp.asarray(np.resize(np.asarray(m.goals), (g, 2))), **caps)
+        for m in members
+    ]
+    stacked = jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *padded)
+    total = sum(weights)
+    mix = EpisodeMix(
+        members=stacked,
+        weights=jnp.asarray([w / total for w in weights], jnp.float32),
+        num_goals=jnp.asarray(num_goals, jnp.int32),
+    )
+    return padded[0].replace(mix=mix)
+
+
+def make_mixed_env(
+    families: Sequence[Mapping[str, Any]], **common: Any
+) -> tuple[NavEnv, EnvParams]:
+    """``env, params = make_mixed_env([{"scenario": "density-5", "weight": 1},
+    {"scenario": "dynamic-5", "weight": 1}])``: see `make_mixed_params`."""
+    return NavEnv(), make_mixed_params(families, **common)

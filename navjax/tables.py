@@ -147,8 +147,8 @@ def markdown(rows: Iterable[Mapping]) -> str:
     parts = [
         "Rs/Rc/Rl in %. Paper rows: 100 test flights per cell, no intervals. navjax rows: "
         "episodes pooled over seeds, [95% Wilson interval of Rs]. The `navjax model` row is "
-        "our own design (trained on mixed densities and moving obstacles), not the paper's "
-        "method.",
+        "our own design (trained on a mix of dense static and sparse moving scenes, "
+        "`configs/navjax.yaml`), not the paper's method.",
     ]
     for title, scenes, order in TABLES:
         head = (

@@ -135,3 +135,25 @@ def test_navjax_config_trains_on_its_mix(tmp_path):
         config_lib.load(bad)
     with pytest.raises(config_lib.ConfigError, match="is set whole"):
         config_lib.load("configs/navjax.yaml", ["env.mix.1.weight=-2"])
+
+
+def test_auto_reset_draws_fresh_families():
+    """VecEnv's auto-reset (what training runs) draws each new episode's family."""
+    env, params = make_mixed_env(
+        [{"scenario": "density-1", "weight": 1}, {"scenario": "dynamic-3", "weight": 1}],
+        max_steps=5,
+    )
+    venv = navjax.VecEnv(env, 16)
+    step = jax.jit(venv.step)
+    obs, state = jax.jit(venv.reset)(jax.random.key(0), params)
+    starts = [np.asarray(state.pos)[:, 1]]
+    for i in range(4):  # every episode times out after 5 steps: 4 generations of 16
+        for j in range(5):
+            key = jax.random.key(100 * i + j)
+            obs, state, _, done, _ = step(key, state, jnp.zeros((16, 2)), params)
+        assert bool(done.all())
+        starts.append(np.asarray(state.pos)[:, 1])
+    starts = np.stack(starts)
+    assert set(np.unique(starts)) == {-7.0, 0.0}
+    assert 0.3 < np.mean(starts == -7.0) < 0.7  # 80 episodes, weights 1:1
+    assert np.any(starts[0] != starts[-1])  # fresh draws, not the first families kept

@@ -242,14 +242,19 @@ def welch(a: list[float], b: list[float]) -> tuple[float, float, float]:
     return diff, diff - half, diff + half
 
 
-def comparisons(rows: Iterable[Mapping], claims=CLAIMS, scenes=DENSITY + DYNAMIC) -> str:
+def comparisons(
+    rows: Iterable[Mapping],
+    claims=CLAIMS,
+    scenes=DENSITY + DYNAMIC,
+    title: str = "The paper's orderings, seeds as the unit",
+) -> str:
     """Markdown: for each claim "a > b" and scene, the difference in mean Rs over seeds
     (points) with its 95% Welch interval, and a verdict: ``>`` (interval above 0),
     ``<`` (below 0), ``~`` (contains 0)."""
     rates = seed_rates(rows)
     short = [s.replace("density-", "den ").replace("dynamic-", "dyn ") for s in scenes]
     lines = [
-        "### The paper's orderings, seeds as the unit",
+        f"### {title}",
         "",
         "Difference in mean Rs over seeds (points) [95% Welch interval]; `>`: the claim "
         "holds (interval above 0), `<`: the opposite holds, `~`: not resolved.",

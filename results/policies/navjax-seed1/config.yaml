@@ -7,12 +7,17 @@ env:
   state_space: proposed
   reward_schedule: dynamic
   episode_budget: 8000.0
-  params:
+  params: {}
+  mix:
+  - scenario: train
+    weight: 0.5
     num_cylinders: 105
     num_boxes: 105
     min_active_fraction: 0.43
-    obstacle_speed_max: 0.25
-    obstacle_direction: any
+  - scenario: dynamic-5
+    weight: 0.5
+    obstacle_speed: 0.05
+    obstacle_speed_max: 0.3
 agent:
   algo: sac
   hidden:
@@ -33,7 +38,7 @@ agent:
   explore_noise: 0.1
   reward_scale: 1.0
 train:
-  total_env_steps: 3000000
+  total_env_steps: 2000000
   max_episodes: 0
   learning_starts: 5000
   updates_per_iter: 2

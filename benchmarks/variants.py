@@ -43,7 +43,7 @@ def report(entries: list[tuple[str, list[dict]]]) -> str:
     rows = [r for _, rs in entries for r in rs]
     pooled = tables.pool(rows)
     scenes = tables.DENSITY + tables.DYNAMIC
-    short = [s.replace("density-", "den ").replace("dynamic-", "dyn ") for s in scenes]
+    short = [tables.short_name(s) for s in scenes]
     lines = [
         "### Rs (%) on the paper's scenes, seeds pooled",
         "",

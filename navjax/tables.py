@@ -113,6 +113,11 @@ CLAIMS = (
 )
 
 
+def short_name(scene: str) -> str:
+    """A scene's column name: "density-3" -> "den 3", "dynamic-5" -> "dyn 5"."""
+    return scene.replace("density-", "den ").replace("dynamic-", "dyn ")
+
+
 def label(model: str) -> str:
     """The row name of one of our models."""
     if model in OWN_DESIGN:
@@ -187,7 +192,7 @@ def at_a_glance(
     rows under the paper's row of the same model (where the paper has one)."""
     pooled = pool(rows)
     scenes = DENSITY + DYNAMIC
-    short = [s.replace("density-", "den ").replace("dynamic-", "dyn ") for s in scenes]
+    short = [short_name(s) for s in scenes]
     lines = [
         "### Rs at a glance (%, seeds pooled; paper: 100 flights per cell)",
         "",
@@ -252,7 +257,7 @@ def comparisons(
     (points) with its 95% Welch interval, and a verdict: ``>`` (interval above 0),
     ``<`` (below 0), ``~`` (contains 0)."""
     rates = seed_rates(rows)
-    short = [s.replace("density-", "den ").replace("dynamic-", "dyn ") for s in scenes]
+    short = [short_name(s) for s in scenes]
     lines = [
         f"### {title}",
         "",

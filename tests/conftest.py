@@ -1,8 +1,14 @@
-"""Shared test settings: a CPU-friendly hypothesis profile."""
+"""Shared test settings: a CPU-friendly hypothesis profile, and a loader for the
+scripts of benchmarks/."""
 
+import importlib.util
 import os
+from pathlib import Path
 
+import pytest
 from hypothesis import HealthCheck, settings
+
+BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
 
 settings.register_profile(
     "navjax",
@@ -12,3 +18,16 @@ settings.register_profile(
     derandomize=True,
 )
 settings.load_profile("navjax")
+
+
+@pytest.fixture(scope="session")
+def load_benchmark():
+    """``load_benchmark("sweep")``: a script of benchmarks/ imported as a module."""
+
+    def load(name: str):
+        spec = importlib.util.spec_from_file_location(name, BENCHMARKS / f"{name}.py")
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        return module
+
+    return load

@@ -2,9 +2,7 @@
 interrupted mid-training continues from its checkpoint to the same policies, and a
 second call skips what is done."""
 
-import importlib.util
 import json
-from pathlib import Path
 
 import jax
 import numpy as np
@@ -12,7 +10,6 @@ import pytest
 
 import navjax
 
-ROOT = Path(__file__).resolve().parents[1]
 TINY = [
     "env.num_envs=8",
     "env.episode_budget=50",
@@ -30,11 +27,8 @@ TINY = [
 
 
 @pytest.fixture(scope="module")
-def reproduce():
-    spec = importlib.util.spec_from_file_location("reproduce", ROOT / "benchmarks" / "reproduce.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def reproduce(load_benchmark):
+    return load_benchmark("reproduce")
 
 
 @pytest.fixture(scope="module")

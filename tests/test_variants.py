@@ -3,23 +3,17 @@
 from __future__ import annotations
 
 import csv
-import importlib.util
-from pathlib import Path
 
 import pytest
 
 from navjax import tables
 
-ROOT = Path(__file__).resolve().parents[1]
 FIELDS = ["run", "model", "scene", "episodes", "successes", "collisions", "timeouts"]
 
 
 @pytest.fixture(scope="module")
-def variants():
-    spec = importlib.util.spec_from_file_location("variants", ROOT / "benchmarks" / "variants.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def variants(load_benchmark):
+    return load_benchmark("variants")
 
 
 def write_csv(path, model, successes_per_seed):

@@ -34,8 +34,7 @@ def episode_params(key: jax.Array, params: EnvParams) -> tuple[EnvParams, jnp.nd
     `MIX_FIELDS` copied over ``params``, and the number of its own goals."""
     mix = params.mix
     k = jax.random.choice(key, mix.num_families, p=mix.weights)
-    member = jax.tree.map(lambda x: x[k], mix.members)
-    fields = {name: getattr(member, name) for name in MIX_FIELDS}
+    fields = {name: getattr(mix.members, name)[k] for name in MIX_FIELDS}
     return params.replace(**fields), mix.num_goals[k]
 
 

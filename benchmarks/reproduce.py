@@ -5,8 +5,8 @@ then run the density x speed sweep and write everything under results/.
     python benchmarks/reproduce.py --budget-minutes 60 # stop before a model that would not fit
     python benchmarks/reproduce.py --models ours sac --seeds 5
 
-The seeds of one model train together in one program (``jax.vmap`` of the training
-chunk). A model whose policies are all in ``results/policies/<model>-seed<k>/`` is
+The seeds of one model train together in one run of `navjax.runner` (the seeds vmapped
+in one program). A model whose policies are all in ``results/policies/<model>-seed<k>/`` is
 skipped, so an interrupted or budget-limited reproduction continues where it stopped;
 the model in progress is checkpointed every 25 chunks under ``runs/reproduce/`` and
 continues from its last checkpoint.
@@ -21,6 +21,7 @@ import argparse
 import json
 import shutil
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -28,15 +29,8 @@ from navjax.xla import configure_cpu
 
 configure_cpu()
 
-import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
-from tqdm import tqdm  # noqa: E402
-
-from navjax import checkpoint  # noqa: E402
 from navjax import config as config_lib  # noqa: E402
-from navjax.evaluate import eval_key, evaluate  # noqa: E402
-from navjax.policy import Policy, save_policy  # noqa: E402
-from navjax.train import make_train, summarise_chunk  # noqa: E402
+from navjax import runner  # noqa: E402
 from navjax.xla import machine  # noqa: E402
 
 MODELS = ("ours", "sac", "td3", "ddpg", "model1", "model2", "navjax")
@@ -51,10 +45,15 @@ def done(out: Path, model: str, seed: int) -> bool:
     return (policy_dir(out, model, seed) / "summary.json").is_file()
 
 
-def _write_json(path: Path, obj) -> None:
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(obj))
-    tmp.replace(path)
+def _same_run(run_dir: Path, cfg, seeds: list[int]) -> bool:
+    """Whether ``run_dir`` is a run folder of ``cfg``'s program and these seeds."""
+    try:
+        there = config_lib.load(run_dir / "config.yaml")
+        return runner.read_seeds(run_dir, there) == list(seeds) and (
+            config_lib.program_identity(there) == config_lib.program_identity(cfg)
+        )
+    except (config_lib.ConfigError, runner.RunError, OSError):
+        return False
 
 
 def train_seeds(
@@ -64,117 +63,52 @@ def train_seeds(
     overrides: list[str],
     work: Path | None = None,
     checkpoint_every: int = 25,
-    stop_after: int | None = None,
-) -> float | None:
+    sinks: list | None = None,
+) -> float:
     """Train ``seeds`` of ``model`` in one vmapped program; returns its wall-clock (s).
 
-    With ``work``, the vmapped training state is checkpointed to ``work/<model>`` every
-    ``checkpoint_every`` chunks and a later call with the same seeds and config
-    continues from there (bit for bit); the checkpoints are deleted once the policies
-    are written. ``stop_after`` stops after that many chunks of this call (after a
-    checkpoint) and returns None, as an interruption would."""
-    cfg = config_lib.load(CONFIGS / f"{model}.yaml", overrides)
-    trainer = make_train(cfg)
-    init = jax.jit(jax.vmap(lambda s: trainer.init(jax.random.key(s))))
-    chunk = jax.jit(jax.vmap(trainer.chunk), donate_argnums=0)
-    seeds_array = jnp.asarray(seeds)
-    records: list[list[dict]] = [[] for _ in seeds]
-    done_chunks, prior_s, rs = 0, 0.0, None
-    wdir = None if work is None else Path(work) / model
-    identity = {"seeds": list(seeds), "config": config_lib.to_dict(cfg)}
-    if wdir is not None and (wdir / "progress.json").is_file():
-        progress = json.loads((wdir / "progress.json").read_text())
-        step = checkpoint.latest_step(wdir)
-        if progress["identity"] == identity and step is not None:
-            done_chunks, rs = checkpoint.restore(wdir, jax.eval_shape(init, seeds_array))
-            records = [r[:done_chunks] for r in progress["records"]]
-            prior_s = records[0][-1]["time_s"] if done_chunks else 0.0
-            print(f"{model}: continuing after chunk {done_chunks} of {trainer.num_chunks}")
-        else:
-            print(
-                f"{model}: checkpoint in {wdir} is for other seeds or another config; "
-                "starting again",
-                flush=True,
-            )
-    if rs is None:
-        if wdir is not None and wdir.exists():
-            shutil.rmtree(wdir)
-        rs = init(seeds_array)
-    mgr = None if wdir is None else checkpoint.manager(wdir, max_to_keep=1)
-    recents = [
-        [
-            (r["episodes_in_chunk"], round((r["success_rate"] or 0.0) * r["episodes_in_chunk"]))
-            for r in seed_records
-        ]
-        for seed_records in records
-    ]
-    t0 = time.perf_counter() - prior_s
-    per_chunk = cfg.env.num_envs * cfg.train.iters_per_chunk
-    bar = tqdm(
-        range(done_chunks, trainer.num_chunks),
-        desc=f"{model} x{len(seeds)} seeds",
-        unit="chunk",
-        initial=done_chunks,
-        total=trainer.num_chunks,
+    The run folder is ``work/<model>`` (a temporary folder without ``work``): it is
+    checkpointed every ``checkpoint_every`` chunks, a later call with the same seeds
+    and config continues it bit for bit, and it is deleted once the policies are
+    written. ``sinks`` are added to the runner's. Raises `navjax.runner.RunError`.
+    """
+    cfg = config_lib.load(
+        CONFIGS / f"{model}.yaml", [*overrides, f"train.checkpoint_every={checkpoint_every}"]
     )
-    for k in bar:
-        t_chunk = time.perf_counter()
-        rs, raw = chunk(rs)
-        raw = jax.device_get(raw)
-        dt = time.perf_counter() - t_chunk
-        for i in range(len(seeds)):
-            m = summarise_chunk(
-                {n: v[i] for n, v in raw.items()}, k + 1, time.perf_counter() - t0, recents[i]
-            )
-            m["env_steps_per_s"] = per_chunk / dt
-            records[i].append(m)
-        rates = [r[-1]["recent_success_rate"] or 0.0 for r in records]
-        bar.set_postfix(success=" ".join(f"{100 * r:.0f}%" for r in rates))
-        stopping = stop_after is not None and k + 1 - done_chunks >= stop_after
-        if (
-            mgr is not None
-            and k + 1 < trainer.num_chunks
-            and (stopping or (k + 1) % checkpoint_every == 0)
-        ):
-            checkpoint.save(mgr, k + 1, rs)
-            _write_json(wdir / "progress.json", {"identity": identity, "records": records})
-        if stopping and k + 1 < trainer.num_chunks:
-            bar.close()
-            return None
-    train_s = time.perf_counter() - t0
+    if work is None:
+        work = Path(tempfile.mkdtemp(prefix="navjax-reproduce-"))
+    run_dir = Path(work) / model
+    resume = False
+    if run_dir.exists():
+        resume = _same_run(run_dir, cfg, seeds)
+        if resume:
+            print(f"{model}: continuing the run in {run_dir}", flush=True)
+        else:
+            print(f"{model}: {run_dir} holds other seeds or another config; starting again")
+            shutil.rmtree(run_dir)
+    result = runner.train(
+        cfg,
+        seeds=seeds,
+        run_dir=run_dir,
+        resume=resume,
+        sinks=[
+            runner.JsonlSink(),
+            runner.TensorBoardSink(),
+            runner.ProgressBar(desc=f"{model} x{len(seeds)} seeds"),
+            *(sinks or []),
+        ],
+    )
+    train_s = result.records[0][-1]["time_s"]
     for i, seed in enumerate(seeds):
-        seed_cfg = config_lib.from_dict({**config_lib.to_dict(cfg), "seed": seed})
-        actor = jax.tree.map(lambda x, i=i: x[i], trainer.agent.actor_params(rs.agent))
-        pdir = policy_dir(out, model, seed)
+        src, pdir = runner.seed_dir(run_dir, seeds, i), policy_dir(out, model, seed)
         if pdir.exists():
             shutil.rmtree(pdir)
-        save_policy(pdir, seed_cfg, actor)
-        (pdir / "metrics.jsonl").write_text("".join(json.dumps(m) + "\n" for m in records[i]))
-        policy = Policy(actor, trainer.agent, cfg.env.state_space, model)
-        result = None
-        if cfg.train.eval_episodes:
-            result = evaluate(
-                policy,
-                "train",
-                eval_key(cfg.train.eval_seed),
-                cfg.train.eval_episodes,
-                state_space=cfg.env.state_space,
-            )
-        summary = {
-            "model": model,
-            "seed": seed,
-            "seeds_in_program": len(seeds),
-            "program_train_seconds": train_s,
-            "train_seconds_per_seed": train_s / len(seeds),
-            "env_steps": records[i][-1]["env_steps"],
-            "episodes": records[i][-1]["episodes"],
-            "eval_train_scene": result,
-        }
+        pdir.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copytree(src / "policy", pdir)
+        shutil.copy(src / "metrics.jsonl", pdir / "metrics.jsonl")
+        summary = {"model": model, **result.summaries[i]}
         (pdir / "summary.json").write_text(json.dumps(summary, indent=2))
-        score = "" if result is None else f"Rs {result['Rs']['value']:.1f}% on train "
-        print(f"{model} seed {seed}: {score}({summary['episodes']} training episodes)", flush=True)
-    if wdir is not None and wdir.exists():
-        shutil.rmtree(wdir)
+    shutil.rmtree(run_dir)
     return train_s
 
 
@@ -223,9 +157,16 @@ def main(argv=None) -> int:
                 flush=True,
             )
             break
-        seconds = train_seeds(
-            model, todo, out, args.overrides, Path(args.work_dir), args.checkpoint_every
-        )
+        try:
+            seconds = train_seeds(
+                model, todo, out, args.overrides, Path(args.work_dir), args.checkpoint_every
+            )
+        except runner.RunError as err:
+            print(f"error: {model}: {err}", file=sys.stderr, flush=True)
+            return err.exit_code
+        except config_lib.ConfigError as err:
+            print(f"error: {model}: {err}", file=sys.stderr, flush=True)
+            return 2
         estimate = seconds
         log["models"][model] = {"seeds": todo, "train_seconds": seconds}
         out.mkdir(parents=True, exist_ok=True)

@@ -1,65 +1,330 @@
-"""Orbax checkpoints of the whole training state.
+"""Checkpoints of the whole training state, and how a resume decides which to trust.
 
 The state (networks, optimiser states, temperature, replay buffer, environments,
 episode counter, keys) is one pytree of plain arrays (the training state keeps its PRNG
-key as raw key data), so a restored run continues bit for bit.
+key as raw key data), so a restored run continues bit for bit. One checkpoint is a
+folder ``checkpoints/<chunk>/``:
+
+    state/         the arrays, written by orbax (tensorstore; no pickle anywhere)
+    navjax.json    the manifest: format, chunk, the run's identity (config and seeds),
+                   the per-chunk records so far, the state's tree signature (path,
+                   shape and dtype of every leaf), and the size and SHA-256 of every
+                   file under state/
+
+Both are written into ``checkpoints/.tmp-<chunk>-<pid>/`` and the folder is renamed into
+place only when complete, so a process killed while saving leaves no half checkpoint
+under a chunk's name. A resume takes the newest checkpoint whose files all match its
+manifest: a truncated, missing or altered file makes it skip that one, with one line
+saying why, and fall back to the one before. A checkpoint of another config (state
+space, network, algorithm, seeds ...) or of a newer format is refused with one line
+naming the difference, never restored into the wrong shapes.
 """
 
 from __future__ import annotations
 
+import contextlib
+import gc
+import hashlib
+import json
+import logging
+import os
+import re
+import shutil
+import sys
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import jax
-import orbax.checkpoint as ocp
+import numpy as np
 
 CHECKPOINT_DIR = "checkpoints"
+MANIFEST = "navjax.json"
+STATE = "state"
+# Version of the checkpoint layout and manifest; a newer one is refused.
+FORMAT = 1
+_TMP_PREFIX = ".tmp-"
 
 
 class CheckpointError(RuntimeError):
-    """A missing, partial or mismatched checkpoint; the message says which."""
+    """A checkpoint that cannot be used or written; the message is one line saying why."""
 
 
-def manager(run_dir: str | Path, max_to_keep: int = 2) -> ocp.CheckpointManager:
-    path = Path(run_dir).absolute() / CHECKPOINT_DIR
-    options = ocp.CheckpointManagerOptions(
-        max_to_keep=max_to_keep, create=True, enable_async_checkpointing=False
-    )
-    return ocp.CheckpointManager(path, options=options)
+class CheckpointMismatch(CheckpointError):
+    """A checkpoint of another config, another state layout or a newer format."""
 
 
-def save(mgr: ocp.CheckpointManager, step: int, state: Any) -> None:
-    """Write ``state`` as checkpoint ``step`` (a chunk count) and wait for it."""
-    mgr.save(step, args=ocp.args.StandardSave(state), force=True)
-    mgr.wait_until_finished()
+class CheckpointWriteError(CheckpointError):
+    """Writing a checkpoint failed (full disk, unwritable folder, ...)."""
+
+
+@dataclass
+class Restored:
+    step: int
+    state: Any
+    meta: dict
+    skipped: list[str] = field(default_factory=list)
+
+
+# Orbax and tensorstore ----------------------------------------------------------------
+
+
+@contextlib.contextmanager
+def _contained():
+    """Run orbax with its failures kept to the exception it raises.
+
+    On a failed read or write orbax logs the error with a traceback from its worker
+    threads, and abandoned coroutines print "Exception ignored in ..." when collected.
+    The caller turns the exception into one line; everything else is dropped here.
+    """
+    absl = logging.getLogger("absl")
+    level = absl.level
+    unraisable, excepthook = sys.unraisablehook, threading.excepthook
+    absl.setLevel(logging.CRITICAL + 1)
+    sys.unraisablehook = lambda *_: None
+    threading.excepthook = lambda *_: None
+    try:
+        yield
+    finally:
+        gc.collect()  # abandoned coroutines are collected (and silenced) here
+        absl.setLevel(level)
+        sys.unraisablehook, threading.excepthook = unraisable, excepthook
+
+
+def _checkpointer():
+    import orbax.checkpoint as ocp
+
+    return ocp.Checkpointer(ocp.StandardCheckpointHandler())
+
+
+_OS_ERROR = re.compile(
+    r"(?:Failed to write[^:]*|Error writing[^:]*): ([^\[\]]+?)\s*\[os_error_code='?(\d+)"
+)
+
+
+def describe(err: BaseException) -> str:
+    """A one-line reason for an exception from a file system, orbax or tensorstore."""
+    if isinstance(err, OSError) and err.strerror:
+        return f"{err.strerror} (errno {err.errno})" if err.errno else err.strerror
+    text = str(err)
+    m = _OS_ERROR.search(text)
+    if m:
+        return f"{m.group(1).strip()} (errno {m.group(2)})"
+    first = (text.strip().splitlines() or [type(err).__name__])[0]
+    first = first.split(" See full TensorStore details")[0]
+    return first[:200]
+
+
+# Tree signatures and checksums --------------------------------------------------------
+
+
+def signature(tree: Any) -> dict[str, list]:
+    """Leaf path -> [shape, dtype] of a pytree of arrays (or ShapeDtypeStructs)."""
+    return {
+        jax.tree_util.keystr(path): [list(leaf.shape), str(np.dtype(leaf.dtype))]
+        for path, leaf in jax.tree_util.tree_leaves_with_path(tree)
+    }
+
+
+def _sha256(path: Path) -> str:
+    with path.open("rb") as f:
+        return hashlib.file_digest(f, "sha256").hexdigest()
+
+
+def _file_table(folder: Path) -> dict[str, list]:
+    """Relative path -> [size, sha256] of every file under ``folder``."""
+    table = {}
+    for path in sorted(p for p in folder.rglob("*") if p.is_file()):
+        table[path.relative_to(folder).as_posix()] = [path.stat().st_size, _sha256(path)]
+    return table
+
+
+def _verify_files(folder: Path, table: dict[str, list]) -> str | None:
+    """None if every file of ``table`` is under ``folder`` as recorded, else why not."""
+    for rel, (size, digest) in table.items():
+        path = folder / rel
+        if not path.is_file():
+            return f"file {STATE}/{rel} is missing"
+        actual = path.stat().st_size
+        if actual != size:
+            return f"file {STATE}/{rel} is truncated or extended ({actual:,} of {size:,} bytes)"
+        if _sha256(path) != digest:
+            return f"file {STATE}/{rel} is corrupt (its SHA-256 differs from the manifest)"
+    return None
+
+
+# Writing ------------------------------------------------------------------------------
+
+
+def checkpoint_dir(run_dir: str | Path) -> Path:
+    return Path(run_dir).absolute() / CHECKPOINT_DIR
+
+
+def _write_json(path: Path, obj: Any) -> None:
+    """Write JSON atomically: a temporary file in the same folder, then a rename."""
+    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
+    try:
+        tmp.write_text(json.dumps(obj, indent=1, allow_nan=False))
+        tmp.replace(path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def save(run_dir: str | Path, step: int, state: Any, meta: dict, keep: int = 2) -> Path:
+    """Write ``state`` as checkpoint ``step`` (a chunk count) with its manifest.
+
+    ``meta`` is JSON data stored in the manifest (identity, records, ...). The
+    checkpoint appears under its chunk's name only once complete; afterwards only the
+    newest ``keep`` complete checkpoints are kept. Raises CheckpointWriteError, with
+    the checkpoints already written left as they were.
+    """
+    root = checkpoint_dir(run_dir)
+    tmp = root / f"{_TMP_PREFIX}{step}-{os.getpid()}"
+    final = root / str(step)
+    host_state = jax.device_get(state)
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+        _remove_stale_tmp(root)
+        if tmp.exists():
+            shutil.rmtree(tmp)
+        tmp.mkdir()
+        with _contained():
+            _checkpointer().save(tmp / STATE, host_state)
+        manifest = {
+            "format": FORMAT,
+            "step": int(step),
+            **meta,
+            "signature": signature(host_state),
+            "files": _file_table(tmp / STATE),
+        }
+        _write_json(tmp / MANIFEST, manifest)
+        if final.exists():  # a checkpoint of the same chunk from an earlier attempt
+            shutil.rmtree(final)
+        tmp.rename(final)
+    except Exception as err:  # orbax and tensorstore raise many kinds
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise CheckpointWriteError(
+            f"cannot write checkpoint {step} in {str(root)!r}: {describe(err)}"
+        ) from None
+    for old in steps(run_dir)[:-keep] if keep else []:
+        shutil.rmtree(root / str(old), ignore_errors=True)
+    return final
+
+
+def _remove_stale_tmp(root: Path) -> None:
+    """Remove what killed saves left behind (the caller holds the run's lock)."""
+    for path in root.glob(f"{_TMP_PREFIX}*"):
+        shutil.rmtree(path, ignore_errors=True)
+
+
+# Reading ------------------------------------------------------------------------------
+
+
+def steps(run_dir: str | Path) -> list[int]:
+    """Chunk counts of the checkpoint folders of ``run_dir``, ascending (not verified)."""
+    root = checkpoint_dir(run_dir)
+    if not root.is_dir():
+        return []
+    return sorted(int(p.name) for p in root.iterdir() if p.name.isdigit() and p.is_dir())
 
 
 def latest_step(run_dir: str | Path) -> int | None:
-    path = Path(run_dir) / CHECKPOINT_DIR
-    if not path.is_dir():
-        return None
-    return manager(run_dir).latest_step()
+    """The newest checkpoint folder's chunk count, or None (not verified)."""
+    found = steps(run_dir)
+    return found[-1] if found else None
 
 
-def restore(run_dir: str | Path, template: Any, step: int | None = None) -> tuple[int, Any]:
-    """Restore the latest (or ``step``) checkpoint of ``run_dir`` into ``template``'s
-    structure. ``template`` may be abstract (``jax.eval_shape`` of the initial state)."""
-    path = Path(run_dir) / CHECKPOINT_DIR
-    if not path.is_dir():
-        raise CheckpointError(f"no checkpoints in {str(path)!r}")
-    mgr = manager(run_dir)
-    step = mgr.latest_step() if step is None else step
-    if step is None:
-        raise CheckpointError(f"no complete checkpoint in {str(path)!r}")
-    abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), template)
+def read_manifest(run_dir: str | Path, step: int) -> dict:
+    """The manifest of checkpoint ``step``; CheckpointError if missing or unreadable."""
+    path = checkpoint_dir(run_dir) / str(step) / MANIFEST
+    if not path.is_file():
+        raise CheckpointError(f"it has no {MANIFEST} (written by an older navjax, or torn)")
     try:
-        restored = mgr.restore(step, args=ocp.args.StandardRestore(abstract))
-    except (ValueError, KeyError, TypeError) as err:
-        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-        raise CheckpointError(
-            f"checkpoint {step} in {str(path)!r} does not match this config's training "
-            f"state: {first}"
-        ) from None
-    except FileNotFoundError as err:
-        raise CheckpointError(f"checkpoint {step} in {str(path)!r} is incomplete: {err}") from None
-    return step, restored
+        meta = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise CheckpointError(f"its {MANIFEST} cannot be read ({describe(err)})") from None
+    if not isinstance(meta, dict) or not isinstance(meta.get("format"), int):
+        raise CheckpointError(f"its {MANIFEST} has no format number")
+    return meta
+
+
+def _first_difference(want: dict, have: dict, prefix: str = "") -> str | None:
+    for key in list(want) + [k for k in have if k not in want]:
+        a, b = want.get(key, "<absent>"), have.get(key, "<absent>")
+        if isinstance(a, dict) and isinstance(b, dict):
+            found = _first_difference(a, b, f"{prefix}{key}.")
+            if found:
+                return found
+        elif a != b:
+            return f"{prefix}{key}={b!r} there, {a!r} here"
+    return None
+
+
+def check_identity(step: int, meta: dict, identity: dict | None, where: str) -> None:
+    """Raise CheckpointMismatch unless checkpoint ``step`` is of this format and (given
+    an ``identity``) of this run."""
+    if meta["format"] > FORMAT:
+        raise CheckpointMismatch(
+            f"checkpoint {step} in {where} has format {meta['format']}, newer than this "
+            f"navjax reads ({FORMAT}); use the navjax that wrote it"
+        )
+    diff = None if identity is None else _first_difference(identity, meta.get("identity", {}))
+    if diff:
+        raise CheckpointMismatch(f"checkpoint {step} in {where} is of another run: {diff}")
+
+
+def restore(
+    run_dir: str | Path,
+    template: Any,
+    identity: dict | None = None,
+    on_skip: Callable[[str], None] | None = None,
+) -> Restored:
+    """Restore the newest usable checkpoint of ``run_dir`` into ``template``'s structure.
+
+    ``template`` may be abstract (``jax.eval_shape`` of the initial state). With
+    ``identity``, a checkpoint whose manifest records another identity is refused.
+    Checkpoints that are torn or corrupt are skipped, newest first, each with one line
+    passed to ``on_skip``. Raises CheckpointMismatch for a checkpoint of another run,
+    layout or newer format, and CheckpointError when there is none or none is usable.
+    """
+    root = checkpoint_dir(run_dir)
+    found = steps(run_dir)
+    if not found:
+        raise CheckpointError(f"no checkpoints in {str(root)!r}")
+    want = signature(template)
+    abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), template)
+    skipped: list[str] = []
+    problems: list[str] = []
+    for step in reversed(found):
+        folder = root / str(step)
+        try:
+            meta = read_manifest(run_dir, step)
+        except CheckpointError as err:
+            problem = str(err)
+        else:
+            check_identity(step, meta, identity, repr(str(root)))
+            if meta.get("signature") != want:
+                diff = _first_difference(want, meta.get("signature") or {})
+                raise CheckpointMismatch(
+                    f"checkpoint {step} in {str(root)!r} holds a training state of another "
+                    f"layout: {diff}"
+                )
+            problem = _verify_files(folder / STATE, meta.get("files") or {})
+            if problem is None:
+                try:
+                    with _contained():
+                        state = _checkpointer().restore(folder / STATE, abstract)
+                except Exception as err:  # orbax and tensorstore raise many kinds
+                    problem = f"it cannot be read ({describe(err)})"
+                else:
+                    # Device arrays, as the initial state: numpy arrays would make the
+                    # compiled chunk compile again for their other placement.
+                    return Restored(step, jax.device_put(state), meta, skipped)
+        problems.append(f"{step} ({problem})")
+        reason = f"skipped checkpoint {step} in {str(root)!r}: {problem}"
+        skipped.append(reason)
+        if on_skip is not None:
+            on_skip(reason)
+    raise CheckpointError(f"no usable checkpoint in {str(root)!r}: " + "; ".join(problems))

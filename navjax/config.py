@@ -205,6 +205,35 @@ def validate(cfg: Config) -> None:
             raise ConfigError(f"env.{err}") from None
 
 
+# Fields that do not change the compiled training program or the state it carries: a
+# run may be resumed with other values of these (a longer run, other evaluation).
+_NOT_PROGRAM = (
+    "name",
+    "run_dir",
+    "seed",
+    "train.total_env_steps",
+    "train.max_episodes",
+    "train.checkpoint_every",
+    "train.eval_episodes",
+    "train.eval_scenario",
+    "train.eval_seed",
+)
+
+
+def program_identity(cfg: Config) -> dict:
+    """The part of a config that decides the training program and its state: two
+    configs that agree here compile the same program, and a checkpoint of one can be
+    continued by the other."""
+    data = to_dict(cfg)
+    for dotted in _NOT_PROGRAM:
+        *parents, leaf = dotted.split(".")
+        node = data
+        for p in parents:
+            node = node[p]
+        node.pop(leaf)
+    return data
+
+
 def observation_size(cfg: Config) -> int:
     """Length of the observation the config's agent sees."""
     from navjax.env.params import observation_size as size

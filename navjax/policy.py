@@ -14,10 +14,12 @@ function taking a policy compiles once for every policy of the same architecture
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any
 
 import jax
+import numpy as np
 import orbax.checkpoint as ocp
 from flax import struct
 
@@ -41,14 +43,43 @@ class Policy:
         return self.agent.policy(self.params, obs)
 
 
+def nonfinite_leaf(params: Any) -> str | None:
+    """The path of the first leaf of ``params`` holding a NaN or an infinity, or None."""
+    for path, leaf in jax.tree_util.tree_leaves_with_path(params):
+        leaf = np.asarray(leaf)
+        if np.issubdtype(leaf.dtype, np.floating) and not np.all(np.isfinite(leaf)):
+            return jax.tree_util.keystr(path)
+    return None
+
+
 def save_policy(directory: str | Path, cfg: config_lib.Config, actor_params: Any) -> Path:
-    """Write ``actor_params`` and ``cfg`` as a policy directory."""
+    """Write ``actor_params`` and ``cfg`` as a policy directory.
+
+    Raises PolicyError, writing nothing, if a parameter is NaN or infinite; OSError if
+    the directory cannot be written (orbax's own failures included).
+    """
+    from navjax.checkpoint import _contained, describe
+
+    params = jax.device_get(actor_params)
+    bad = nonfinite_leaf(params)
+    if bad is not None:
+        raise PolicyError(f"the actor holds NaN or infinite values (in {bad}); not exported")
     directory = Path(directory).absolute()
     directory.mkdir(parents=True, exist_ok=True)
-    ckpt = ocp.StandardCheckpointer()
-    ckpt.save(directory / "actor", jax.device_get(actor_params), force=True)
-    ckpt.wait_until_finished()
-    (directory / "config.yaml").write_text(config_lib.to_yaml(cfg))
+    try:
+        with _contained():
+            ckpt = ocp.Checkpointer(ocp.StandardCheckpointHandler())
+            ckpt.save(directory / "actor", params, force=True)
+    except OSError:
+        raise
+    except Exception as err:  # orbax and tensorstore raise many kinds
+        raise OSError(describe(err)) from None
+    tmp = directory / f"config.yaml.tmp-{os.getpid()}"
+    try:
+        tmp.write_text(config_lib.to_yaml(cfg))
+        tmp.replace(directory / "config.yaml")
+    finally:
+        tmp.unlink(missing_ok=True)
     return directory
 
 
@@ -88,9 +119,12 @@ def load_policy(run_dir: str | Path) -> Policy:
         raise PolicyError(
             f"partial checkpoint: {str(actor_dir)!r} lacks {missing[0]} (an interrupted save?)"
         )
-    ckpt = ocp.StandardCheckpointer()
+    from navjax.checkpoint import _contained
+
+    ckpt = ocp.Checkpointer(ocp.StandardCheckpointHandler())
     try:
-        stored = ckpt.metadata(actor_dir.absolute())
+        with _contained():
+            stored = ckpt.metadata(actor_dir.absolute())
     except (FileNotFoundError, ValueError, OSError) as err:
         raise PolicyError(
             f"partial checkpoint: {str(actor_dir)!r} cannot be read ({type(err).__name__})"
@@ -107,15 +141,27 @@ def load_policy(run_dir: str | Path) -> Policy:
             f"state_space={cfg.env.state_space}): first differences {diff}"
         )
     try:
-        params = ckpt.restore(actor_dir.absolute(), template)
+        with _contained():
+            params = ckpt.restore(actor_dir.absolute(), template)
     except Exception as err:  # orbax and tensorstore raise many kinds
-        first = (str(err).strip().splitlines() or [type(err).__name__])[0][:200]
+        from navjax.checkpoint import describe
+
+        first = describe(err)
         kind = (
             "partial"
-            if isinstance(err, OSError) or "not found" in first.lower()
-            else ("mismatched")
+            if isinstance(err, OSError)
+            or "error while reading" in str(err).lower()
+            or "not found" in first.lower()
+            else "mismatched"
         )
         raise PolicyError(f"{kind} checkpoint: {str(actor_dir)!r}: {first}") from None
+    bad = nonfinite_leaf(params)
+    if bad is not None:
+        raise PolicyError(
+            f"non-finite actor: {str(actor_dir)!r} holds NaN or infinite values (in {bad})"
+        )
+    # Device arrays, as a trained actor's: programs taking a policy compile once for both.
+    params = jax.device_put(params)
     return Policy(params=params, agent=agent, state_space=cfg.env.state_space, name=cfg.name)
 
 

@@ -21,11 +21,8 @@ progress, logging and checkpoints.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
-import time
-from collections import deque
 from pathlib import Path
 from typing import Any
 
@@ -37,7 +34,6 @@ if __name__ == "__main__":
 import flashbax as fbx  # noqa: E402
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
 from flax import struct  # noqa: E402
 
 from navjax import config as config_lib  # noqa: E402
@@ -174,17 +170,32 @@ class Trainer:
 
     # A chunk and the whole run -------------------------------------------------------
     def chunk(self, rs: RunnerState) -> tuple[RunnerState, dict]:
-        """``iters_per_chunk`` iterations; returns the state and the chunk's summary."""
-        rs, per_iter = jax.lax.scan(self._iteration, rs, None, self.cfg.train.iters_per_chunk)
+        """``iters_per_chunk`` iterations; returns the state and the chunk's summary.
+
+        The summary's ``first_nonfinite`` maps each update metric (losses, temperature,
+        Q) and each part of the agent's state (actor, critics, optimiser states, ...)
+        to the iteration of the chunk where it was first NaN or infinite, or -1: the
+        metrics are checked at every iteration, the state at the end of the chunk.
+        """
+        iters = self.cfg.train.iters_per_chunk
+        rs, per_iter = jax.lax.scan(self._iteration, rs, None, iters)
         updated = per_iter.pop("updated")
         n_upd = updated.sum()
         summary = {k: per_iter.pop(k).sum() for k in COUNTS}
         weight = updated / jnp.maximum(n_upd, 1)
-        summary.update({k: (v * weight).sum() for k, v in per_iter.items()})
+        # A NaN times a zero weight is still NaN: leave iterations without updates out.
+        summary.update({k: jnp.where(updated, v * weight, 0.0).sum() for k, v in per_iter.items()})
         summary["updates"] = n_upd * self.cfg.train.updates_per_iter
         eps = reward_coefficients(rs.episode, self.params)
         summary.update(eps1=eps[0], eps2=eps[1], eps3=eps[2])
         summary.update(env_steps=rs.env_steps, episode=rs.episode)
+        first = {}
+        for k, v in per_iter.items():
+            bad = updated & ~jnp.isfinite(v)
+            first[k] = jnp.where(bad.any(), jnp.argmax(bad), -1).astype(jnp.int32)
+        for name, part in _state_parts(rs.agent).items():
+            first[name] = jnp.where(_all_finite(part), -1, iters - 1).astype(jnp.int32)
+        summary["first_nonfinite"] = first
         return rs, summary
 
     def __call__(self, key: jax.Array) -> tuple[RunnerState, dict]:
@@ -192,6 +203,23 @@ class Trainer:
         stacked (num_chunks, ...). ``max_episodes`` is applied by the command only."""
         rs = self.init(key)
         return jax.lax.scan(lambda rs, _: self.chunk(rs), rs, None, self.num_chunks)
+
+
+def _state_parts(agent_state) -> dict[str, Any]:
+    """The fields of a learner's state that hold floating-point arrays, by name."""
+    import dataclasses
+
+    parts = {}
+    for f in dataclasses.fields(agent_state):
+        value = getattr(agent_state, f.name)
+        if any(jnp.issubdtype(x.dtype, jnp.floating) for x in jax.tree.leaves(value)):
+            parts[f.name] = value
+    return parts
+
+
+def _all_finite(tree) -> jnp.ndarray:
+    leaves = [x for x in jax.tree.leaves(tree) if jnp.issubdtype(x.dtype, jnp.floating)]
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
 
 
 def make_train(cfg: config_lib.Config) -> Trainer:
@@ -202,232 +230,74 @@ def make_train(cfg: config_lib.Config) -> Trainer:
 # The command -------------------------------------------------------------------------
 
 
-def summarise_chunk(raw: dict, chunk_index: int, seconds: float, recent) -> dict:
-    """One metrics record from a chunk's raw sums; ``recent`` collects (episodes,
-    successes) of the chunks so far for the success rate over the last >= 200 episodes."""
-    m = {k: float(np.asarray(v)) for k, v in raw.items()}
-    n = m["episodes"]
-    out = {
-        "chunk": chunk_index,
-        "env_steps": int(m.pop("env_steps")),
-        "episodes": int(m.pop("episode")),
-        "time_s": seconds,
-        "episodes_in_chunk": int(n),
-        "success_rate": m["successes"] / n if n else None,
-        "collision_rate": m["collisions"] / n if n else None,
-        "timeout_rate": m["timeouts"] / n if n else None,
-        "episode_return": m["return_sum"] / n if n else None,
-        "episode_length": m["length_sum"] / n if n else None,
-    }
-    recent.append((n, m["successes"]))
-    window = [0, 0]
-    for e, s in reversed(recent):
-        window[0] += e
-        window[1] += s
-        if window[0] >= 200:
-            break
-    out["recent_success_rate"] = window[1] / window[0] if window[0] else None
-    for k in COUNTS:
-        m.pop(k)
-    out.update(m)
-    return out
-
-
-def _unique_run_dir(root: Path, name: str) -> Path:
-    path = root / name
-    k = 1
-    while path.exists():
-        path = root / f"{name}-{k}"
-        k += 1
-    return path
-
-
-def export_policy(run_dir: Path, trainer: Trainer, rs: RunnerState) -> Path:
-    """Write the trained actor and the run's config as ``run_dir/policy``."""
-    from navjax.policy import save_policy
-
-    return save_policy(run_dir / "policy", trainer.cfg, trainer.agent.actor_params(rs.agent))
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         prog="python -m navjax.train",
         description="Train a navjax agent. Overrides are key=value, e.g. agent.batch_size=256.",
+        epilog="Exit status: 0 done, 2 bad input (config, run folder in use, unusable "
+        "checkpoint), 3 diverged (NaN or infinity), 4 cannot write the run folder, "
+        "130 interrupted.",
     )
     ap.add_argument("--config", help="YAML config (default: the shipped ours config)")
     ap.add_argument("--resume", metavar="RUN_DIR", help="continue an interrupted run")
+    ap.add_argument(
+        "--seeds",
+        type=int,
+        default=1,
+        metavar="N",
+        help="train seeds seed, seed+1, ..., seed+N-1 together in one program",
+    )
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     ap.add_argument("overrides", nargs="*", help="key=value overrides")
     args = ap.parse_args(argv)
 
     try:
+        if args.seeds < 1:
+            raise config_lib.ConfigError(f"--seeds={args.seeds} must be >= 1")
         if args.resume:
             run_dir = Path(args.resume)
             saved = run_dir / "config.yaml"
             if not saved.is_file():
                 raise config_lib.ConfigError(f"--resume {args.resume!r}: no config.yaml in it")
-            if args.config or args.overrides:
-                raise config_lib.ConfigError("--resume takes the run's own config: no overrides")
+            if args.config or args.overrides or args.seeds != 1:
+                raise config_lib.ConfigError(
+                    "--resume takes the run's own config and seeds: no overrides"
+                )
             cfg = config_lib.load(saved)
         else:
             cfg = config_lib.load(args.config, args.overrides)
     except config_lib.ConfigError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    return run(cfg, run_dir if args.resume else None, progress=not args.no_progress)
+    seeds = None if args.resume else list(range(cfg.seed, cfg.seed + args.seeds))
+    return run(cfg, run_dir if args.resume else None, progress=not args.no_progress, seeds=seeds)
 
 
-def run(cfg: config_lib.Config, resume_dir: Path | None = None, progress: bool = True) -> int:
-    """Train ``cfg`` (or continue ``resume_dir``) with progress, logs and checkpoints."""
-    from tensorboardX import SummaryWriter
-    from tqdm import tqdm
-
-    from navjax import checkpoint
-    from navjax.evaluate import evaluate
-
-    trainer = make_train(cfg)
-    if resume_dir is None:
-        run_dir = _unique_run_dir(Path(cfg.run_dir), cfg.name)
-        run_dir.mkdir(parents=True)
-        (run_dir / "config.yaml").write_text(config_lib.to_yaml(cfg))
-    else:
-        run_dir = resume_dir
-    print(
-        f"run: {run_dir}  ({cfg.agent.algo}, {cfg.env.state_space} state, "
-        f"{cfg.env.reward_schedule} reward, {cfg.env.num_envs} envs, "
-        f"{trainer.num_chunks} chunks of {cfg.train.iters_per_chunk} iterations)",
-        flush=True,
-    )
-
-    t_start = time.perf_counter()
-    key = jax.random.key(cfg.seed)
-    init = jax.jit(trainer.init)
-    chunk = jax.jit(trainer.chunk, donate_argnums=0)
-    done_chunks = 0
-    if resume_dir is not None:
-        try:
-            done_chunks, rs = checkpoint.restore(run_dir, jax.eval_shape(init, key))
-        except checkpoint.CheckpointError as err:
-            print(f"error: {err}", file=sys.stderr)
-            return 2
-        print(f"resuming after chunk {done_chunks} of {trainer.num_chunks}", flush=True)
-    else:
-        rs = init(key)
-    mgr = checkpoint.manager(run_dir)
-
-    metrics_path = run_dir / "metrics.jsonl"
-    if resume_dir is not None and metrics_path.is_file():
-        # Chunks after the checkpoint will run again: drop their old records.
-        kept = [
-            line
-            for line in metrics_path.read_text().splitlines()
-            if line.strip() and json.loads(line)["chunk"] <= done_chunks
-        ]
-        metrics_path.write_text("".join(line + "\n" for line in kept))
-    metrics_file = metrics_path.open("a")
-    writer = SummaryWriter(str(run_dir / "tb"))
-    recent: deque = deque(maxlen=64)
-    per_chunk = cfg.env.num_envs * cfg.train.iters_per_chunk
-    bar = tqdm(
-        total=trainer.num_chunks * per_chunk,
-        initial=done_chunks * per_chunk,
-        unit="step",
-        unit_scale=True,
-        disable=not progress,
-        dynamic_ncols=True,
-    )
-    last = None
-    compile_s = None
-    saved_at = done_chunks
-
-    def save(k):
-        nonlocal saved_at
-        if k != saved_at:
-            checkpoint.save(mgr, k, rs)
-            saved_at = k
+def run(
+    cfg: config_lib.Config,
+    resume_dir: Path | None = None,
+    progress: bool = True,
+    seeds: list[int] | None = None,
+) -> int:
+    """Train ``cfg`` (or continue ``resume_dir``) with `navjax.runner.train`; returns
+    the command's exit status, with a failure reported in one line on stderr."""
+    from navjax import runner
 
     try:
-        k = done_chunks
-        while k < trainer.num_chunks:
-            t0 = time.perf_counter()
-            rs, raw = chunk(rs)
-            k += 1  # rs is chunk k's result from here on, even if interrupted below
-            raw = jax.device_get(raw)
-            dt = time.perf_counter() - t0
-            if compile_s is None:
-                compile_s = dt
-            m = summarise_chunk(raw, k, time.perf_counter() - t_start, recent)
-            m["env_steps_per_s"] = per_chunk / dt
-            m["updates_per_s"] = m["updates"] / dt
-            metrics_file.write(json.dumps(m) + "\n")
-            metrics_file.flush()
-            for name, value in m.items():
-                if isinstance(value, (int, float)) and name != "chunk":
-                    writer.add_scalar(name, value, m["env_steps"])
-            bar.update(per_chunk)
-            rate = m["recent_success_rate"]
-            bar.set_postfix(
-                episodes=m["episodes"],
-                success=f"{100 * rate:.0f}%" if rate is not None else "-",
-                ret=f"{m['episode_return']:.0f}" if m["episode_return"] is not None else "-",
-                sps=f"{m['env_steps_per_s']:.0f}",
-            )
-            last = m
-            if cfg.train.checkpoint_every and k % cfg.train.checkpoint_every == 0:
-                save(k)
-            if cfg.train.max_episodes and m["episodes"] >= cfg.train.max_episodes:
-                break
-        save(k)
-    except KeyboardInterrupt:
-        bar.close()
-        try:
-            save(k)
-        except RuntimeError:  # interrupted inside a dispatch: its donated input is gone
-            k = saved_at
+        runner.train(
+            cfg,
+            seeds=seeds,
+            run_dir=resume_dir,
+            resume=resume_dir is not None,
+            progress=progress,
+        )
+    except runner.RunError as err:
         print(
-            f"\ninterrupted; checkpoint at chunk {k}; continue with: python -m navjax.train "
-            f"--resume {run_dir}",
+            f"\nerror: {err}" if isinstance(err, runner.Interrupted) else f"error: {err}",
             file=sys.stderr,
+            flush=True,
         )
-        return 130
-    finally:
-        bar.close()
-        metrics_file.close()
-        writer.close()
-
-    train_s = time.perf_counter() - t_start
-    export_policy(run_dir, trainer, rs)
-    summary = {
-        "train_seconds": train_s,
-        "chunks": k,
-        "first_chunk_seconds": compile_s,
-        "env_steps": last["env_steps"] if last else 0,
-        "episodes": last["episodes"] if last else 0,
-    }
-    if cfg.train.eval_episodes:
-        actor = trainer.agent.actor_params(rs.agent)
-        policy = jax.tree_util.Partial(trainer.agent.policy, actor)
-        t0 = time.perf_counter()
-        result = evaluate(
-            policy,
-            cfg.train.eval_scenario,
-            jax.random.key(cfg.train.eval_seed),
-            cfg.train.eval_episodes,
-            **config_lib.env_overrides(cfg),
-        )
-        summary["eval_seconds"] = time.perf_counter() - t0
-        summary["eval"] = result
-        print(
-            f"evaluation on {cfg.train.eval_scenario}, {result['episodes']} episodes: "
-            + "  ".join(
-                f"{n} {result[n]['value']:.1f}% [{result[n]['ci95'][0]:.1f}, "
-                f"{result[n]['ci95'][1]:.1f}]"
-                for n in ("Rs", "Rc", "Rl")
-            )
-        )
-    summary["total_seconds"] = time.perf_counter() - t_start
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
-    print(f"done in {summary['total_seconds']:.0f} s; wrote {run_dir}")
+        return err.exit_code
     return 0
 
 

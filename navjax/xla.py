@@ -1,4 +1,4 @@
-"""XLA settings for the CPU, applied by navjax's entry points before JAX starts.
+"""XLA settings applied by navjax's entry points before JAX starts.
 
 - ``--xla_force_host_platform_device_count=<cores>``: one JAX device per core, so
   that programs can shard environments across cores (`jax.pmap`). On a 2-core machine
@@ -6,9 +6,17 @@
   split across both cores. Single-device programs are unaffected.
 - ``--xla_cpu_prefer_vector_width=512``: XLA's CPU compiler prefers 256-bit vectors
   by default; on CPUs with AVX-512 the wider vectors speed up the LiDAR loop.
+- JAX's persistent compilation cache in ``~/.cache/navjax/xla/<cpu>`` (or
+  ``$NAVJAX_CACHE_DIR/<cpu>``; ``<cpu>`` names the processor and its instruction set,
+  so that a cache shared between machines never hands one CPU another's code), at most
+  2 GB, least recently used first out: a program compiled once, by any process, loads
+  in a fraction of its compile time afterwards (the smoke run's training chunk: 8 s
+  to compile, 2 s to load).
 
 Flags are appended to ``XLA_FLAGS`` only where the user has not set them, and only
 before JAX's backend starts; ``NAVJAX_XLA_DEFAULTS=0`` leaves ``XLA_FLAGS`` alone.
+The cache is left alone where ``JAX_COMPILATION_CACHE_DIR`` is set already, and off
+with ``NAVJAX_COMPILATION_CACHE=0``.
 """
 
 from __future__ import annotations
@@ -24,8 +32,76 @@ def cpu_flags() -> tuple[str, ...]:
     )
 
 
+CACHE_MAX_BYTES = 2 * 1024**3
+# Programs that compile faster than this are not worth a cache entry.
+CACHE_MIN_COMPILE_SECONDS = 1.0
+
+
+def cpu_fingerprint() -> str:
+    """A short name for this processor and its instruction set (cache folder name)."""
+    import hashlib
+    import platform
+    from pathlib import Path
+
+    text = platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith(("model name", "flags", "Features")):
+                text += line
+                if line.startswith(("flags", "Features")):
+                    break
+    except OSError:
+        text += platform.processor()
+    return f"{platform.machine()}-{hashlib.sha256(text.encode()).hexdigest()[:12]}"
+
+
+def configure_cache() -> str | None:
+    """Turn on JAX's persistent compilation cache (see the module docstring).
+
+    Returns the cache folder, or None where it stays off (disabled, set by the user
+    already, or the folder cannot be made). Read and write failures of the cache (a
+    full disk, an entry torn by a killed process) only cost a compilation, so JAX's
+    warnings about them are silenced.
+    """
+    import warnings
+    from pathlib import Path
+
+    if os.environ.get("NAVJAX_COMPILATION_CACHE", "1") == "0":
+        return None
+    if os.environ.get("JAX_COMPILATION_CACHE_DIR"):
+        return None
+    root = os.environ.get("NAVJAX_CACHE_DIR") or str(Path.home() / ".cache" / "navjax" / "xla")
+    folder = Path(root) / cpu_fingerprint()
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return None
+    settings = {
+        "jax_compilation_cache_dir": str(folder),
+        "jax_persistent_cache_min_compile_time_secs": CACHE_MIN_COMPILE_SECONDS,
+        "jax_persistent_cache_min_entry_size_bytes": 0,
+    }
+    try:
+        import filelock  # noqa: F401  (JAX needs it to bound the cache)
+
+        settings["jax_compilation_cache_max_size"] = CACHE_MAX_BYTES
+    except ImportError:
+        pass
+    for name, value in settings.items():
+        env = name.upper()
+        value = type(value)(os.environ.setdefault(env, str(value)))  # child processes too
+        if "jax" in sys.modules:  # JAX reads the environment at import: update it live
+            import jax
+
+            jax.config.update(name, value)
+    warnings.filterwarnings("ignore", message="Error (reading|writing) persistent compilation")
+    return str(folder)
+
+
 def configure_cpu() -> bool:
-    """Append navjax's CPU flags to XLA_FLAGS. Returns whether anything was added."""
+    """Append navjax's CPU flags to XLA_FLAGS and turn on the compilation cache.
+    Returns whether any flag was added."""
+    configure_cache()
     if os.environ.get("NAVJAX_XLA_DEFAULTS", "1") == "0":
         return False
     if "jax" in sys.modules:
@@ -43,8 +119,28 @@ def configure_cpu() -> bool:
     return bool(extra)
 
 
-def machine() -> dict:
-    """What the figures of a benchmark were measured on."""
+def matmul_gflops(n: int = 2048, repeats: int = 5) -> float:
+    """Measured float32 matmul speed of the default device, GFLOP/s: the best of
+    ``repeats`` timed (n x n) @ (n x n) products, compilation excluded."""
+    import time
+
+    import jax
+    import jax.numpy as jnp
+
+    a = jax.random.normal(jax.random.key(0), (n, n), jnp.float32)
+    f = jax.jit(lambda x: x @ x)
+    f(a).block_until_ready()
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        f(a).block_until_ready()
+        best = min(best, time.perf_counter() - t0)
+    return 2 * n**3 / best / 1e9
+
+
+def machine(gflops: bool = True) -> dict:
+    """What the figures of a benchmark were measured on, with the measured f32 matmul
+    GFLOP/s (so that figures from different machines can be compared)."""
     import platform
     from pathlib import Path
 
@@ -66,4 +162,5 @@ def machine() -> dict:
         "devices": [str(d) for d in jax.devices()],
         "xla_flags": os.environ.get("XLA_FLAGS", ""),
         "python": sys.version.split()[0],
+        **({"matmul_gflops": round(matmul_gflops(), 1)} if gflops else {}),
     }

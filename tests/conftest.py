@@ -3,10 +3,21 @@ scripts of benchmarks/."""
 
 import importlib.util
 import os
+import tempfile
 from pathlib import Path
 
 import pytest
 from hypothesis import HealthCheck, settings
+
+# One persistent compilation cache for the whole session, child processes (the
+# command-line and fault tests, notebook kernels) included: a program compiled by one
+# test loads in a fraction of its compile time in every other.
+os.environ.setdefault("NAVJAX_CACHE_DIR", os.path.join(tempfile.gettempdir(), "navjax-tests-xla"))
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.3")
+
+from navjax.xla import configure_cache  # noqa: E402
+
+configure_cache()
 
 BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
 

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import navjax
+from navjax import checkpoint, runner
 
 TINY = [
     "env.num_envs=8",
@@ -66,11 +67,23 @@ def test_policies_written_and_loadable(straight):
     assert any(not np.array_equal(x, y) for x, y in zip(a, b, strict=True))
 
 
+class StopAfter(runner.Sink):
+    """Ctrl-C after chunk n."""
+
+    def __init__(self, n):
+        self.n = n
+
+    def chunk(self, run, records):
+        if records[0]["chunk"] == self.n:
+            raise KeyboardInterrupt
+
+
 def test_interrupted_model_continues_to_the_same_policies(reproduce, straight, tmp_path):
     out, work = tmp_path / "results", tmp_path / "work"
-    assert reproduce.train_seeds("ours", [0, 1], out, TINY, work, 100, stop_after=2) is None
+    with pytest.raises(runner.Interrupted):
+        reproduce.train_seeds("ours", [0, 1], out, TINY, work, 100, sinks=[StopAfter(2)])
     assert not (out / "policies").exists()
-    assert (work / "ours" / "progress.json").is_file()
+    assert checkpoint.steps(work / "ours") == [2]
     assert reproduce.train_seeds("ours", [0, 1], out, TINY, work) > 0
     assert not (work / "ours").exists()  # checkpoints deleted once the policies are written
     for seed in (0, 1):

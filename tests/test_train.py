@@ -1,7 +1,6 @@
-"""The fused training program and the command: schedule, terminals, smoke run,
-learning, bit-exact resume, seeds, and bad configs."""
+"""The fused training program: schedule, terminals, learning, bit-exact resume from a
+checkpoint, seeds, and the chunk's report of non-finite values."""
 
-import json
 from pathlib import Path
 
 import jax
@@ -100,27 +99,6 @@ def test_terminal_flags_in_the_buffer():
     assert int(m["collisions"]) == 400 and exp.terminal.min() == 1.0
 
 
-def test_smoke_run_writes_everything(tmp_path):
-    cfg = smoke(run_dir=str(tmp_path))
-    assert train_lib.run(cfg, progress=False) == 0
-    run = tmp_path / "smoke"
-    assert config.to_dict(config.load(run / "config.yaml")) == config.to_dict(cfg)
-    lines = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
-    assert [m["chunk"] for m in lines] == [1, 2, 3, 4]
-    assert lines[-1]["env_steps"] == 1600
-    assert list((run / "tb").iterdir())
-    assert checkpoint.latest_step(run) == 4
-    assert (run / "policy" / "actor" / "_CHECKPOINT_METADATA").is_file()
-    assert (run / "policy" / "config.yaml").is_file()
-    summary = json.loads((run / "summary.json").read_text())
-    ev = summary["eval"]
-    assert ev["episodes"] == 20
-    assert ev["Rs"]["value"] + ev["Rc"]["value"] + ev["Rl"]["value"] == pytest.approx(100)
-    # A second run of the same name never overwrites the first.
-    assert train_lib.run(cfg, progress=False) == 0
-    assert (tmp_path / "smoke-1" / "metrics.jsonl").is_file()
-
-
 def test_resume_is_bit_exact(tmp_path, trainer):
     t, init, chunk = trainer
     straight = init(jax.random.key(0))
@@ -130,53 +108,16 @@ def test_resume_is_bit_exact(tmp_path, trainer):
     rs = init(jax.random.key(0))
     for _ in range(2):
         rs, _ = chunk(rs)
-    mgr = checkpoint.manager(tmp_path)
-    checkpoint.save(mgr, 2, rs)
+    checkpoint.save(tmp_path, 2, rs, {"records": []})
     del rs
-    step, resumed = checkpoint.restore(tmp_path, jax.eval_shape(init, jax.random.key(0)))
-    assert step == 2
+    restored = checkpoint.restore(tmp_path, jax.eval_shape(init, jax.random.key(0)))
+    resumed = restored.state
+    assert restored.step == 2 and restored.meta["records"] == []
     for _ in range(2):
         resumed, _ = chunk(resumed)
     leaves_equal(resumed.agent, straight.agent)
     leaves_equal(resumed.buffer, straight.buffer)
     leaves_equal(resumed.key, straight.key)
-
-
-def test_command_resume(tmp_path):
-    cfg = smoke(
-        run_dir=str(tmp_path), **{"train.total_env_steps": 800, "train.checkpoint_every": 1}
-    )
-    assert train_lib.run(cfg, progress=False) == 0
-    run = tmp_path / "smoke"
-    # Ask for more steps by editing the saved config, then resume: two more chunks.
-    text = (
-        (run / "config.yaml").read_text().replace("total_env_steps: 800", "total_env_steps: 1600")
-    )
-    (run / "config.yaml").write_text(text)
-    assert train_lib.main(["--resume", str(run), "--no-progress"]) == 0
-    chunks = [json.loads(x)["chunk"] for x in (run / "metrics.jsonl").read_text().splitlines()]
-    assert chunks == [1, 2, 3, 4]
-    # Records past the checkpoint resumed from are dropped, not duplicated.
-    with (run / "metrics.jsonl").open("a") as f:
-        f.write(json.dumps({"chunk": 5}) + "\n")
-    text = (
-        (run / "config.yaml").read_text().replace("total_env_steps: 1600", "total_env_steps: 2000")
-    )
-    (run / "config.yaml").write_text(text)
-    assert train_lib.main(["--resume", str(run), "--no-progress"]) == 0
-    chunks = [json.loads(x)["chunk"] for x in (run / "metrics.jsonl").read_text().splitlines()]
-    assert chunks == [1, 2, 3, 4, 5]
-
-
-def test_resume_errors(tmp_path, capsys):
-    assert train_lib.main(["--resume", str(tmp_path / "nothing")]) == 2
-    assert "no config.yaml" in capsys.readouterr().err
-    cfg = smoke(run_dir=str(tmp_path))
-    run = tmp_path / "smoke"
-    run.mkdir()
-    (run / "config.yaml").write_text(config.to_yaml(cfg))
-    assert train_lib.main(["--resume", str(run), "--no-progress"]) == 2
-    assert "no checkpoints" in capsys.readouterr().err
 
 
 def test_seeds_vmap_in_one_program():
@@ -185,27 +126,6 @@ def test_seeds_vmap_in_one_program():
     assert metrics["env_steps"].shape == (2, t.num_chunks)
     w = jax.tree.leaves(rs.agent.actor)[0]
     assert w.shape[0] == 2 and not np.allclose(w[0], w[1])
-
-
-@pytest.mark.parametrize(
-    "args,match",
-    [
-        (["agent.batchsize=3"], "agent.batchsize"),
-        (["agent.batch_size=x"], "agent.batch_size"),
-        (["agent.buffer_size=-1"], "agent.buffer_size=-1 must be >= 1"),
-        (["agent.batch_size=9000"], "agent.batch_size=9000 exceeds agent.buffer_size=4096"),
-        (["env.num_envs=0"], "env.num_envs=0 must be >= 1"),
-        (["env.reward_schedule=nope"], "env.reward_schedule='nope' must be one of"),
-        (["--config", "missing.yaml"], "does not exist"),
-    ],
-)
-def test_bad_configs_exit_cleanly_and_write_nothing(tmp_path, capsys, args, match):
-    if "--config" not in args:
-        args = ["--config", str(CONFIGS / "smoke.yaml"), f"run_dir={tmp_path}", *args]
-    assert train_lib.main(args) == 2
-    err = capsys.readouterr().err.strip()
-    assert err.startswith("error: ") and match in err and "\n" not in err
-    assert list(tmp_path.iterdir()) == []
 
 
 def test_short_training_on_an_easy_scene_learns():

@@ -1,0 +1,776 @@
+"""The host-side run loop: one runner for every training run.
+
+`train` owns a run folder from its first file to its summary: it locks the folder,
+writes the config, runs the compiled training program chunk by chunk, passes each
+chunk's records to the sinks (metrics JSONL, TensorBoard, the progress bar, or any
+the caller adds, in the manner of Brax's ``progress_fn``), checkpoints the whole state,
+stops on the first non-finite loss or parameter, exports the policies, evaluates them
+on fresh episodes from `navjax.evaluate.eval_key` and writes the summaries.
+
+A run trains one or several seeds in one program (``jax.vmap`` of the training
+chunk): a single run is the one-seed case of that program, not a second code path.
+
+    runs/<name>/                one seed             several seeds
+      config.yaml, run.json     the config, the seeds
+      .lock                     the process that holds the folder
+      checkpoints/<chunk>/      the state of every seed (see navjax.checkpoint)
+      metrics.jsonl, tb/        per chunk            seed<k>/metrics.jsonl, seed<k>/tb/
+      policy/                   the actor            seed<k>/policy/
+      summary.json              final evaluation     seed<k>/summary.json
+
+Every failure whose cause lies outside the code ends as a `RunError` whose message is
+one line: a folder in use by another process, a checkpoint of another config, no usable
+checkpoint, a full disk or an unwritable folder, a run that diverged. What was written
+before stays as it was: a resume continues from the last complete checkpoint, bit for
+bit.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import json
+import math
+import os
+import socket
+import sys
+import time
+from collections import deque
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from navjax import checkpoint
+from navjax import config as config_lib
+from navjax.train import COUNTS, Trainer, make_train
+
+RUN_FILE = "run.json"
+LOCK_FILE = ".lock"
+KEEP_CHECKPOINTS = 2
+
+
+# Errors ------------------------------------------------------------------------------
+
+
+class RunError(RuntimeError):
+    """A run that cannot start or go on; the message is one line, ``exit_code`` the
+    command's exit status."""
+
+    exit_code = 1
+
+
+class BadInput(RunError):
+    """A folder in use, a checkpoint of another run, no usable checkpoint."""
+
+    exit_code = 2
+
+
+class Diverged(RunError):
+    """A loss, the temperature or a parameter became NaN or infinite."""
+
+    exit_code = 3
+
+
+class WriteFailed(RunError):
+    """The run folder could not be written (full disk, unwritable folder, ...)."""
+
+    exit_code = 4
+
+
+class Interrupted(RunError):
+    """Ctrl-C (SIGINT): the run was checkpointed where possible."""
+
+    exit_code = 130
+
+
+# The run folder ----------------------------------------------------------------------
+
+
+def _write_text(path: Path, text: str) -> None:
+    """Write a file atomically (a temporary file, then a rename); WriteFailed on error."""
+    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp.write_text(text)
+        tmp.replace(path)
+    except OSError as err:
+        tmp.unlink(missing_ok=True)
+        raise WriteFailed(f"cannot write {str(path)!r}: {checkpoint.describe(err)}") from None
+
+
+def _write_json(path: Path, obj: Any) -> None:
+    _write_text(path, json.dumps(obj, indent=2) + "\n")
+
+
+def new_run_dir(root: str | Path, name: str) -> Path:
+    """Create ``root/name``, or ``name-1``, ``name-2``, ... if taken (atomic mkdir)."""
+    root = Path(root)
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise WriteFailed(f"cannot create {str(root)!r}: {checkpoint.describe(err)}") from None
+    for k in range(100_000):
+        path = root / (name if k == 0 else f"{name}-{k}")
+        try:
+            path.mkdir()
+            return path
+        except FileExistsError:
+            continue
+        except OSError as err:
+            raise WriteFailed(f"cannot create {str(path)!r}: {checkpoint.describe(err)}") from None
+    raise WriteFailed(f"no free run folder name for {name!r} in {str(root)!r}")
+
+
+def read_seeds(run_dir: Path, cfg: config_lib.Config) -> list[int]:
+    """The seeds a run folder trains (``run.json``; the config's seed if absent)."""
+    path = run_dir / RUN_FILE
+    if not path.is_file():
+        return [cfg.seed]
+    try:
+        seeds = json.loads(path.read_text())["seeds"]
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        raise BadInput(f"{str(path)!r} cannot be read ({checkpoint.describe(err)})") from None
+    if not (isinstance(seeds, list) and seeds and all(isinstance(s, int) for s in seeds)):
+        raise BadInput(f"{str(path)!r}: 'seeds' must be a non-empty list of integers")
+    return seeds
+
+
+class RunLock:
+    """An exclusive lock on a run folder, held by one process at a time.
+
+    ``flock`` on ``<run>/.lock``: the kernel releases it when its process ends, however it
+    ends, so a lock left by a killed process is free for the next one, which reports
+    that it took it over. The file records the holder (pid, host, start time) for the
+    message another process gets.
+    """
+
+    def __init__(self, run_dir: str | Path):
+        self.path = Path(run_dir) / LOCK_FILE
+        self._fd: int | None = None
+        self.took_over: dict | None = None
+
+    def _holder(self, fd: int) -> dict | None:
+        try:
+            data = os.pread(fd, 4096, 0)
+            return json.loads(data) if data.strip() else None
+        except (OSError, ValueError):
+            return None
+
+    def acquire(self) -> RunLock:
+        import fcntl
+
+        try:
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as err:
+            raise WriteFailed(
+                f"cannot create the lock {str(self.path)!r}: {checkpoint.describe(err)}"
+            ) from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            holder = self._holder(fd) or {}
+            os.close(fd)
+            who = f"process {holder.get('pid', '?')}"
+            if holder.get("host") and holder["host"] != socket.gethostname():
+                who += f" on {holder['host']}"
+            since = f" since {holder['started']}" if holder.get("started") else ""
+            raise BadInput(
+                f"run folder {str(self.path.parent)!r} is in use by {who}{since}; wait for "
+                "it to end or stop it"
+            ) from None
+        self.took_over = self._holder(fd)
+        info = {
+            "pid": os.getpid(),
+            "host": socket.gethostname(),
+            "started": time.strftime("%Y-%m-%d %H:%M:%S"),
+        }
+        try:
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, json.dumps(info).encode(), 0)
+        except OSError as err:
+            os.close(fd)
+            raise WriteFailed(
+                f"cannot write the lock {str(self.path)!r}: {checkpoint.describe(err)}"
+            ) from None
+        self._fd = fd
+        return self
+
+    def release(self) -> None:
+        if self._fd is None:
+            return
+        try:
+            os.ftruncate(self._fd, 0)  # an empty lock file: released in good order
+        except OSError:
+            pass
+        os.close(self._fd)  # closing the descriptor drops the flock
+        self._fd = None
+
+    def __enter__(self) -> RunLock:
+        return self.acquire()
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
+
+# What sinks see ----------------------------------------------------------------------
+
+
+@dataclasses.dataclass
+class RunInfo:
+    """The run as sinks see it. ``records[i]`` are seed i's chunk records so far (those
+    of the checkpoint a resume continues from, then one more per chunk)."""
+
+    run_dir: Path
+    cfg: config_lib.Config
+    seeds: list[int]
+    num_chunks: int
+    steps_per_chunk: int
+    start_chunk: int
+    records: list[list[dict]]
+
+    def seed_dir(self, i: int) -> Path:
+        """Where seed i's metrics, policy and summary go."""
+        return seed_dir(self.run_dir, self.seeds, i)
+
+
+def seed_dir(run_dir: Path, seeds: Sequence[int], i: int) -> Path:
+    return Path(run_dir) if len(seeds) == 1 else Path(run_dir) / f"seed{seeds[i]}"
+
+
+class Sink:
+    """Receives a run's records. Override what you need; the runner calls ``open`` once
+    before the first chunk of this process, ``chunk`` after every chunk with one record
+    per seed, and ``close`` at the end, also after a failure. An OSError from a sink
+    stops the run as a write failure."""
+
+    def open(self, run: RunInfo) -> None:
+        pass
+
+    def chunk(self, run: RunInfo, records: list[dict]) -> None:
+        pass
+
+    def close(self, run: RunInfo) -> None:
+        pass
+
+
+class JsonlSink(Sink):
+    """``metrics.jsonl``: one JSON record per chunk and seed. On a resume the file is
+    first rewritten (atomically) to hold exactly the records of the checkpoint."""
+
+    def __init__(self):
+        self._files: list = []
+
+    def open(self, run: RunInfo) -> None:
+        for i, recs in enumerate(run.records):
+            path = run.seed_dir(i) / "metrics.jsonl"
+            _write_text(path, "".join(json.dumps(r) + "\n" for r in recs))
+            self._files.append(path.open("a"))
+
+    def chunk(self, run: RunInfo, records: list[dict]) -> None:
+        for f, r in zip(self._files, records, strict=True):
+            f.write(json.dumps(r) + "\n")
+            f.flush()
+
+    def close(self, run: RunInfo) -> None:
+        for f in self._files:
+            try:
+                f.close()
+            except OSError:
+                pass
+        self._files = []
+
+
+class TensorBoardSink(Sink):
+    """TensorBoard scalars in ``tb/``, against env steps, written synchronously (no
+    writer thread, so a full disk is an error here, not a traceback in a thread). A
+    resume writes a fresh event file with the checkpoint's records and removes the old
+    ones, so that nothing past the checkpoint is shown twice."""
+
+    def __init__(self):
+        self._writers: list = []
+
+    @staticmethod
+    def _write(writer, record: dict) -> None:
+        from tensorboardX.proto.event_pb2 import Event
+        from tensorboardX.summary import scalar
+
+        for name, value in record.items():
+            if isinstance(value, (int, float)) and name != "chunk":
+                writer.write_event(
+                    Event(
+                        wall_time=time.time(),
+                        step=int(record["env_steps"]),
+                        summary=scalar(name, float(value)),
+                    )
+                )
+
+    def open(self, run: RunInfo) -> None:
+        from tensorboardX.event_file_writer import EventsWriter
+
+        for i, recs in enumerate(run.records):
+            folder = run.seed_dir(i) / "tb"
+            old = list(folder.glob("events.out.tfevents.*")) if folder.is_dir() else []
+            folder.mkdir(parents=True, exist_ok=True)
+            writer = EventsWriter(str(folder / "events"), f".{os.getpid()}")
+            for r in recs:
+                self._write(writer, r)
+            writer.flush()
+            for path in old:
+                path.unlink(missing_ok=True)
+            self._writers.append(writer)
+
+    def chunk(self, run: RunInfo, records: list[dict]) -> None:
+        for w, r in zip(self._writers, records, strict=True):
+            self._write(w, r)
+            w.flush()
+
+    def close(self, run: RunInfo) -> None:
+        for w in self._writers:
+            try:
+                w.close()
+            except OSError:
+                pass
+        self._writers = []
+
+
+class ProgressBar(Sink):
+    """A tqdm bar over env steps with the episodes and the recent success of each seed."""
+
+    def __init__(self, desc: str | None = None):
+        self.desc = desc
+        self._bar = None
+
+    def open(self, run: RunInfo) -> None:
+        from tqdm import tqdm
+
+        self._bar = tqdm(
+            total=run.num_chunks * run.steps_per_chunk,
+            initial=run.start_chunk * run.steps_per_chunk,
+            unit="step",
+            unit_scale=True,
+            dynamic_ncols=True,
+            desc=self.desc,
+        )
+
+    def chunk(self, run: RunInfo, records: list[dict]) -> None:
+        rates = [r["recent_success_rate"] for r in records]
+        first = records[0]
+        self._bar.update(run.steps_per_chunk)
+        self._bar.set_postfix(
+            episodes=first["episodes"],
+            success=" ".join("-" if x is None else f"{100 * x:.0f}%" for x in rates),
+            ret=f"{first['episode_return']:.0f}" if first["episode_return"] is not None else "-",
+            sps=f"{first['env_steps_per_s']:.0f}",
+        )
+
+    def close(self, run: RunInfo) -> None:
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
+
+
+def default_sinks(progress: bool = True) -> list[Sink]:
+    """Metrics JSONL and TensorBoard, and the progress bar unless ``progress`` is off."""
+    sinks: list[Sink] = [JsonlSink(), TensorBoardSink()]
+    if progress:
+        sinks.append(ProgressBar())
+    return sinks
+
+
+# Chunk records -----------------------------------------------------------------------
+
+
+def summarise_chunk(raw: dict, chunk_index: int, seconds: float, recent) -> dict:
+    """One metrics record from a chunk's raw sums (one seed's); ``recent`` collects
+    (episodes, successes) of the chunks so far, for the success rate over the last
+    >= 200 episodes."""
+    m = {k: float(np.asarray(v)) for k, v in raw.items() if k != "first_nonfinite"}
+    n = m["episodes"]
+    out = {
+        "chunk": chunk_index,
+        "env_steps": int(m.pop("env_steps")),
+        "episodes": int(m.pop("episode")),
+        "time_s": seconds,
+        "episodes_in_chunk": int(n),
+        "success_rate": m["successes"] / n if n else None,
+        "collision_rate": m["collisions"] / n if n else None,
+        "timeout_rate": m["timeouts"] / n if n else None,
+        "episode_return": m["return_sum"] / n if n else None,
+        "episode_length": m["length_sum"] / n if n else None,
+    }
+    recent.append((n, m["successes"]))
+    window = [0, 0]
+    for e, s in reversed(recent):
+        window[0] += e
+        window[1] += s
+        if window[0] >= 200:
+            break
+    out["recent_success_rate"] = window[1] / window[0] if window[0] else None
+    for k in COUNTS:
+        m.pop(k)
+    out.update(m)
+    return out
+
+
+def _recent_from(records: list[dict]) -> deque:
+    recent: deque = deque(maxlen=64)
+    for r in records:
+        n = r["episodes_in_chunk"]
+        recent.append((n, round((r["success_rate"] or 0.0) * n)))
+    return recent
+
+
+def first_nonfinite(first: dict, iters: int, num_envs: int, end_env_steps: int):
+    """(quantity, env step) of the earliest NaN or infinity a chunk's summary reports,
+    or None. ``first`` maps a quantity to the chunk iteration where it first appeared
+    (-1: never)."""
+    found = [(int(i), name) for name, i in first.items() if int(i) >= 0]
+    if not found:
+        return None
+    i, name = min(found)
+    return name, end_env_steps - (iters - 1 - i) * num_envs
+
+
+# Compiled programs -------------------------------------------------------------------
+
+_PROGRAMS: collections.OrderedDict = collections.OrderedDict()
+_MAX_PROGRAMS = 8
+
+
+def programs(cfg: config_lib.Config) -> tuple[Trainer, Callable, Callable]:
+    """The trainer and the compiled (vmapped-over-seeds) ``init`` and ``chunk`` of a
+    config. Configs with the same `navjax.config.program_identity` share them, so a
+    process compiles a program once however many runs it makes of it."""
+    key = json.dumps(config_lib.program_identity(cfg), sort_keys=True)
+    if key in _PROGRAMS:
+        _PROGRAMS.move_to_end(key)
+        return _PROGRAMS[key]
+    trainer = make_train(cfg)
+    init = jax.jit(jax.vmap(lambda s: trainer.init(jax.random.key(s))))
+    chunk = jax.jit(jax.vmap(trainer.chunk), donate_argnums=0)
+    _PROGRAMS[key] = (trainer, init, chunk)
+    while len(_PROGRAMS) > _MAX_PROGRAMS:
+        _PROGRAMS.popitem(last=False)
+    return _PROGRAMS[key]
+
+
+def num_chunks(cfg: config_lib.Config) -> int:
+    iters = math.ceil(cfg.train.total_env_steps / cfg.env.num_envs)
+    return math.ceil(iters / cfg.train.iters_per_chunk)
+
+
+def seed_state(state: Any, i: int) -> Any:
+    """Seed i's slice of a vmapped training state."""
+    return jax.tree.map(lambda x: x[i], state)
+
+
+# The runner --------------------------------------------------------------------------
+
+
+@dataclasses.dataclass
+class RunResult:
+    run_dir: Path
+    seeds: list[int]
+    state: Any  # the final training state, vmapped over seeds
+    records: list[list[dict]]
+    summaries: list[dict]
+
+
+def _say(msg: str) -> None:
+    print(msg, flush=True)
+
+
+def _warn(msg: str) -> None:
+    print(f"warning: {msg}", file=sys.stderr, flush=True)
+
+
+def train(
+    cfg: config_lib.Config,
+    *,
+    seeds: Sequence[int] | None = None,
+    run_dir: str | Path | None = None,
+    resume: bool = False,
+    sinks: Sequence[Sink] | None = None,
+    progress: bool = True,
+    say: Callable[[str], None] = _say,
+    warn: Callable[[str], None] = _warn,
+) -> RunResult:
+    """Train ``cfg`` in a run folder, or continue the one at ``run_dir`` (``resume``).
+
+    seeds: the seeds trained together in one program (default: the config's seed; on
+      a resume, those the folder records).
+    run_dir: the folder; by default a new ``<cfg.run_dir>/<cfg.name>`` (``-1``, ``-2``,
+      ... if taken). A new run needs a folder that does not exist or is empty.
+    sinks: what receives the records (default `default_sinks`).
+    say, warn: one-line messages (stdout and stderr by default).
+
+    Raises `RunError` (one line; see its subclasses) and returns a `RunResult`.
+    """
+    config_lib.validate(cfg)
+    if resume:
+        if run_dir is None:
+            raise ValueError("resume needs the run_dir to continue")
+        run_dir = Path(run_dir)
+        if not (run_dir / "config.yaml").is_file():
+            raise BadInput(f"{str(run_dir)!r} is not a run folder: no config.yaml in it")
+    elif run_dir is None:
+        run_dir = new_run_dir(cfg.run_dir, cfg.name)
+    else:
+        run_dir = Path(run_dir)
+        if run_dir.exists() and any(run_dir.iterdir()):
+            raise BadInput(f"{str(run_dir)!r} is not empty: resume it or choose another folder")
+        try:
+            run_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise WriteFailed(
+                f"cannot create {str(run_dir)!r}: {checkpoint.describe(err)}"
+            ) from None
+
+    lock = RunLock(run_dir).acquire()
+    try:
+        if lock.took_over and lock.took_over.get("pid") not in (None, os.getpid()):
+            warn(
+                f"took over the lock of process {lock.took_over['pid']} on {str(run_dir)!r}, "
+                "which is no longer running"
+            )
+        return _run(cfg, run_dir, seeds, resume, sinks, progress, say, warn)
+    finally:
+        lock.release()
+
+
+def _run(cfg, run_dir: Path, seeds, resume, sinks, progress, say, warn) -> RunResult:
+    if resume:
+        seeds = read_seeds(run_dir, cfg)
+    else:
+        seeds = [cfg.seed] if seeds is None else [int(s) for s in seeds]
+        if not seeds or len(set(seeds)) != len(seeds) or min(seeds) < 0:
+            raise ValueError(f"seeds={seeds} must be distinct non-negative integers")
+        _write_text(run_dir / "config.yaml", config_lib.to_yaml(cfg))
+        _write_json(run_dir / RUN_FILE, {"seeds": seeds})
+        if len(seeds) > 1:
+            for i, s in enumerate(seeds):
+                seed_cfg = dataclasses.replace(cfg, seed=s)
+                _write_text(
+                    seed_dir(run_dir, seeds, i) / "config.yaml", config_lib.to_yaml(seed_cfg)
+                )
+
+    trainer, init, chunk = programs(cfg)
+    total = num_chunks(cfg)
+    iters, n_envs = cfg.train.iters_per_chunk, cfg.env.num_envs
+    per_chunk = n_envs * iters
+    seeds_array = jnp.asarray(seeds)
+    identity = {"config": config_lib.program_identity(cfg), "seeds": seeds}
+    s_label = f"{len(seeds)} seeds" if len(seeds) > 1 else f"seed {seeds[0]}"
+    say(
+        f"run: {run_dir}  ({cfg.agent.algo}, {cfg.env.state_space} state, "
+        f"{cfg.env.reward_schedule} reward, {n_envs} envs, {s_label}, "
+        f"{total} chunks of {iters} iterations)"
+    )
+
+    t_start = time.perf_counter()
+    prior = 0.0
+    done = 0
+    records: list[list[dict]] = [[] for _ in seeds]
+    rs = None
+    if resume and checkpoint.steps(run_dir):
+        try:
+            restored = checkpoint.restore(
+                run_dir, jax.eval_shape(init, seeds_array), identity, on_skip=warn
+            )
+        except checkpoint.CheckpointError as err:
+            raise BadInput(str(err)) from None
+        rs, done = restored.state, restored.step
+        records = [list(r) for r in restored.meta["records"]]
+        prior = float(restored.meta["elapsed_s"])
+        say(f"resuming after chunk {done} of {total}")
+    elif resume:
+        say(f"no checkpoint in {str(run_dir)!r} yet: starting from the beginning")
+    if rs is None:
+        rs = init(seeds_array)
+
+    def elapsed() -> float:
+        return prior + time.perf_counter() - t_start
+
+    def finished() -> bool:
+        if done >= total:
+            return True
+        cap = cfg.train.max_episodes
+        return bool(cap and records[0] and min(r[-1]["episodes"] for r in records) >= cap)
+
+    saved_at = done if resume and done else None
+
+    def save(k: int) -> None:
+        nonlocal saved_at
+        if k == saved_at:
+            return
+        meta = {
+            "identity": identity,
+            "records": records,
+            "elapsed_s": records[0][-1]["time_s"] if records[0] else elapsed(),
+            "navjax": _version(),
+        }
+        try:
+            checkpoint.save(run_dir, k, rs, meta, keep=KEEP_CHECKPOINTS)
+        except checkpoint.CheckpointWriteError as err:
+            raise WriteFailed(f"{err}; {_last_good(run_dir, saved_at)}") from None
+        saved_at = k
+
+    summaries_there = all(
+        (seed_dir(run_dir, seeds, i) / "summary.json").is_file() for i in range(len(seeds))
+    )
+    if finished() and summaries_there:
+        say(f"run {str(run_dir)!r} is complete (chunk {done} of {total}); nothing to do")
+        return RunResult(run_dir, seeds, rs, records, _read_summaries(run_dir, seeds))
+
+    sinks = list(default_sinks(progress) if sinks is None else sinks)
+    info = RunInfo(run_dir, cfg, seeds, total, per_chunk, done, records)
+    recents = [_recent_from(r) for r in records]
+    opened: list[Sink] = []
+    try:
+        for sink in sinks:
+            sink.open(info)
+            opened.append(sink)
+        while not finished():
+            t0 = time.perf_counter()
+            rs, raw = chunk(rs)
+            raw = jax.device_get(raw)
+            dt = time.perf_counter() - t0
+            k = done + 1
+            health = raw.pop("first_nonfinite")
+            for i, seed in enumerate(seeds):
+                bad = first_nonfinite(
+                    {n: v[i] for n, v in health.items()}, iters, n_envs, int(raw["env_steps"][i])
+                )
+                if bad is not None:
+                    who = f"seed {seed}: " if len(seeds) > 1 else ""
+                    raise Diverged(
+                        f"{who}non-finite {bad[0]} in chunk {k} (by env step {bad[1]:,}); "
+                        f"stopped without exporting a policy; {_last_good(run_dir, saved_at)}"
+                    )
+            new = []
+            for i in range(len(seeds)):
+                m = summarise_chunk({n: v[i] for n, v in raw.items()}, k, elapsed(), recents[i])
+                m["env_steps_per_s"] = per_chunk / dt
+                m["updates_per_s"] = m["updates"] / dt
+                records[i].append(m)
+                new.append(m)
+            done = k
+            for sink in sinks:
+                sink.chunk(info, new)
+            if cfg.train.checkpoint_every and k % cfg.train.checkpoint_every == 0:
+                save(k)
+        save(done)
+    except KeyboardInterrupt:
+        for sink in opened:
+            sink.close(info)
+        opened = []
+        try:
+            save(done)
+            where = f"checkpoint at chunk {done}"
+        except (RuntimeError, RunError):  # interrupted inside a dispatch: its input is gone
+            where = _last_good(run_dir, saved_at)
+        raise Interrupted(
+            f"interrupted; {where}; continue with: python -m navjax.train --resume {run_dir}"
+        ) from None
+    except OSError as err:
+        name = getattr(err, "filename", None) or str(run_dir)
+        raise WriteFailed(
+            f"cannot write {str(name)!r}: {checkpoint.describe(err)}; "
+            f"{_last_good(run_dir, saved_at)}"
+        ) from None
+    finally:
+        for sink in opened:
+            sink.close(info)
+
+    summaries = _finish(cfg, trainer, run_dir, seeds, rs, records, elapsed, say)
+    say(f"done in {summaries[0]['total_seconds']:.0f} s; wrote {run_dir}")
+    return RunResult(run_dir, seeds, rs, records, summaries)
+
+
+def _last_good(run_dir: Path, saved_at: int | None) -> str:
+    if saved_at is None:
+        return "no checkpoint was written yet"
+    return (
+        f"the last complete checkpoint is chunk {saved_at}; continue with: "
+        f"python -m navjax.train --resume {run_dir}"
+    )
+
+
+def _version() -> str:
+    import navjax
+
+    return navjax.__version__
+
+
+def _read_summaries(run_dir: Path, seeds) -> list[dict]:
+    out = []
+    for i in range(len(seeds)):
+        path = seed_dir(run_dir, seeds, i) / "summary.json"
+        try:
+            out.append(json.loads(path.read_text()))
+        except (OSError, ValueError):
+            out.append({})
+    return out
+
+
+def _finish(cfg, trainer, run_dir, seeds, rs, records, elapsed, say) -> list[dict]:
+    """Export every seed's policy, evaluate it, and write its summary."""
+    from navjax.evaluate import eval_key, evaluate
+    from navjax.policy import PolicyError, save_policy
+
+    summaries = []
+    for i, seed in enumerate(seeds):
+        folder = seed_dir(run_dir, seeds, i)
+        actor = trainer.agent.actor_params(seed_state(rs.agent, i))
+        seed_cfg = dataclasses.replace(cfg, seed=seed)
+        try:
+            save_policy(folder / "policy", seed_cfg, actor)
+        except PolicyError as err:
+            raise Diverged(f"seed {seed}: {err}") from None
+        except OSError as err:
+            raise WriteFailed(
+                f"cannot write the policy in {str(folder / 'policy')!r}: "
+                f"{checkpoint.describe(err)}; the final checkpoint is complete: continue with: "
+                f"python -m navjax.train --resume {run_dir}"
+            ) from None
+        last = records[i][-1] if records[i] else {}
+        summary = {
+            "seed": seed,
+            "seeds_in_program": len(seeds),
+            "chunks": last.get("chunk", 0),
+            "env_steps": last.get("env_steps", 0),
+            "episodes": last.get("episodes", 0),
+            "train_seconds": last.get("time_s", 0.0),
+            "first_chunk_seconds": records[i][0]["time_s"] if records[i] else None,
+        }
+        if cfg.train.eval_episodes:
+            policy = jax.tree_util.Partial(trainer.agent.policy, jax.device_get(actor))
+            t0 = time.perf_counter()
+            result = evaluate(
+                policy,
+                cfg.train.eval_scenario,
+                eval_key(cfg.train.eval_seed),
+                cfg.train.eval_episodes,
+                **config_lib.env_overrides(cfg),
+            )
+            result["eval_seed"] = cfg.train.eval_seed
+            summary["eval_seconds"] = time.perf_counter() - t0
+            summary["eval"] = result
+            who = f"seed {seed}: " if len(seeds) > 1 else ""
+            say(
+                f"{who}evaluation on {cfg.train.eval_scenario}, {result['episodes']} episodes: "
+                + "  ".join(
+                    f"{n} {result[n]['value']:.1f}% [{result[n]['ci95'][0]:.1f}, "
+                    f"{result[n]['ci95'][1]:.1f}]"
+                    for n in ("Rs", "Rc", "Rl")
+                )
+            )
+        summaries.append(summary)
+    for i, summary in enumerate(summaries):
+        summary["total_seconds"] = elapsed()
+        _write_json(seed_dir(run_dir, seeds, i) / "summary.json", summary)
+    return summaries

@@ -1,0 +1,378 @@
+"""The runner in-process: the run folder it writes, sinks, resume (bit for bit after an
+interruption, from the newest usable checkpoint when the latest is torn or corrupt),
+checkpoints of another run, the folder lock, divergence, and the command's errors.
+
+Every run here shares one compiled program (the smoke config; only its length and
+checkpointing differ, which the program does not depend on)."""
+
+import json
+import os
+import pickle
+import shutil
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+
+import navjax
+from navjax import checkpoint, config, runner
+from navjax import train as train_lib
+
+CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+CHUNKS = 6
+
+
+def smoke(tmp_path, *overrides, chunks=CHUNKS):
+    return config.load(
+        CONFIGS / "smoke.yaml",
+        [
+            f"run_dir={tmp_path}",
+            f"train.total_env_steps={400 * chunks}",
+            "train.checkpoint_every=1",
+            "train.eval_episodes=10",
+            *overrides,
+        ],
+    )
+
+
+def quiet(**kw):
+    return dict(progress=False, say=lambda m: None, **kw)
+
+
+def leaves_equal(a, b):
+    la, lb = jax.tree.leaves(a), jax.tree.leaves(b)
+    assert len(la) == len(lb)
+    for x, y in zip(la, lb, strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+def records(run, name="metrics.jsonl"):
+    lines = (Path(run) / name).read_text().splitlines()
+    return [
+        {k: v for k, v in json.loads(x).items() if "time" not in k and "per_s" not in k}
+        for x in lines
+    ]
+
+
+def final_state(run):
+    """The training state of a run's newest checkpoint."""
+    cfg = config.load(Path(run) / "config.yaml")
+    _, init, _ = runner.programs(cfg)
+    seeds = runner.read_seeds(Path(run), cfg)
+    return checkpoint.restore(run, jax.eval_shape(init, np.asarray(seeds))).state
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """An uninterrupted run of CHUNKS chunks."""
+    tmp = tmp_path_factory.mktemp("reference")
+    result = runner.train(smoke(tmp), **quiet())
+    return result
+
+
+class Collect(runner.Sink):
+    def __init__(self, stop_at=None):
+        self.opened, self.chunks, self.closed, self.stop_at = 0, [], 0, stop_at
+
+    def open(self, run):
+        self.opened += 1
+        self.start = run.start_chunk
+
+    def chunk(self, run, recs):
+        self.chunks.append(recs)
+        if self.stop_at is not None and recs[0]["chunk"] == self.stop_at:
+            raise KeyboardInterrupt
+
+    def close(self, run):
+        self.closed += 1
+
+
+def test_the_run_folder(reference):
+    run = reference.run_dir
+    assert run.name == "smoke" and reference.seeds == [0]
+    assert json.loads((run / "run.json").read_text()) == {"seeds": [0]}
+    assert [r["chunk"] for r in records(run)] == list(range(1, CHUNKS + 1))
+    assert records(run)[-1]["env_steps"] == 400 * CHUNKS
+    assert list((run / "tb").glob("events.out.tfevents.*"))
+    # Only the newest two checkpoints are kept, each with its manifest.
+    assert checkpoint.steps(run) == [CHUNKS - 1, CHUNKS]
+    meta = checkpoint.read_manifest(run, CHUNKS)
+    assert meta["format"] == checkpoint.FORMAT and len(meta["records"][0]) == CHUNKS
+    assert not list((run / "checkpoints").glob(".tmp-*"))
+    policy = navjax.load_policy(run)
+    assert policy(np.zeros(83, np.float32)).shape == (2,)
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["chunks"] == CHUNKS and summary["seeds_in_program"] == 1
+    ev = summary["eval"]
+    assert ev["episodes"] == 10 and ev["eval_seed"] == 1_000_003
+    assert ev["Rs"]["value"] + ev["Rc"]["value"] + ev["Rl"]["value"] == pytest.approx(100)
+    assert (run / ".lock").read_text() == ""  # released
+
+
+def test_final_evaluation_uses_the_evaluation_stream(reference):
+    """The summary's numbers are those of evaluate() from eval_key on the config's scene."""
+    from navjax.evaluate import eval_key, evaluate
+
+    policy = navjax.load_policy(reference.run_dir)
+    cfg = smoke(reference.run_dir.parent)
+    again = evaluate(policy, "train", eval_key(1_000_003), 10, **config.env_overrides(cfg))
+    summary = json.loads((reference.run_dir / "summary.json").read_text())
+    assert again["Rs"] == summary["eval"]["Rs"] and again["N_step"] == summary["eval"]["N_step"]
+
+
+def test_a_second_run_of_a_name_gets_its_own_folder(reference):
+    cfg = smoke(reference.run_dir.parent, chunks=1)
+    result = runner.train(cfg, **quiet())
+    assert result.run_dir.name == "smoke-1"
+    assert [r["chunk"] for r in records(reference.run_dir)] == list(range(1, CHUNKS + 1))
+
+
+def test_sinks_are_called_and_can_be_dropped(tmp_path):
+    sink = Collect()
+    result = runner.train(smoke(tmp_path, chunks=2), sinks=[sink], **quiet())
+    assert (sink.opened, sink.closed, sink.start) == (1, 1, 0)
+    assert [recs[0]["chunk"] for recs in sink.chunks] == [1, 2]
+    assert sink.chunks[-1][0] == result.records[0][-1]
+    # Without the JSONL and TensorBoard sinks there is no metrics file and no events.
+    assert not (result.run_dir / "metrics.jsonl").exists()
+    assert not (result.run_dir / "tb").exists()
+    assert (result.run_dir / "summary.json").is_file()
+
+
+def test_interrupted_run_resumes_bit_for_bit(reference, tmp_path):
+    sink = Collect(stop_at=3)
+    with pytest.raises(runner.Interrupted, match="checkpoint at chunk 3; continue with"):
+        runner.train(smoke(tmp_path), sinks=[*runner.default_sinks(False), sink], **quiet())
+    run = tmp_path / "smoke"
+    assert sink.closed == 1 and checkpoint.steps(run)[-1] == 3
+    assert not (run / "summary.json").exists()
+    resumed = runner.train(smoke(tmp_path), run_dir=run, resume=True, **quiet())
+    leaves_equal(resumed.state, reference.state)
+    assert records(run) == records(reference.run_dir)
+
+
+def test_resume_of_a_complete_run_does_nothing(reference):
+    said = []
+    result = runner.train(
+        smoke(reference.run_dir.parent),
+        run_dir=reference.run_dir,
+        resume=True,
+        progress=False,
+        say=said.append,
+    )
+    assert any("is complete" in m for m in said)
+    assert result.summaries[0]["chunks"] == CHUNKS
+
+
+def test_torn_latest_checkpoint_falls_back(reference, tmp_path):
+    run = tmp_path / "run"
+    shutil.copytree(reference.run_dir, run)
+    files = [p for p in (run / "checkpoints" / str(CHUNKS)).rglob("*") if p.is_file()]
+    biggest = max(files, key=lambda p: p.stat().st_size)
+    with biggest.open("r+b") as f:
+        f.truncate(biggest.stat().st_size // 2)
+    warned = []
+    result = runner.train(
+        smoke(tmp_path), run_dir=run, resume=True, warn=warned.append, **quiet()
+    )
+    assert len(warned) == 1 and "\n" not in warned[0]
+    assert f"skipped checkpoint {CHUNKS}" in warned[0] and "truncated" in warned[0]
+    leaves_equal(result.state, reference.state)
+    assert records(run) == records(reference.run_dir)
+
+
+def test_corrupt_checkpoint_falls_back_and_none_usable_is_one_line(reference, tmp_path):
+    run = tmp_path / "run"
+    shutil.copytree(reference.run_dir, run)
+    for step in checkpoint.steps(run):
+        files = [p for p in (run / "checkpoints" / str(step) / "state").rglob("*") if p.is_file()]
+        biggest = max(files, key=lambda p: p.stat().st_size)
+        data = bytearray(biggest.read_bytes())
+        data[len(data) // 2] ^= 0xFF  # same size, one byte changed
+        biggest.write_bytes(bytes(data))
+    (run / "checkpoints" / str(CHUNKS) / checkpoint.MANIFEST).unlink()  # a torn save
+    warned = []
+    with pytest.raises(runner.BadInput) as err:
+        runner.train(smoke(tmp_path), run_dir=run, resume=True, warn=warned.append, **quiet())
+    msg = str(err.value)
+    assert "no usable checkpoint" in msg and "\n" not in msg
+    assert f"{CHUNKS} (it has no navjax.json" in msg and "corrupt" in msg
+    assert len(warned) == 2
+
+
+@pytest.mark.parametrize(
+    "override,key",
+    [
+        ("env.state_space=baseline", "env.state_space='proposed' there, 'baseline' here"),
+        ("agent.hidden=[16,16]", "agent.hidden=[32, 32] there, [16, 16] here"),
+        ("agent.algo=td3", "agent.algo='sac' there, 'td3' here"),
+    ],
+)
+def test_a_checkpoint_of_another_config_is_refused(reference, tmp_path, override, key):
+    run = tmp_path / "run"
+    shutil.copytree(reference.run_dir, run)
+    cfg = smoke(tmp_path, override)
+    (run / "config.yaml").write_text(config.to_yaml(cfg))
+    before = sorted(p.name for p in run.iterdir())
+    assert train_lib.main(["--resume", str(run), "--no-progress"]) == 2
+    with pytest.raises(runner.BadInput) as err:
+        runner.train(cfg, run_dir=run, resume=True, **quiet())
+    assert key in str(err.value) and "is of another run" in str(err.value)
+    assert sorted(p.name for p in run.iterdir()) == before
+
+
+def test_a_newer_format_is_refused(reference, tmp_path):
+    run = tmp_path / "run"
+    shutil.copytree(reference.run_dir, run)
+    path = run / "checkpoints" / str(CHUNKS) / checkpoint.MANIFEST
+    meta = json.loads(path.read_text())
+    path.write_text(json.dumps({**meta, "format": checkpoint.FORMAT + 1}))
+    with pytest.raises(runner.BadInput, match=f"has format {checkpoint.FORMAT + 1}, newer"):
+        runner.train(smoke(tmp_path), run_dir=run, resume=True, **quiet())
+
+
+def test_loading_never_unpickles(reference, monkeypatch):
+    def refuse(*a, **k):
+        raise AssertionError("pickle used")
+
+    monkeypatch.setattr(pickle, "load", refuse)
+    monkeypatch.setattr(pickle, "loads", refuse)
+    monkeypatch.setattr(pickle, "Unpickler", refuse)
+    monkeypatch.setattr(np, "load", refuse)
+    leaves_equal(final_state(reference.run_dir), reference.state)
+    navjax.load_policy(reference.run_dir)
+
+
+def test_the_lock_refuses_a_second_process_and_a_stale_one_is_taken_over(tmp_path):
+    cfg = smoke(tmp_path, chunks=1)
+    run = tmp_path / "smoke"
+    run.mkdir()
+    (run / "config.yaml").write_text(config.to_yaml(cfg))
+    with runner.RunLock(run):  # another open file: flock conflicts as with a process
+        with pytest.raises(runner.BadInput, match=f"in use by process {os.getpid()} since "):
+            runner.train(cfg, run_dir=run, resume=True, **quiet())
+    # A lock file left by a process that died (its flock went with it).
+    (run / runner.LOCK_FILE).write_text(json.dumps({"pid": 999999999, "host": "h"}))
+    warned = []
+    runner.train(cfg, run_dir=run, resume=True, warn=warned.append, **quiet())
+    assert warned == [
+        f"took over the lock of process 999999999 on {str(run)!r}, which is no longer running"
+    ]
+
+
+def test_resume_extends_a_run_and_rewrites_its_metrics(tmp_path):
+    cfg = smoke(tmp_path, chunks=2)
+    assert train_lib.run(cfg, progress=False) == 0
+    run = tmp_path / "smoke"
+    # Records past the checkpoint resumed from are dropped, not duplicated.
+    with (run / "metrics.jsonl").open("a") as f:
+        f.write(json.dumps({"chunk": 3}) + "\n")
+    text = (run / "config.yaml").read_text()
+    (run / "config.yaml").write_text(text.replace("total_env_steps: 800", "total_env_steps: 1600"))
+    assert train_lib.main(["--resume", str(run), "--no-progress"]) == 0
+    assert [r["chunk"] for r in records(run)] == [1, 2, 3, 4]
+
+
+def test_resume_before_the_first_checkpoint_starts_over(tmp_path):
+    cfg = smoke(tmp_path, chunks=1)
+    run = tmp_path / "smoke"
+    run.mkdir()
+    (run / "config.yaml").write_text(config.to_yaml(cfg))
+    said = []
+    runner.train(cfg, run_dir=run, resume=True, progress=False, say=said.append)
+    assert any("starting from the beginning" in m for m in said)
+    assert [r["chunk"] for r in records(run)] == [1]
+
+
+def test_several_seeds_in_one_run(reference, tmp_path):
+    result = runner.train(smoke(tmp_path), seeds=[0, 1], **quiet())
+    run = result.run_dir
+    assert json.loads((run / "run.json").read_text()) == {"seeds": [0, 1]}
+    # Seed 0 of the two-seed program is the one-seed run up to float rounding (XLA
+    # batches the two seeds' matmuls together).
+    a, b = runner.seed_state(result.state, 0), runner.seed_state(reference.state, 0)
+    for x, y in zip(jax.tree.leaves(a.agent.actor), jax.tree.leaves(b.agent.actor), strict=True):
+        np.testing.assert_allclose(np.asarray(x), np.asarray(y), atol=1e-4)
+    assert [r["chunk"] for r in records(run / "seed1")] == list(range(1, CHUNKS + 1))
+    for k in (0, 1):
+        assert config.load(run / f"seed{k}" / "config.yaml").seed == k
+        s = json.loads((run / f"seed{k}" / "summary.json").read_text())
+        assert s["seed"] == k and s["seeds_in_program"] == 2
+    a, b = (jax.tree.leaves(navjax.load_policy(run / f"seed{k}").params)[0] for k in (0, 1))
+    assert not np.array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_divergence_stops_at_its_chunk_and_keeps_the_last_finite_checkpoint(tmp_path, capsys):
+    # No updates in chunk 1 (env steps 8-400), absurd learning rates after.
+    args = [
+        "--config",
+        str(CONFIGS / "smoke.yaml"),
+        "--no-progress",
+        f"run_dir={tmp_path}",
+        "train.checkpoint_every=1",
+        "train.learning_starts=401",
+        "agent.actor_lr=1e12",
+        "agent.critic_lr=1e12",
+    ]
+    assert train_lib.main(args) == 3
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "Traceback" not in err
+    assert err.startswith("error: non-finite ") and " in chunk 2 (by env step " in err
+    assert "the last complete checkpoint is chunk 1" in err
+    run = tmp_path / "smoke"
+    assert checkpoint.steps(run) == [1]
+    assert [r["chunk"] for r in records(run)] == [1]
+    assert not (run / "policy").exists() and not (run / "summary.json").exists()
+    state = final_state(run)
+    assert all(np.all(np.isfinite(x)) for x in jax.tree.leaves(state) if x.dtype.kind == "f")
+
+
+def test_save_policy_and_load_policy_refuse_non_finite_actors(reference, tmp_path):
+    import orbax.checkpoint as ocp
+
+    from navjax.policy import save_policy
+
+    policy = navjax.load_policy(reference.run_dir)
+    bad = jax.tree.map(lambda x: np.asarray(x).copy() * np.nan, policy.params)
+    cfg = config.load(reference.run_dir / "config.yaml")
+    with pytest.raises(navjax.PolicyError, match="NaN or infinite"):
+        save_policy(tmp_path / "p", cfg, bad)
+    assert not (tmp_path / "p").exists()
+    # Written behind navjax's back, it is refused when loaded.
+    save_policy(tmp_path / "q", cfg, policy.params)
+    shutil.rmtree(tmp_path / "q" / "actor")
+    ocp.Checkpointer(ocp.StandardCheckpointHandler()).save(tmp_path / "q" / "actor", bad)
+    with pytest.raises(navjax.PolicyError, match="non-finite actor"):
+        navjax.load_policy(tmp_path / "q")
+
+
+@pytest.mark.parametrize(
+    "args,match",
+    [
+        (["agent.batchsize=3"], "agent.batchsize"),
+        (["agent.batch_size=x"], "agent.batch_size"),
+        (["agent.buffer_size=-1"], "agent.buffer_size=-1 must be >= 1"),
+        (["agent.batch_size=9000"], "agent.batch_size=9000 exceeds agent.buffer_size=4096"),
+        (["env.num_envs=0"], "env.num_envs=0 must be >= 1"),
+        (["env.reward_schedule=nope"], "env.reward_schedule='nope' must be one of"),
+        (["--seeds", "0"], "--seeds=0 must be >= 1"),
+        (["--config", "missing.yaml"], "does not exist"),
+    ],
+)
+def test_bad_configs_exit_cleanly_and_write_nothing(tmp_path, capsys, args, match):
+    if "--config" not in args:
+        args = ["--config", str(CONFIGS / "smoke.yaml"), f"run_dir={tmp_path}", *args]
+    assert train_lib.main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: ") and match in err and "\n" not in err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_resume_errors(tmp_path, capsys):
+    assert train_lib.main(["--resume", str(tmp_path / "nothing")]) == 2
+    assert "no config.yaml" in capsys.readouterr().err
+    assert train_lib.main(["--resume", str(tmp_path), "seed=3"]) == 2
+    assert train_lib.main(["--resume", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("error: ") == 2 and "Traceback" not in err

@@ -32,6 +32,13 @@ from tqdm import tqdm  # noqa: E402
 import navjax  # noqa: E402
 from navjax import plots, tables  # noqa: E402
 from navjax.env import COLLISION, SUCCESS, TIMEOUT  # noqa: E402
+from navjax.env.scenarios import (  # noqa: E402
+    DENSITY_OBSTACLES,
+    DENSITY_SCENES,
+    DYNAMIC_OBSTACLES,
+    DYNAMIC_SCENES,
+    DYNAMIC_SPEEDS,
+)
 from navjax.evaluate import eval_key, metrics, run_episodes  # noqa: E402
 
 DENSITY_GRID = tuple(range(30, 301, 30))
@@ -43,12 +50,10 @@ DENSITY_SLOTS = dict(max_cylinders=150, max_boxes=150)
 def scenes(fine: bool):
     """(name, family, n_obs, speed, make_env kwargs) for every scene of the sweep."""
     out = []
-    for k, n in enumerate((90, 120, 150, 180, 210), start=1):
-        out.append(
-            (f"density-{k}", "density", n, 0.0, dict(scenario=f"density-{k}", **DENSITY_SLOTS))
-        )
-    for k, v in enumerate((0.01, 0.05, 0.10, 0.15, 0.20), start=1):
-        out.append((f"dynamic-{k}", "dynamic", 30, v, dict(scenario=f"dynamic-{k}")))
+    for name, n in zip(DENSITY_SCENES, DENSITY_OBSTACLES, strict=True):
+        out.append((name, "density", n, 0.0, dict(scenario=name, **DENSITY_SLOTS)))
+    for name, v in zip(DYNAMIC_SCENES, DYNAMIC_SPEEDS, strict=True):
+        out.append((name, "dynamic", DYNAMIC_OBSTACLES, v, dict(scenario=name)))
     if fine:
         for n in DENSITY_GRID:
             out.append(
@@ -70,7 +75,7 @@ def scenes(fine: bool):
                 (
                     f"grid-v{v:.2f}",
                     "speed-grid",
-                    30,
+                    DYNAMIC_OBSTACLES,
                     v,
                     dict(scenario="dynamic-1", obstacle_speed=v),
                 )

@@ -1,6 +1,15 @@
 """navjax: UAV navigation through dense and moving obstacle fields, end to end in JAX."""
 
-from navjax.env import EnvParams, EnvState, NavEnv, Obstacles, VecEnv, make_env, make_mixed_env
+from navjax.env import (
+    EnvParams,
+    EnvState,
+    NavEnv,
+    Obstacles,
+    VecEnv,
+    VecEnvState,
+    make_env,
+    make_mixed_env,
+)
 from navjax.policy import Policy, PolicyError, load_policy
 
 __all__ = [
@@ -11,6 +20,7 @@ __all__ = [
     "Policy",
     "PolicyError",
     "VecEnv",
+    "VecEnvState",
     "load_policy",
     "make_env",
     "make_mixed_env",

@@ -17,6 +17,7 @@ import numpy as np
 
 import navjax
 from navjax.env import COLLISION, SUCCESS, TIMEOUT, EnvParams, NavEnv
+from navjax.xla import counted
 
 Z95 = 1.959963984540054
 
@@ -77,6 +78,7 @@ def run_episodes(
 
 @functools.lru_cache(maxsize=64)
 def _batch_runner(env: NavEnv, max_steps: int, trajectories: bool, same_scene: bool):
+    @counted("run_episodes")
     def run(policy, keys, params):
         obs, state = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
         if same_scene:

@@ -47,6 +47,7 @@ import numpy as np
 from navjax import checkpoint
 from navjax import config as config_lib
 from navjax.train import COUNTS, Trainer, make_train
+from navjax.xla import counted
 
 RUN_FILE = "run.json"
 LOCK_FILE = ".lock"
@@ -450,8 +451,8 @@ def programs(cfg: config_lib.Config) -> tuple[Trainer, Callable, Callable]:
         _PROGRAMS.move_to_end(key)
         return _PROGRAMS[key]
     trainer = make_train(cfg)
-    init = jax.jit(jax.vmap(lambda s: trainer.init(jax.random.key(s))))
-    chunk = jax.jit(jax.vmap(trainer.chunk), donate_argnums=0)
+    init = jax.jit(counted("train.init")(jax.vmap(lambda s: trainer.init(jax.random.key(s)))))
+    chunk = jax.jit(counted("train.chunk")(jax.vmap(trainer.chunk)), donate_argnums=0)
     _PROGRAMS[key] = (trainer, init, chunk)
     while len(_PROGRAMS) > _MAX_PROGRAMS:
         _PROGRAMS.popitem(last=False)

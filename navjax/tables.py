@@ -12,13 +12,14 @@ from collections.abc import Iterable, Mapping
 
 import numpy as np
 
+from navjax.env.scenarios import DENSITY_SCENES, DYNAMIC_SCENES
 from navjax.evaluate import wilson
 
 # Models that are not the paper's method: marked in every table.
 OWN_DESIGN = {"navjax"}
 
-DENSITY = [f"density-{k}" for k in range(1, 6)]
-DYNAMIC = [f"dynamic-{k}" for k in range(1, 6)]
+DENSITY = list(DENSITY_SCENES)
+DYNAMIC = list(DYNAMIC_SCENES)
 
 PAPER: dict[str, dict[str, tuple[int, int, int]]] = {
     "DDPG": dict(

@@ -38,7 +38,7 @@ from flax import struct  # noqa: E402
 
 from navjax import config as config_lib  # noqa: E402
 from navjax.agents import Transition, make_agent  # noqa: E402
-from navjax.env import COLLISION, SUCCESS, TIMEOUT, EnvState, VecEnv  # noqa: E402
+from navjax.env import COLLISION, SUCCESS, TIMEOUT, VecEnv, VecEnvState  # noqa: E402
 from navjax.env.reward import reward_coefficients  # noqa: E402
 
 COUNTS = ("episodes", "successes", "collisions", "timeouts", "return_sum", "length_sum")
@@ -50,7 +50,7 @@ class RunnerState:
 
     agent: Any
     buffer: Any
-    env_state: EnvState
+    env_state: VecEnvState
     obs: jnp.ndarray  # (num_envs, obs_size)
     key: jnp.ndarray  # raw key data (uint32), so that checkpoints hold plain arrays
     episode: jnp.ndarray  # E: episodes ended so far, over all environments

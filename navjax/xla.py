@@ -21,8 +21,29 @@ with ``NAVJAX_COMPILATION_CACHE=0``.
 
 from __future__ import annotations
 
+import collections
+import functools
 import os
 import sys
+
+
+# How often each counted function has been traced (compiled) in this process: tests
+# hold navjax to its promises of one compile per program with it.
+TRACES: collections.Counter = collections.Counter()
+
+
+def counted(name: str):
+    """Decorate a function that is jitted so that each trace of it counts in TRACES."""
+
+    def wrap(fn):
+        @functools.wraps(fn)
+        def inner(*args, **kwargs):
+            TRACES[name] += 1
+            return fn(*args, **kwargs)
+
+        return inner
+
+    return wrap
 
 
 def cpu_flags() -> tuple[str, ...]:

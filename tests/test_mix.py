@@ -6,11 +6,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from numpy_twin import NumpyNavEnv, NumpyState
 
 import navjax
 from navjax import config as config_lib
 from navjax.env import make_mixed_env, make_mixed_params
-from navjax.env.reference import NumpyNavEnv, NumpyState
 
 DENSE = {"scenario": "train", "num_cylinders": 105, "num_boxes": 105, "min_active_fraction": 0.43}
 MOVING = {"scenario": "dynamic-5", "obstacle_speed": 0.0, "obstacle_speed_max": 0.25}

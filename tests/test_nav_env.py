@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+from numpy_twin import NumpyNavEnv, NumpyState
 
 import navjax
 from navjax.env import COLLISION, RUNNING, SUCCESS, TIMEOUT
 from navjax.env.observation import observation_scales
-from navjax.env.reference import NumpyNavEnv, NumpyState
 from navjax.env.scene import Obstacles
 
 FORWARD = jnp.array([1.0, 0.0])  # full speed, no turn

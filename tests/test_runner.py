@@ -173,9 +173,7 @@ def test_torn_latest_checkpoint_falls_back(reference, tmp_path):
     with biggest.open("r+b") as f:
         f.truncate(biggest.stat().st_size // 2)
     warned = []
-    result = runner.train(
-        smoke(tmp_path), run_dir=run, resume=True, warn=warned.append, **quiet()
-    )
+    result = runner.train(smoke(tmp_path), run_dir=run, resume=True, warn=warned.append, **quiet())
     assert len(warned) == 1 and "\n" not in warned[0]
     assert f"skipped checkpoint {CHUNKS}" in warned[0] and "truncated" in warned[0]
     leaves_equal(result.state, reference.state)

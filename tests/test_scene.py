@@ -26,7 +26,8 @@ def test_layout_and_counts(train_scenes):
     params, states = train_scenes
     o = states.obstacles
     assert o.center.shape == (512, 150, 2)
-    assert np.all(np.asarray(o.kind[:, :75]) == 0) and np.all(np.asarray(o.kind[:, 75:]) == 1)
+    assert (o.cylinder_slots, o.box_slots) == (75, 75)
+    assert np.all(np.asarray(o.kind[:75]) == 0) and np.all(np.asarray(o.kind[75:]) == 1)
     np.testing.assert_allclose(o.size[:, :75], 0.15)
     np.testing.assert_allclose(o.size[:, 75:], 0.1)
     assert int(states.misplaced.sum()) == 0
@@ -94,6 +95,21 @@ def test_surface_distance_exact():
     assert float(d[1]) == pytest.approx(2.0 - 0.5 * math.sqrt(2), abs=1e-6)  # to a corner
     d_in = scene.surface_distance(jnp.array([3.1, 0.0]), o)
     assert float(d_in[1]) < 0  # inside the box
+
+
+def test_derived_fields_cannot_fall_out_of_step():
+    o = scene.Obstacles.create(jnp.zeros((3, 2)), [0, 1, 1], [0.1, 0.2, 0.2], [0.0, 0.3, 0.6])
+    np.testing.assert_array_equal(o.kind, [0, 1, 1])
+    turned = o.replace(angle=jnp.array([0.0, 1.0, 2.0]))
+    np.testing.assert_allclose(turned.axis[:, 0], np.cos([0.0, 1.0, 2.0]), rtol=1e-6)
+    np.testing.assert_allclose(turned.axis[:, 1], np.sin([0.0, 1.0, 2.0]), rtol=1e-6)
+    with pytest.raises(TypeError, match="derives from angle"):
+        o.replace(axis=jnp.zeros((3, 2)))
+    with pytest.raises(TypeError, match="slot layout"):
+        o.replace(cylinder_slots=2)
+    with pytest.raises(ValueError, match="0 \\(cylinder\\) then 1 \\(box\\)"):
+        scene.Obstacles.create(jnp.zeros((3, 2)), [1, 0, 1], [0.1] * 3, [0.0] * 3)
+    assert scene.Obstacles.create(jnp.zeros((3, 2)), 2, [0.1] * 3, [0.0] * 3).box_slots == 1
 
 
 def test_dynamic_scene_motion():

@@ -24,7 +24,7 @@ def test_shapes_and_layout(short):
     chex.assert_shape(obs, (8, 83))
     chex.assert_shape(state.pos, (8, 2))
     chex.assert_shape(state.obstacles.center, (150, 8, 2))  # obstacle-major
-    one = VecEnv.env_state(state, 5)
+    one = state.env(5)
     chex.assert_shape(one.obstacles.center, (150, 2))
     np.testing.assert_allclose(env.observation(one, params), obs[5], atol=1e-6)
 
@@ -41,7 +41,7 @@ def test_auto_reset_keeps_the_true_next_observation(short):
     assert bool(info["truncated"].all())
     # The true next observation: what the plain step of the last state gives.
     plain = jax.vmap(env.step, in_axes=(None, 0, 0, None))
-    unbatched = jax.vmap(VecEnv.env_state, in_axes=(None, 0))(prev, jnp.arange(8))
+    unbatched = jax.vmap(prev.env)(jnp.arange(8))
     ref_obs, ref_state, *_ = plain(jax.random.key(0), unbatched, actions, params)
     np.testing.assert_allclose(info["next_obs"], ref_obs, atol=1e-6)
     # Every environment was reset (in four rounds of two) to a fresh, distinct episode.
@@ -51,8 +51,32 @@ def test_auto_reset_keeps_the_true_next_observation(short):
     centres = np.asarray(state.obstacles.center)  # (150, 8, 2)
     assert len({centres[:, i].tobytes() for i in range(8)}) == 8
     for i in range(8):
-        s = VecEnv.env_state(state, i)
+        s = state.env(i)
         np.testing.assert_allclose(env.observation(s, params), obs[i], atol=1e-6)
+
+
+def test_the_batched_state_is_its_own_type(short):
+    import dataclasses
+
+    from navjax.env import EnvState, VecEnvState
+
+    env, params, venv, reset, step = short
+    obs, state = reset(jax.random.key(0), params)
+    assert isinstance(state, VecEnvState) and state.num_envs == 8
+    assert [f.name for f in dataclasses.fields(VecEnvState)] == [
+        f.name for f in dataclasses.fields(EnvState)
+    ]
+    # The functions of one environment refuse it, and say how to take one.
+    with pytest.raises(TypeError, match=r"state.env\(i\)"):
+        env.step(jax.random.key(0), state, jnp.zeros(2), params)
+    with pytest.raises(TypeError, match=r"state.env\(i\)"):
+        env.observation(state, params)
+    # Indexing every leaf on its first axis does not make one environment of it.
+    wrong = jax.tree.map(lambda x: x[0], state)
+    with pytest.raises(TypeError):
+        env.lidar(wrong, params)
+    with pytest.raises(TypeError, match="VecEnvState"):
+        venv.step(jax.random.key(0), state.env(0), jnp.zeros((8, 2)), params)
 
 
 def test_only_finished_environments_reset():

@@ -3,6 +3,9 @@
 from navjax.env.nav_env import COLLISION, OUTCOMES, RUNNING, SUCCESS, TIMEOUT, NavEnv
 from navjax.env.params import EnvParams, EpisodeMix, observation_size
 from navjax.env.scenarios import (
+    DENSITY_SCENES,
+    DYNAMIC_SCENES,
+    PAPER_SCENES,
     SCENARIO_NAMES,
     make_env,
     make_mixed_env,
@@ -10,11 +13,14 @@ from navjax.env.scenarios import (
     make_params,
 )
 from navjax.env.scene import Obstacles
-from navjax.env.state import EnvState
+from navjax.env.state import EnvState, VecEnvState
 from navjax.env.wrappers import VecEnv
 
 __all__ = [
     "COLLISION",
+    "DENSITY_SCENES",
+    "DYNAMIC_SCENES",
+    "PAPER_SCENES",
     "OUTCOMES",
     "RUNNING",
     "SCENARIO_NAMES",
@@ -26,6 +32,7 @@ __all__ = [
     "NavEnv",
     "Obstacles",
     "VecEnv",
+    "VecEnvState",
     "make_env",
     "make_mixed_env",
     "make_mixed_params",

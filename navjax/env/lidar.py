@@ -190,7 +190,7 @@ def sense(pos: jnp.ndarray, yaw: jnp.ndarray, obstacles: Obstacles, params: EnvP
     obstacle surface (1e3 m when there is none).
     """
     o = obstacles
-    hits, clearance = _sense(params.max_cylinders)(
+    hits, clearance = _sense(o.cylinder_slots)(
         pos, yaw, o.center, o.size, o.axis, o.active, beam_angles(params)
     )
     return jnp.clip(hits, params.range_min, params.range_max), jnp.minimum(clearance, 1e3)

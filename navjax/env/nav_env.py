@@ -38,6 +38,15 @@ def episode_params(key: jax.Array, params: EnvParams) -> tuple[EnvParams, jnp.nd
     return params.replace(**fields), mix.num_goals[k]
 
 
+def _one_env(state) -> None:
+    """Refuse a batched state where the functions of one environment expect one."""
+    if not isinstance(state, EnvState):
+        hint = ": take one environment with state.env(i)" if hasattr(state, "env") else ""
+        raise TypeError(
+            f"expected the EnvState of one environment, got {type(state).__name__}{hint}"
+        )
+
+
 class NavEnv:
     """2-D LiDAR navigation among cylinders and boxes. Stateless: all state is explicit."""
 
@@ -92,6 +101,7 @@ class NavEnv:
         """Advance one control period dt. ``key`` is unused: the dynamics are
         deterministic; it keeps the gymnax signature."""
         del key
+        _one_env(state)
         v_lin, v_yaw = dynamics.action_to_velocity(action, params)
         a_lin, a_yaw = dynamics.accelerations(
             v_lin, v_yaw, state.v_lin, state.v_yaw, state.t == 0, params.dt
@@ -153,8 +163,10 @@ class NavEnv:
 
     def lidar(self, state: EnvState, params: EnvParams) -> jnp.ndarray:
         """Raw beam distances (m), (num_beams,), at the state's pose and obstacles."""
+        _one_env(state)
         return lidar(state.pos, state.yaw, state.obstacles, params)
 
     def observation(self, state: EnvState, params: EnvParams, normalize: bool = True):
         """The observation of ``state``; raw (unnormalised) values with normalize=False."""
+        _one_env(state)
         return observation.observe(state, params, normalize)

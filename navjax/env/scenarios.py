@@ -32,19 +32,23 @@ from navjax.env.params import (
     required_placement_rounds,
 )
 
+# The paper's test scenes (SPEC 1), defined here once.
 DENSITY_OBSTACLES = (90, 120, 150, 180, 210)
 DYNAMIC_SPEEDS = (0.01, 0.05, 0.10, 0.15, 0.20)
 DYNAMIC_OBSTACLES = 30
 DYNAMIC_BAND = 5.0  # ours: obstacle centres in |y| <= 5 m
+DENSITY_SCENES = tuple(f"density-{k}" for k in range(1, len(DENSITY_OBSTACLES) + 1))
+DYNAMIC_SCENES = tuple(f"dynamic-{k}" for k in range(1, len(DYNAMIC_SPEEDS) + 1))
+PAPER_SCENES = DENSITY_SCENES + DYNAMIC_SCENES
 
 
 def _scenario_defaults() -> dict[str, dict[str, Any]]:
     table: dict[str, dict[str, Any]] = {"train": {}}
-    for k, n in enumerate(DENSITY_OBSTACLES, start=1):
-        table[f"density-{k}"] = {"num_cylinders": n // 2, "num_boxes": n - n // 2}
-    for k, v in enumerate(DYNAMIC_SPEEDS, start=1):
+    for name, n in zip(DENSITY_SCENES, DENSITY_OBSTACLES, strict=True):
+        table[name] = {"num_cylinders": n // 2, "num_boxes": n - n // 2}
+    for name, v in zip(DYNAMIC_SCENES, DYNAMIC_SPEEDS, strict=True):
         half = DYNAMIC_OBSTACLES // 2
-        table[f"dynamic-{k}"] = {
+        table[name] = {
             "num_cylinders": half,
             "num_boxes": DYNAMIC_OBSTACLES - half,
             "start": [0.0, -7.0],

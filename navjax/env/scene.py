@@ -3,14 +3,15 @@
 A scene has a fixed number of obstacle slots. Slots [0, max_cylinders) hold cylinders
 and slots [max_cylinders, max_cylinders + max_boxes) hold square boxes; the first
 ``num_cylinders`` cylinder slots and the first ``num_boxes`` box slots are active.
-The LiDAR relies on this layout to use the right intersection for each slot without
-computing both.
+`Obstacles` carries this layout, and the LiDAR reads it to use the right intersection
+for each slot without computing both.
 """
 
 from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from navjax.env.params import EnvParams
@@ -21,40 +22,94 @@ BOX = 1
 
 @struct.dataclass
 class Obstacles:
-    """Obstacle arrays of one scene, N = max_cylinders + max_boxes slots.
+    """Obstacle arrays of one scene, N = cylinder_slots + box_slots slots.
 
-    center (N, 2) m; kind (N,) 0 cylinder / 1 box; size (N,) radius or half side, m;
-    angle (N,) box yaw, rad (0 for cylinders); velocity (N, 2) m/s; active (N,) bool;
-    axis (N, 2) = (cos angle, sin angle), drawn with the angle at reset so that a step
-    needs no trigonometry per obstacle (boxes do not rotate).
+    center (N, 2) m; size (N,) radius or half side, m; angle (N,) box yaw, rad (0 for
+    cylinders); velocity (N, 2) m/s; active (N,) bool; axis (N, 2) = (cos angle,
+    sin angle), kept so that a step needs no trigonometry per obstacle (boxes do not
+    rotate). Slots [0, cylinder_slots) hold cylinders and the rest boxes: ``kind``
+    derives from that layout, and ``axis`` from ``angle`` (``replace(angle=...)``
+    recomputes it and refuses ``axis`` itself), so neither can fall out of step.
+    Build with `Obstacles.create`.
     """
 
     center: jnp.ndarray
-    kind: jnp.ndarray
     size: jnp.ndarray
     angle: jnp.ndarray
     velocity: jnp.ndarray
     active: jnp.ndarray
     axis: jnp.ndarray
+    cylinder_slots: int = struct.field(pytree_node=False, default=0)
+    box_slots: int = struct.field(pytree_node=False, default=0)
 
     @classmethod
     def create(cls, center, kind, size, angle, velocity=None, active=None) -> Obstacles:
-        """Obstacles from their arrays; velocity defaults to 0 and active to all."""
+        """Obstacles from their arrays; velocity defaults to 0 and active to all.
+
+        ``kind`` is the number of cylinder slots (the rest are boxes), or the kind of
+        every slot (0 cylinder, 1 box) with all cylinders before all boxes.
+        """
         center = jnp.asarray(center)
+        n = center.shape[-2]
+        if isinstance(kind, (int, np.integer)):
+            cylinders = int(kind)
+        else:
+            kinds = np.asarray(kind).astype(int)
+            cylinders = int(np.sum(kinds == CYLINDER))
+            if (
+                kinds.shape[-1] != n
+                or np.any(kinds[..., :cylinders] != CYLINDER)
+                or np.any(kinds[..., cylinders:] != BOX)
+            ):
+                raise ValueError(
+                    f"kind={kinds.tolist()}: needs {n} slots of 0 (cylinder) then 1 (box)"
+                )
+        if not 0 <= cylinders <= n:
+            raise ValueError(f"kind={cylinders} cylinder slots: must be in [0, {n}]")
         angle = jnp.asarray(angle, center.dtype)
         return cls(
             center=center,
-            kind=jnp.asarray(kind, jnp.int32),
             size=jnp.asarray(size, center.dtype),
             angle=angle,
             velocity=jnp.zeros_like(center) if velocity is None else jnp.asarray(velocity),
             active=jnp.ones(center.shape[:-1], bool) if active is None else jnp.asarray(active),
-            axis=jnp.stack([jnp.cos(angle), jnp.sin(angle)], axis=-1),
+            axis=_axis(angle),
+            cylinder_slots=cylinders,
+            box_slots=n - cylinders,
         )
 
     @property
     def num_slots(self) -> int:
-        return self.center.shape[-2]
+        return self.cylinder_slots + self.box_slots
+
+    @property
+    def kind(self) -> jnp.ndarray:
+        """Kind of each slot, (N,): 0 cylinder, 1 box."""
+        return jnp.concatenate(
+            [jnp.zeros(self.cylinder_slots, jnp.int32), jnp.ones(self.box_slots, jnp.int32)]
+        )
+
+
+def _axis(angle):
+    return jnp.stack([jnp.cos(angle), jnp.sin(angle)], axis=-1)
+
+
+def _replace(self: Obstacles, **changes) -> Obstacles:
+    """``dataclasses.replace`` that keeps the derived fields derived."""
+    import dataclasses
+
+    fixed = {"axis", "cylinder_slots", "box_slots"} & set(changes)
+    if fixed:
+        raise TypeError(
+            f"Obstacles.{sorted(fixed)[0]} derives from angle and the slot layout; "
+            "replace angle, or build new obstacles with Obstacles.create"
+        )
+    if "angle" in changes:
+        changes["axis"] = _axis(jnp.asarray(changes["angle"]))
+    return dataclasses.replace(self, **changes)
+
+
+Obstacles.replace = _replace  # after struct.dataclass, which installs its own replace
 
 
 def square_distance(qx, qy, half):
@@ -143,7 +198,7 @@ def sample_obstacles(
     candidates = jax.random.uniform(k_pos, (params.placement_rounds, n, 2), minval=lo, maxval=hi)
 
     def valid(center):
-        obs = Obstacles.create(center, kind, size, angle, active=active)
+        obs = Obstacles.create(center, params.max_cylinders, size, angle, active=active)
         return (surface_distance(params.start, obs) >= params.start_clearance) & (
             surface_distance(goal, obs) >= params.goal_clearance
         )
@@ -165,7 +220,7 @@ def sample_obstacles(
     speed = params.obstacle_speed + spread * jax.random.uniform(k_speed)
     velocity = speed * direction
     obstacles = Obstacles.create(
-        center, kind, size, angle, velocity.astype(center.dtype), active & ok
+        center, params.max_cylinders, size, angle, velocity.astype(center.dtype), active & ok
     )
     return obstacles, misplaced
 

@@ -1,7 +1,10 @@
-"""The per-episode state of the navigation environment."""
+"""The state of one episode of the navigation environment, and of a batch of them."""
 
 from __future__ import annotations
 
+import dataclasses
+
+import jax
 import jax.numpy as jnp
 from flax import struct
 
@@ -34,3 +37,60 @@ class EnvState:
     yaw_delta: jnp.ndarray
     path_length: jnp.ndarray
     misplaced: jnp.ndarray
+
+
+@struct.dataclass
+class VecEnvState:
+    """State of ``num_envs`` environments (`navjax.env.VecEnv`): the fields of
+    `EnvState`, batched. Not an `EnvState`, so that the environment's own functions
+    refuse it: take one environment with ``env(i)``.
+
+    Layout: the obstacle arrays are slot-major, ``obstacles.center`` (N, num_envs, 2)
+    and the other obstacle fields (N, num_envs), because the LiDAR loops over obstacle
+    slots and this layout saves it a transpose of the whole scene every step; every
+    other field has the environments first, ``pos`` (num_envs, 2), ``t`` (num_envs,).
+    """
+
+    pos: jnp.ndarray
+    yaw: jnp.ndarray
+    goal: jnp.ndarray
+    t: jnp.ndarray
+    obstacles: Obstacles
+    v_lin: jnp.ndarray
+    v_yaw: jnp.ndarray
+    a_lin: jnp.ndarray
+    a_yaw: jnp.ndarray
+    beam_distances: jnp.ndarray
+    beam_delta: jnp.ndarray
+    yaw_delta: jnp.ndarray
+    path_length: jnp.ndarray
+    misplaced: jnp.ndarray
+
+    @property
+    def num_envs(self) -> int:
+        return int(self.pos.shape[0])
+
+    def env(self, i) -> EnvState:
+        """Environment ``i``'s `EnvState` (``i`` may be traced)."""
+        return jax.tree.map(
+            lambda x, ax: jnp.take(x, i, axis=ax), as_env_state(self), vmap_axes(self.obstacles)
+        )
+
+
+def vmap_axes(obstacles: Obstacles) -> EnvState:
+    """``jax.vmap`` axes of a batched state in `VecEnvState`'s layout, as an `EnvState`
+    tree: 1 for the obstacle arrays (slot-major), 0 for the rest."""
+    return EnvState(
+        **{f.name: 0 for f in dataclasses.fields(EnvState) if f.name != "obstacles"},
+        obstacles=jax.tree.map(lambda _: 1, obstacles),
+    )
+
+
+def as_env_state(state: VecEnvState) -> EnvState:
+    """The same arrays as an `EnvState` tree, for ``jax.vmap`` with `vmap_axes` only."""
+    return EnvState(**{f.name: getattr(state, f.name) for f in dataclasses.fields(EnvState)})
+
+
+def as_vec_env_state(state: EnvState) -> VecEnvState:
+    """The inverse of `as_env_state`."""
+    return VecEnvState(**{f.name: getattr(state, f.name) for f in dataclasses.fields(EnvState)})

@@ -12,11 +12,10 @@ batches of ``reset_batch`` only for the environments that finished, by a
 ``lax.while_loop`` that scatters them into place (usually one round per step, none
 when no episode ended). Every finished environment gets its own fresh episode.
 
-Layout: the batched state keeps the obstacle arrays obstacle-major,
-``state.obstacles.center`` is (N, num_envs, 2) and the other obstacle fields
-(N, num_envs); every other field has the environments first. The LiDAR loops over
-obstacles, and this layout saves it a transpose of the whole scene every step (about
-20% of a step). `VecEnv.env_state` extracts one environment's `EnvState`.
+The batched state is a `VecEnvState`: obstacle arrays slot-major, (N, num_envs[, 2]),
+every other field env-major; the LiDAR loops over obstacles, and this layout saves it a
+transpose of the whole scene every step (about 20% of a step). ``state.env(i)`` gives
+one environment's `EnvState`.
 """
 
 from __future__ import annotations
@@ -29,25 +28,7 @@ import jax.numpy as jnp
 from navjax.env.nav_env import NavEnv
 from navjax.env.params import EnvParams
 from navjax.env.scene import Obstacles
-from navjax.env.state import EnvState
-
-# vmap axes of the batched state: obstacle arrays obstacle-major, the rest env-major.
-STATE_AXES = EnvState(
-    pos=0,
-    yaw=0,
-    goal=0,
-    t=0,
-    obstacles=Obstacles(*(1,) * 7),
-    v_lin=0,
-    v_yaw=0,
-    a_lin=0,
-    a_yaw=0,
-    beam_distances=0,
-    beam_delta=0,
-    yaw_delta=0,
-    path_length=0,
-    misplaced=0,
-)
+from navjax.env.state import EnvState, VecEnvState, as_env_state, as_vec_env_state, vmap_axes
 
 
 class VecEnv:
@@ -66,37 +47,39 @@ class VecEnv:
         if not 1 <= self.reset_batch <= self.num_envs:
             raise ValueError(f"reset_batch must be in [1, num_envs={num_envs}], got {reset_batch}")
 
-    def reset(self, key: jax.Array, params: EnvParams) -> tuple[jnp.ndarray, EnvState]:
+    def reset(self, key: jax.Array, params: EnvParams) -> tuple[jnp.ndarray, VecEnvState]:
         """Start every environment: obs (num_envs, obs_size) and the batched state."""
-        return self._reset(key, self.num_envs, params)
+        obs, state = self._reset(key, self.num_envs, params)
+        return obs, as_vec_env_state(state)
 
-    def _reset(self, key, n, params):
+    def _reset(self, key, n, params) -> tuple[jnp.ndarray, EnvState]:
         keys = jax.random.split(key, n)
-        return jax.vmap(self.env.reset, in_axes=(0, None), out_axes=(0, STATE_AXES))(keys, params)
+        layout = Obstacles(*(1,) * 6, params.max_cylinders, params.max_boxes)
+        axes = vmap_axes(layout)
+        return jax.vmap(self.env.reset, in_axes=(0, None), out_axes=(0, axes))(keys, params)
 
-    @staticmethod
-    def env_state(state: EnvState, i) -> EnvState:
-        """Environment ``i``'s `EnvState` out of a batched state."""
-        return jax.tree.map(lambda x, ax: jnp.take(x, i, axis=ax), state, STATE_AXES)
-
-    def step(self, key: jax.Array, state: EnvState, action: jnp.ndarray, params: EnvParams):
+    def step(self, key: jax.Array, state: VecEnvState, action: jnp.ndarray, params: EnvParams):
         """Step every environment; finished ones start a new episode.
 
         Returns (obs, state, reward, done, info), each with a leading (num_envs,);
         ``info["next_obs"]`` is the pre-reset next observation.
         """
+        if not isinstance(state, VecEnvState):
+            raise TypeError(f"VecEnv.step takes a VecEnvState, got {type(state).__name__}")
         k_step, k_reset = jax.random.split(key)
         keys = jax.random.split(k_step, self.num_envs)
-        obs, state, reward, done, info = jax.vmap(
-            self.env.step, in_axes=(0, STATE_AXES, 0, None), out_axes=(0, STATE_AXES, 0, 0, 0)
-        )(keys, state, action, params)
+        axes = vmap_axes(state.obstacles)
+        obs, batched, reward, done, info = jax.vmap(
+            self.env.step, in_axes=(0, axes, 0, None), out_axes=(0, axes, 0, 0, 0)
+        )(keys, as_env_state(state), action, params)
         info = dict(info, next_obs=obs)
-        obs, state = self.reset_done(k_reset, done, obs, state, params)
+        obs, state = self.reset_done(k_reset, done, obs, as_vec_env_state(batched), params)
         return obs, state, reward, done, info
 
-    def reset_done(self, key, done, obs, state, params):
+    def reset_done(self, key, done, obs, state: VecEnvState, params):
         """Replace the environments where ``done`` (num_envs,) with fresh episodes."""
         size, n = self.reset_batch, self.num_envs
+        axes = vmap_axes(state.obstacles)
 
         def pending(carry):
             return jnp.any(carry[0])
@@ -109,8 +92,9 @@ class VecEnv:
             def put(old, new, axis=0):
                 return old.at[(slice(None),) * axis + (idx,)].set(new, mode="drop")
 
-            state = jax.tree.map(put, state, fresh, STATE_AXES)
+            state = jax.tree.map(put, state, fresh, axes)
             return put(todo, jnp.zeros(size, bool)), put(obs, fresh_obs), state, i + 1
 
-        _, obs, state, _ = jax.lax.while_loop(pending, draw, (done, obs, state, 0))
-        return obs, state
+        carry = (done, obs, as_env_state(state), 0)
+        _, obs, state, _ = jax.lax.while_loop(pending, draw, carry)
+        return obs, as_vec_env_state(state)

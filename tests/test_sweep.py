@@ -1,0 +1,42 @@
+"""benchmarks/sweep.py on two policies of one architecture: every paper scene scored, the
+tables and figures written, and one compiled evaluation program per scene family
+(not per scene, not per policy)."""
+
+import csv
+from pathlib import Path
+
+import pytest
+
+from navjax import config, runner
+from navjax.env import PAPER_SCENES
+from navjax.xla import TRACES
+
+CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+
+
+@pytest.fixture(scope="module")
+def two_policies(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("runs")
+    cfg = config.load(CONFIGS / "smoke.yaml", [f"run_dir={tmp}", "train.eval_episodes=0"])
+    result = runner.train(cfg, seeds=[0, 1], progress=False, say=lambda m: None)
+    return [result.run_dir / "seed0", result.run_dir / "seed1"]
+
+
+def test_one_program_per_scene_family(load_benchmark, two_policies, tmp_path):
+    sweep = load_benchmark("sweep")
+    before = TRACES["run_episodes"]
+    out = tmp_path / "out"
+    sweep.main(
+        ["--runs", *map(str, two_policies), "--episodes", "20", "--no-grid", "--out", str(out)]
+    )
+    # Two families (density: 150 + 150 slots, dynamic: 15 + 15), each evaluated in one
+    # program and flown for the trajectory figures in another: four, for both policies.
+    assert TRACES["run_episodes"] - before == 4
+    with (out / "sweep.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert sorted((r["run"], r["scene"]) for r in rows) == sorted(
+        (str(p), s) for p in two_policies for s in PAPER_SCENES
+    )
+    assert all(int(r["episodes"]) == 20 for r in rows)
+    assert "den 1" in (out / "tables.md").read_text()
+    assert (out / "figures" / "trajectories_smoke_dynamic-5.png").stat().st_size > 1000

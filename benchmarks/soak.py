@@ -129,8 +129,9 @@ def main(argv=None) -> int:
     budget = 0.7 * args.chunks * per_chunk / args.kills  # training seconds per kill
     window = startup + 2 * budget + 1.0
     print(
-        f"reference took {ref_s:.1f} s (a resume starts in {startup:.1f} s, {per_chunk * 1000:.0f} ms "
-        f"a chunk with its checkpoint); kills uniform in [0.2, {window:.1f}] s",
+        f"reference took {ref_s:.1f} s (a resume starts in {startup:.1f} s, "
+        f"{per_chunk * 1000:.0f} ms a chunk with its checkpoint); kills uniform in "
+        f"[0.2, {window:.1f}] s",
         flush=True,
     )
 

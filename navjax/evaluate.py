@@ -17,6 +17,7 @@ import numpy as np
 
 import navjax
 from navjax.env import COLLISION, SUCCESS, TIMEOUT, EnvParams, NavEnv
+from navjax.policy import Policy
 from navjax.xla import counted
 
 Z95 = 1.959963984540054
@@ -57,6 +58,8 @@ def run_episodes(
     """
     if not isinstance(policy, jax.tree_util.Partial) and not hasattr(policy, "params"):
         policy = jax.tree_util.Partial(policy)
+    if isinstance(policy, Policy) and policy.name:
+        policy = policy.replace(name="")  # a label, not the architecture: one program for all
     run = _batch_runner(env, int(params.max_steps), trajectories, same_scene)
     batch = max(1, min(batch, episodes))
     out: dict[str, list] = {}

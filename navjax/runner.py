@@ -721,12 +721,13 @@ def _read_summaries(run_dir: Path, seeds) -> list[dict]:
 def _finish(cfg, trainer, run_dir, seeds, rs, records, elapsed, say) -> list[dict]:
     """Export every seed's policy, evaluate it, and write its summary."""
     from navjax.evaluate import eval_key, evaluate
-    from navjax.policy import PolicyError, save_policy
+    from navjax.policy import Policy, PolicyError, save_policy
 
     summaries = []
+    agents = jax.device_get(rs.agent)  # index on the host: no program per leaf and seed
     for i, seed in enumerate(seeds):
         folder = seed_dir(run_dir, seeds, i)
-        actor = trainer.agent.actor_params(seed_state(rs.agent, i))
+        actor = trainer.agent.actor_params(jax.tree.map(lambda x, i=i: x[i], agents))
         seed_cfg = dataclasses.replace(cfg, seed=seed)
         try:
             save_policy(folder / "policy", seed_cfg, actor)
@@ -749,7 +750,8 @@ def _finish(cfg, trainer, run_dir, seeds, rs, records, elapsed, say) -> list[dic
             "first_chunk_seconds": records[i][0]["time_s"] if records[i] else None,
         }
         if cfg.train.eval_episodes:
-            policy = jax.tree_util.Partial(trainer.agent.policy, jax.device_get(actor))
+            # A Policy, as load_policy gives: evaluations of loaded policies share this program.
+            policy = Policy(jax.device_put(actor), trainer.agent, cfg.env.state_space, cfg.name)
             t0 = time.perf_counter()
             result = evaluate(
                 policy,

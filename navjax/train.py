@@ -93,9 +93,12 @@ class Trainer:
             next_obs=jnp.zeros(self.obs_size),
             terminal=jnp.zeros(()),
         )
+        # No weakly typed leaves (flashbax's index is one): a checkpoint restores arrays
+        # of plain dtypes, which must fit the compiled chunk as the initial state does.
+        buffer = jax.tree.map(lambda x: jnp.asarray(x, x.dtype), self.buffer.init(example))
         return RunnerState(
             agent=agent,
-            buffer=self.buffer.init(example),
+            buffer=buffer,
             env_state=env_state,
             obs=obs,
             key=jax.random.key_data(key),

@@ -26,7 +26,6 @@ import functools
 import os
 import sys
 
-
 # How often each counted function has been traced (compiled) in this process: tests
 # hold navjax to its promises of one compile per program with it.
 TRACES: collections.Counter = collections.Counter()

@@ -191,6 +191,7 @@ def test_evaluate_command(smoke_run, tmp_path, capsys):
     assert ev.main(["--run", str(run), "--scenario", "forest"]) == 2
 
 
+@pytest.mark.slow
 def test_evaluate_gif_and_trajectories(smoke_run, tmp_path):
     run, _ = smoke_run
     gif, png = tmp_path / "e.gif", tmp_path / "t.png"

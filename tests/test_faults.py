@@ -23,6 +23,7 @@ import pytest
 
 from navjax import checkpoint, config, runner
 
+pytestmark = pytest.mark.slow
 ROOT = Path(__file__).resolve().parents[1]
 HELPER = ROOT / "tests" / "faulty_run.py"
 CHUNKS = 6
@@ -124,12 +125,11 @@ def test_sigkill_anywhere_then_resume_is_bit_for_bit(reference, tmp_path):
         # Every metrics record is whole and the chunks run on from 1 without a gap.
         chunks = [r["chunk"] for r in records(run_dir)]
         assert chunks == list(range(1, len(chunks) + 1)) and len(chunks) >= 2
-    rng = random.Random(0)
-    for _ in range(2):  # at random moments
-        p = launch("none", *resume)
-        time.sleep(rng.uniform(1.0, 8.0))
-        p.send_signal(signal.SIGKILL)
-        p.communicate()
+    # And at a random moment (benchmarks/soak.py does this 25 times and more).
+    p = launch("none", *resume)
+    time.sleep(random.Random(0).uniform(1.0, 8.0))
+    p.send_signal(signal.SIGKILL)
+    p.communicate()
     rc, out, err = run("none", *resume)
     assert rc == 0, err
     no_traceback(err)
@@ -154,16 +154,29 @@ def test_a_kill_while_metrics_are_rewritten_loses_no_record(reference, tmp_path)
 
 
 def test_a_full_disk_is_one_line_and_the_run_resumes(reference, tmp_path):
-    # Files may grow past checkpoint 5's largest but not to checkpoint 6's.
-    limit = (reference["largest"][CHUNKS - 1] + reference["largest"][CHUNKS]) // 2
-    rc, out, err = run(f"fsize={limit}", *TRAIN, f"run_dir={tmp_path}")
+    # No file may grow past 20 kB: metrics, TensorBoard events and manifests stay below
+    # that, every checkpoint's arrays do not.
+    limit = 20_000
+    ref = reference["dir"]
+    assert all(reference["largest"][s] > limit for s in reference["largest"])
+    small = [ref / "metrics.jsonl", *ref.glob("tb/*"), ref / "checkpoints" / "6" / "navjax.json"]
+    assert max(p.stat().st_size for p in small) < limit
+    # Four chunks with space to spare, then two more on a full disk.
+    steps = f"train.total_env_steps={400 * (CHUNKS - 2)}"
+    rc, _, err = run("none", *TRAIN, f"run_dir={tmp_path}", steps)
+    assert rc == 0, err
+    run_dir = tmp_path / "smoke"
+    text = (run_dir / "config.yaml").read_text()
+    (run_dir / "config.yaml").write_text(
+        text.replace(f"total_env_steps: {400 * (CHUNKS - 2)}", f"total_env_steps: {400 * CHUNKS}")
+    )
+    rc, out, err = run(f"fsize={limit}", "--resume", str(run_dir), "--no-progress")
     assert rc == runner.WriteFailed.exit_code, err
     no_traceback(err)
     line = one_error_line(err)
-    assert "cannot write checkpoint" in line and "File too large" in line
-    assert f"the last complete checkpoint is chunk {CHUNKS - 1}" in line
-    run_dir = tmp_path / "smoke"
-    assert checkpoint.steps(run_dir) == [CHUNKS - 2, CHUNKS - 1]
+    assert f"cannot write checkpoint {CHUNKS - 1}" in line and "File too large" in line
+    assert f"the last complete checkpoint is chunk {CHUNKS - 2}" in line
+    assert checkpoint.steps(run_dir) == [CHUNKS - 3, CHUNKS - 2]
     assert not list((run_dir / "checkpoints").glob(".tmp-*"))  # the torn save is removed
     # Space is back: the run resumes and ends as if nothing had happened.
     rc, out, err = run("none", "--resume", str(run_dir), "--no-progress")

@@ -1,11 +1,19 @@
 """The ablation notebooks execute end to end with a tiny budget (papermill)."""
 
+import json
 from pathlib import Path
 
 import papermill as pm
 import pytest
 
+pytestmark = pytest.mark.slow
 NOTEBOOKS = Path(__file__).resolve().parents[1] / "notebooks"
+
+
+# Each variant and scene family is a program to compile: the state-space notebook runs
+# two of its variants (proposed and the one without deltas) on one family here.
+SCENES = {"ablation_state_space": ["dynamic-3"], "ablation_reward": ["dynamic-3", "dynamic-5"]}
+EXTRA = {"ablation_state_space": {"ONLY": ["no-deltas"]}, "ablation_reward": {}}
 
 
 @pytest.mark.parametrize("name", ["ablation_state_space", "ablation_reward"])
@@ -15,11 +23,17 @@ def test_notebook_runs_with_a_tiny_budget(name, tmp_path):
         str(NOTEBOOKS / f"{name}.ipynb"),
         str(tmp_path / f"{name}.ipynb"),
         parameters=dict(
-            BUDGET_STEPS=1600, EPISODES=20, OUT=str(out), SHIPPED=str(tmp_path / "no-shipped-runs")
+            BUDGET_STEPS=1600,
+            EPISODES=20,
+            OUT=str(out),
+            SHIPPED=str(tmp_path / "no-shipped-runs"),
+            SCENES=SCENES[name],
+            **EXTRA[name],
         ),
         cwd=str(NOTEBOOKS),
         kernel_name="python3",
         progress_bar=False,
     )
-    assert (out / "scores.json").is_file()
+    scores = json.loads((out / "scores.json").read_text())
+    assert scores and all(set(row) == set(SCENES[name]) for row in scores.values())
     assert (out / "training_curves.png").stat().st_size > 1000

@@ -11,6 +11,7 @@ import pytest
 import navjax
 from navjax import checkpoint, runner
 
+pytestmark = pytest.mark.slow
 TINY = [
     "env.num_envs=8",
     "env.episode_budget=50",

@@ -152,6 +152,24 @@ def test_interrupted_run_resumes_bit_for_bit(reference, tmp_path):
     assert records(run) == records(reference.run_dir)
 
 
+def test_runs_and_resumes_of_one_program_compile_it_once(reference, tmp_path):
+    from navjax.xla import TRACES
+
+    before = (TRACES["train.chunk"], TRACES["run_episodes"])
+    runner.train(smoke(tmp_path, "name=a", chunks=2), **quiet())
+    with pytest.raises(runner.Interrupted):
+        runner.train(smoke(tmp_path, "name=b"), sinks=[Collect(stop_at=1)], **quiet())
+    runner.train(smoke(tmp_path), run_dir=tmp_path / "b", resume=True, **quiet())
+    # The policy exported by a run is evaluated by the same program as the run's own.
+    from navjax.evaluate import eval_key, evaluate
+
+    cfg = smoke(tmp_path)
+    evaluate(
+        navjax.load_policy(tmp_path / "b"), "train", eval_key(3), 10, **config.env_overrides(cfg)
+    )
+    assert (TRACES["train.chunk"], TRACES["run_episodes"]) == before
+
+
 def test_resume_of_a_complete_run_does_nothing(reference):
     said = []
     result = runner.train(
@@ -283,6 +301,7 @@ def test_resume_before_the_first_checkpoint_starts_over(tmp_path):
     assert [r["chunk"] for r in records(run)] == [1]
 
 
+@pytest.mark.slow
 def test_several_seeds_in_one_run(reference, tmp_path):
     result = runner.train(smoke(tmp_path), seeds=[0, 1], **quiet())
     run = result.run_dir
@@ -301,6 +320,7 @@ def test_several_seeds_in_one_run(reference, tmp_path):
     assert not np.array_equal(np.asarray(a), np.asarray(b))
 
 
+@pytest.mark.slow
 def test_divergence_stops_at_its_chunk_and_keeps_the_last_finite_checkpoint(tmp_path, capsys):
     # No updates in chunk 1 (env steps 8-400), absurd learning rates after.
     args = [

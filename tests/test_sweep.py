@@ -11,6 +11,7 @@ from navjax import config, runner
 from navjax.env import PAPER_SCENES
 from navjax.xla import TRACES
 
+pytestmark = pytest.mark.slow
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
 

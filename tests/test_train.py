@@ -1,5 +1,5 @@
-"""The fused training program: schedule, terminals, learning, bit-exact resume from a
-checkpoint, seeds, and the chunk's report of non-finite values."""
+"""The fused training program: schedule, terminals, learning, seeds, and the chunk's
+report of non-finite values. (Resume and checkpoints: test_runner, test_faults.)"""
 
 from pathlib import Path
 
@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from navjax import checkpoint, config
+from navjax import config, runner
 from navjax import train as train_lib
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
@@ -21,22 +21,14 @@ def smoke(**over):
 
 @pytest.fixture(scope="module")
 def trainer():
-    t = train_lib.make_train(smoke())
-    return t, jax.jit(t.init), jax.jit(t.chunk)
-
-
-def leaves_equal(a, b):
-    la, lb = jax.tree.leaves(a), jax.tree.leaves(b)
-    assert len(la) == len(lb)
-    for x, y in zip(la, lb, strict=True):
-        if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key):
-            x, y = jax.random.key_data(x), jax.random.key_data(y)
-        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    """The smoke config's compiled programs (vmapped over seeds), as the runner has them:
+    shared with every other test of the session that trains the smoke config."""
+    return runner.programs(smoke())
 
 
 def test_schedule_inside_the_compiled_program(trainer):
     t, init, _ = trainer
-    rs = init(jax.random.key(0))
+    rs = runner.seed_state(init(jnp.asarray([0])), 0)
     e_max = t.params.episode_budget
 
     @jax.jit
@@ -59,8 +51,12 @@ def test_schedule_inside_the_compiled_program(trainer):
 
 def test_chunk_summary_reports_the_schedule_and_counts(trainer):
     t, init, chunk = trainer
-    rs, m = chunk(init(jax.random.key(0)))
-    m = jax.device_get(m)
+    rs, m = chunk(init(jnp.asarray([0])))
+    m = runner.seed_state(jax.device_get(m), 0)
+    # Nothing was NaN or infinite: every quantity checked reports -1.
+    first = m.pop("first_nonfinite")
+    assert {"critic_loss", "actor_loss", "alpha", "actor", "critic", "log_alpha"} <= set(first)
+    assert all(int(v) == -1 for v in first.values())
     assert int(m["env_steps"]) == 8 * 50
     e = float(m["episode"])
     q = min(2 * e / t.params.episode_budget, 1.0)
@@ -76,6 +72,7 @@ def stored(rs):
     return jax.tree.map(lambda x: np.asarray(x[0, :n]), rs.buffer.experience)
 
 
+@pytest.mark.slow
 def test_terminal_flags_in_the_buffer():
     # Every episode times out after one step: nothing is terminal, all bootstrap.
     t = train_lib.make_train(smoke(**{"env.params.max_steps": 1}))
@@ -99,27 +96,7 @@ def test_terminal_flags_in_the_buffer():
     assert int(m["collisions"]) == 400 and exp.terminal.min() == 1.0
 
 
-def test_resume_is_bit_exact(tmp_path, trainer):
-    t, init, chunk = trainer
-    straight = init(jax.random.key(0))
-    for _ in range(4):
-        straight, _ = chunk(straight)
-
-    rs = init(jax.random.key(0))
-    for _ in range(2):
-        rs, _ = chunk(rs)
-    checkpoint.save(tmp_path, 2, rs, {"records": []})
-    del rs
-    restored = checkpoint.restore(tmp_path, jax.eval_shape(init, jax.random.key(0)))
-    resumed = restored.state
-    assert restored.step == 2 and restored.meta["records"] == []
-    for _ in range(2):
-        resumed, _ = chunk(resumed)
-    leaves_equal(resumed.agent, straight.agent)
-    leaves_equal(resumed.buffer, straight.buffer)
-    leaves_equal(resumed.key, straight.key)
-
-
+@pytest.mark.slow
 def test_seeds_vmap_in_one_program():
     t = train_lib.make_train(smoke(**{"train.total_env_steps": 800}))
     rs, metrics = jax.jit(jax.vmap(t))(jax.random.split(jax.random.key(0), 2))
@@ -128,6 +105,7 @@ def test_seeds_vmap_in_one_program():
     assert w.shape[0] == 2 and not np.allclose(w[0], w[1])
 
 
+@pytest.mark.slow
 def test_short_training_on_an_easy_scene_learns():
     """Ten obstacles, 32k steps (about 20 s): the policy must beat the untrained one."""
     from navjax.evaluate import evaluate

@@ -98,6 +98,7 @@ def test_only_finished_environments_reset():
         np.testing.assert_allclose(obs[i], info["next_obs"][i])
 
 
+@pytest.mark.slow
 def test_vmap_over_4096_environments():
     env, params = navjax.make_env("train")
     keys = jax.random.split(jax.random.key(0), 4096)

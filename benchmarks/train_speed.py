@@ -6,6 +6,7 @@ times ``--chunks`` chunks and prints the rates; figures also go to a JSON file.
 
     python benchmarks/train_speed.py
     python benchmarks/train_speed.py --chunks 5 --settings "env.num_envs=64"
+    python benchmarks/train_speed.py --settings "" --programs runner plain --rounds 3
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ configure_cpu()
 
 import jax  # noqa: E402
 
-from navjax import config  # noqa: E402
+from navjax import config, runner  # noqa: E402
 from navjax.train import make_train  # noqa: E402
 from navjax.xla import machine  # noqa: E402
 
@@ -39,7 +40,17 @@ SETTINGS = (
 )
 
 
-def measure(overrides: list[str], chunks: int, iters: int) -> dict:
+def programs(cfg, kind: str):
+    """(init state, compiled chunk) of a config: ``runner`` is the program the runner
+    trains with (vmapped over one seed), ``plain`` the chunk on its own."""
+    if kind == "runner":
+        _, init, chunk = runner.programs(cfg)
+        return init(jax.numpy.asarray([0])), chunk
+    trainer = make_train(cfg)
+    return jax.jit(trainer.init)(jax.random.key(0)), jax.jit(trainer.chunk, donate_argnums=0)
+
+
+def measure(overrides: list[str], chunks: int, iters: int, kind: str = "runner") -> dict:
     cfg = config.load(
         None,
         [
@@ -49,9 +60,7 @@ def measure(overrides: list[str], chunks: int, iters: int) -> dict:
             *overrides,
         ],
     )
-    trainer = make_train(cfg)
-    chunk = jax.jit(trainer.chunk, donate_argnums=0)
-    rs = jax.jit(trainer.init)(jax.random.key(0))
+    rs, chunk = programs(cfg, kind)
     t0 = time.perf_counter()
     rs, m = chunk(rs)
     jax.block_until_ready(m)
@@ -60,11 +69,12 @@ def measure(overrides: list[str], chunks: int, iters: int) -> dict:
     updates = 0
     for _ in range(chunks):
         rs, m = chunk(rs)
-        updates += int(m["updates"])
+        updates += int(jax.numpy.sum(m["updates"]))
     jax.block_until_ready(m)
     dt = time.perf_counter() - t0
     steps = chunks * iters * cfg.env.num_envs
     return {
+        "program": kind,
         "overrides": " ".join(overrides) or "(default)",
         "env_steps_per_s": steps / dt,
         "updates_per_s": updates / dt,
@@ -82,20 +92,33 @@ def main(argv=None) -> None:
     )
     ap.add_argument("--chunks", type=int, default=3)
     ap.add_argument("--iters", type=int, default=500, help="iterations per chunk")
+    ap.add_argument(
+        "--programs",
+        nargs="+",
+        default=["runner"],
+        choices=["runner", "plain"],
+        help="runner: the vmapped program the runner trains with; plain: the bare chunk",
+    )
+    ap.add_argument("--rounds", type=int, default=1, help="alternate the programs this often")
     ap.add_argument("--out", default="results/train_speed.json")
     args = ap.parse_args(argv)
     info = machine()
-    print(f"# {info['cpu']}, {info['cores']} cores, jax {info['jax']} ({info['backend']})")
-    print(f"{'env-steps/s':>12} {'updates/s':>10} {'compile s':>10}  setting")
+    print(
+        f"# {info['cpu']}, {info['cores']} cores, f32 matmul {info['matmul_gflops']:.0f} "
+        f"GFLOP/s, jax {info['jax']} ({info['backend']})"
+    )
+    print(f"{'env-steps/s':>12} {'updates/s':>10} {'compile s':>10}  program  setting")
     rows = []
     for setting in args.settings:
-        row = measure(setting.split(), args.chunks, args.iters)
-        rows.append(row)
-        print(
-            f"{row['env_steps_per_s']:>12,.0f} {row['updates_per_s']:>10,.0f} "
-            f"{row['first_chunk_s']:>10.1f}  {row['overrides']}",
-            flush=True,
-        )
+        for _ in range(args.rounds):
+            for kind in args.programs:
+                row = measure(setting.split(), args.chunks, args.iters, kind)
+                rows.append(row)
+                print(
+                    f"{row['env_steps_per_s']:>12,.0f} {row['updates_per_s']:>10,.0f} "
+                    f"{row['first_chunk_s']:>10.1f}  {kind:<7}  {row['overrides']}",
+                    flush=True,
+                )
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(

@@ -183,7 +183,9 @@ def save(run_dir: str | Path, step: int, state: Any, meta: dict, keep: int = 2) 
     root = checkpoint_dir(run_dir)
     tmp = root / f"{_TMP_PREFIX}{step}-{os.getpid()}"
     final = root / str(step)
-    host_state = jax.device_get(state)
+    # orbax writes device arrays about twice as fast as the same arrays copied to numpy.
+    if any(getattr(x, "is_deleted", lambda: False)() for x in jax.tree.leaves(state)):
+        raise RuntimeError("the state to checkpoint was donated to a computation")
     try:
         root.mkdir(parents=True, exist_ok=True)
         _remove_stale_tmp(root)
@@ -191,12 +193,12 @@ def save(run_dir: str | Path, step: int, state: Any, meta: dict, keep: int = 2) 
             shutil.rmtree(tmp)
         tmp.mkdir()
         with _contained():
-            _checkpointer().save(tmp / STATE, host_state)
+            _checkpointer().save(tmp / STATE, state)
         manifest = {
             "format": FORMAT,
             "step": int(step),
             **meta,
-            "signature": signature(host_state),
+            "signature": signature(state),
             "files": _file_table(tmp / STATE),
         }
         _write_json(tmp / MANIFEST, manifest)

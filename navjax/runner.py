@@ -512,6 +512,10 @@ def train(
     Raises `RunError` (one line; see its subclasses) and returns a `RunResult`.
     """
     config_lib.validate(cfg)
+    if seeds is not None:
+        seeds = [int(s) for s in seeds]
+        if not seeds or len(set(seeds)) != len(seeds) or min(seeds) < 0:
+            raise ValueError(f"seeds={seeds} must be distinct non-negative integers")
     if resume:
         if run_dir is None:
             raise ValueError("resume needs the run_dir to continue")
@@ -539,6 +543,10 @@ def train(
                 "which is no longer running"
             )
         return _run(cfg, run_dir, seeds, resume, sinks, progress, say, warn)
+    except KeyboardInterrupt:  # outside the chunk loop: starting, exporting, evaluating
+        latest = checkpoint.latest_step(run_dir)
+        where = "no checkpoint was written yet" if latest is None else _last_good(run_dir, latest)
+        raise Interrupted(f"interrupted; {where}") from None
     finally:
         lock.release()
 
@@ -547,9 +555,7 @@ def _run(cfg, run_dir: Path, seeds, resume, sinks, progress, say, warn) -> RunRe
     if resume:
         seeds = read_seeds(run_dir, cfg)
     else:
-        seeds = [cfg.seed] if seeds is None else [int(s) for s in seeds]
-        if not seeds or len(set(seeds)) != len(seeds) or min(seeds) < 0:
-            raise ValueError(f"seeds={seeds} must be distinct non-negative integers")
+        seeds = [cfg.seed] if seeds is None else seeds
         _write_text(run_dir / "config.yaml", config_lib.to_yaml(cfg))
         _write_json(run_dir / RUN_FILE, {"seeds": seeds})
         if len(seeds) > 1:

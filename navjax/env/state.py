@@ -11,8 +11,28 @@ from flax import struct
 from navjax.env.scene import Obstacles
 
 
+@dataclasses.dataclass(frozen=True)
+class _StateFields:
+    """The fields of an episode's state, shared by `EnvState` and `VecEnvState`."""
+
+    pos: jnp.ndarray
+    yaw: jnp.ndarray
+    goal: jnp.ndarray
+    t: jnp.ndarray
+    obstacles: Obstacles
+    v_lin: jnp.ndarray
+    v_yaw: jnp.ndarray
+    a_lin: jnp.ndarray
+    a_yaw: jnp.ndarray
+    beam_distances: jnp.ndarray
+    beam_delta: jnp.ndarray
+    yaw_delta: jnp.ndarray
+    path_length: jnp.ndarray
+    misplaced: jnp.ndarray
+
+
 @struct.dataclass
-class EnvState:
+class EnvState(_StateFields):
     """State of one episode. Units: m, rad, s; shapes for one environment.
 
     pos (2,), yaw () heading in [-pi, pi), goal (2,), t () steps taken (int32),
@@ -23,24 +43,9 @@ class EnvState:
     placement had to deactivate (int32).
     """
 
-    pos: jnp.ndarray
-    yaw: jnp.ndarray
-    goal: jnp.ndarray
-    t: jnp.ndarray
-    obstacles: Obstacles
-    v_lin: jnp.ndarray
-    v_yaw: jnp.ndarray
-    a_lin: jnp.ndarray
-    a_yaw: jnp.ndarray
-    beam_distances: jnp.ndarray
-    beam_delta: jnp.ndarray
-    yaw_delta: jnp.ndarray
-    path_length: jnp.ndarray
-    misplaced: jnp.ndarray
-
 
 @struct.dataclass
-class VecEnvState:
+class VecEnvState(_StateFields):
     """State of ``num_envs`` environments (`navjax.env.VecEnv`): the fields of
     `EnvState`, batched. Not an `EnvState`, so that the environment's own functions
     refuse it: take one environment with ``env(i)``.
@@ -50,21 +55,6 @@ class VecEnvState:
     slots and this layout saves it a transpose of the whole scene every step; every
     other field has the environments first, ``pos`` (num_envs, 2), ``t`` (num_envs,).
     """
-
-    pos: jnp.ndarray
-    yaw: jnp.ndarray
-    goal: jnp.ndarray
-    t: jnp.ndarray
-    obstacles: Obstacles
-    v_lin: jnp.ndarray
-    v_yaw: jnp.ndarray
-    a_lin: jnp.ndarray
-    a_yaw: jnp.ndarray
-    beam_distances: jnp.ndarray
-    beam_delta: jnp.ndarray
-    yaw_delta: jnp.ndarray
-    path_length: jnp.ndarray
-    misplaced: jnp.ndarray
 
     @property
     def num_envs(self) -> int:

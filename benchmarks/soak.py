@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import random
+import shutil
 import signal
 import subprocess
 import sys
@@ -65,12 +66,12 @@ def launch(args: list[str]) -> subprocess.Popen:
     )
 
 
-def phase(run_dir: Path, out: str, total: int, resume: bool) -> str:
-    """Where a killed process was, as far as its folder and its output tell."""
-    ckpts = run_dir / "checkpoints"
-    if ckpts.is_dir() and list(ckpts.glob(".tmp-*")):
+def phase(run_dir: Path, out: str, total: int, resume: bool, pid: int, start: int) -> str:
+    """Where the killed process ``pid`` was, as far as its folder and output tell;
+    ``start`` is the chunk its run stood at when it was launched."""
+    if list((run_dir / "checkpoints").glob(f".tmp-*-{pid}")):
         return "writing a checkpoint"
-    if list(run_dir.glob("metrics.jsonl.tmp-*")):
+    if list(run_dir.glob(f"metrics.jsonl.tmp-{pid}")):
         return "rewriting metrics"
     if "run:" not in out:
         return "starting (imports, config)"
@@ -79,7 +80,9 @@ def phase(run_dir: Path, out: str, total: int, resume: bool) -> str:
     steps = checkpoint.steps(run_dir)
     if steps and steps[-1] >= total:
         return "exporting and evaluating"
-    return "training"
+    metrics = run_dir / "metrics.jsonl"
+    done = len(metrics.read_text().splitlines()) if metrics.is_file() else 0
+    return "training" if done > start else "compiling or loading the programs"
 
 
 def state_groups(run_dir: Path) -> dict:
@@ -120,11 +123,16 @@ def main(argv=None) -> int:
     ref_dir = work / "reference" / "soak"
     recs = [json.loads(x) for x in (ref_dir / "metrics.jsonl").read_text().splitlines()]
     per_chunk = (recs[-1]["time_s"] - recs[0]["time_s"]) / max(len(recs) - 1, 1)
-    # Start-up of a resume (imports, tracing, cached programs, restore): a resume of the
-    # finished reference, which has nothing left to do.
-    t1 = time.perf_counter()
-    launch(["--resume", str(ref_dir), "--no-progress"]).communicate()
-    startup = time.perf_counter() - t1
+    # Start-up of a resume (imports, tracing, loading the cached programs, restore): a
+    # copy of the reference resumed from its next-to-last checkpoint, as the time from
+    # its launch to its one chunk, less that chunk.
+    probe = work / "probe"
+    shutil.copytree(ref_dir, probe)
+    shutil.rmtree(probe / "checkpoints" / str(args.chunks))
+    before = checkpoint.read_manifest(probe, args.chunks - 1)["elapsed_s"]
+    launch(["--resume", str(probe), "--no-progress"]).communicate()
+    last = json.loads((probe / "metrics.jsonl").read_text().splitlines()[-1])
+    startup = last["time_s"] - before - per_chunk
     # A window whose kills leave, on average, 70% of the run for the kills to cover.
     budget = 0.7 * args.chunks * per_chunk / args.kills  # training seconds per kill
     window = startup + 2 * budget + 1.0
@@ -140,6 +148,7 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     while len(kills) < args.kills:
         resume = soak_dir.exists() and (soak_dir / "config.yaml").is_file()
+        start = (checkpoint.latest_step(soak_dir) or 0) if resume else 0
         cmd = ["--resume", str(soak_dir), "--no-progress"] if resume else None
         p = launch(cmd or train_args(args.chunks, work / "soak"))
         launches += 1
@@ -155,7 +164,7 @@ def main(argv=None) -> int:
         if p.returncode != -signal.SIGKILL:
             print(f"unexpected exit {p.returncode}:\n{err}", file=sys.stderr)
             return 1
-        where = phase(soak_dir, out, args.chunks, resume)
+        where = phase(soak_dir, out, args.chunks, resume, p.pid, start)
         phases[where] = phases.get(where, 0) + 1
         last = checkpoint.latest_step(soak_dir)
         kills.append({"after_s": round(delay, 3), "phase": where, "latest_checkpoint": last})

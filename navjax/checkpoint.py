@@ -71,13 +71,26 @@ class Restored:
 # Orbax and tensorstore ----------------------------------------------------------------
 
 
+class _OrbaxFutures(logging.Filter):
+    """Drops asyncio's "exception was never retrieved" reports of orbax's abandoned
+    write futures, which it logs (with a traceback) whenever they are collected."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        text = record.getMessage()
+        return not ("never retrieved" in text and ("OCDBT" in text or "orbax" in text))
+
+
+logging.getLogger("asyncio").addFilter(_OrbaxFutures())
+
+
 @contextlib.contextmanager
 def _contained():
     """Run orbax with its failures kept to the exception it raises.
 
     On a failed read or write orbax logs the error with a traceback from its worker
-    threads, and abandoned coroutines print "Exception ignored in ..." when collected.
-    The caller turns the exception into one line; everything else is dropped here.
+    threads, abandoned coroutines print "Exception ignored in ..." and abandoned futures
+    log "exception was never retrieved" when collected. The caller turns the exception
+    into one line; everything else is dropped here.
     """
     absl = logging.getLogger("absl")
     level = absl.level
@@ -99,9 +112,9 @@ def _checkpointer():
     return ocp.Checkpointer(ocp.StandardCheckpointHandler())
 
 
-_OS_ERROR = re.compile(
-    r"(?:Failed to write[^:]*|Error writing[^:]*): ([^\[\]]+?)\s*\[os_error_code='?(\d+)"
-)
+# tensorstore's "...: Failed to write 51059 bytes to file 16: File too large
+# [os_error_code='27']": the reason is the last part before the code.
+_OS_ERROR = re.compile(r":\s*([^:\[\]]+?)\s*\[os_error_code='?(\d+)")
 
 
 def describe(err: BaseException) -> str:

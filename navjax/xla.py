@@ -81,11 +81,16 @@ def configure_cache() -> str | None:
     Returns the cache folder, or None where it stays off (disabled, set by the user
     already, or the folder cannot be made). Read and write failures of the cache (a
     full disk, an entry torn by a killed process) only cost a compilation, so JAX's
-    warnings about them are silenced.
+    warnings about them are silenced. (JAX does not rewrite an entry it could not
+    read: after a full disk, ``rm -r ~/.cache/navjax/xla`` gives such programs their
+    cache back.)
     """
     import warnings
     from pathlib import Path
 
+    # Also where the cache was set up by the user (or a parent process): an entry that
+    # cannot be read or written costs a compilation, and the run is no worse for it.
+    warnings.filterwarnings("ignore", message="Error (reading|writing) persistent compilation")
     if os.environ.get("NAVJAX_COMPILATION_CACHE", "1") == "0":
         return None
     if os.environ.get("JAX_COMPILATION_CACHE_DIR"):
@@ -114,7 +119,6 @@ def configure_cache() -> str | None:
             import jax
 
             jax.config.update(name, value)
-    warnings.filterwarnings("ignore", message="Error (reading|writing) persistent compilation")
     return str(folder)
 
 

@@ -51,6 +51,18 @@ def smooth(y: np.ndarray, window: int) -> np.ndarray:
     return out
 
 
+def _band(ys: np.ndarray):
+    """Mean, min and max over seeds (axis 0), ignoring NaNs; NaN where no seed has
+    a value yet (early chunks before the first finished episode) without numpy's
+    empty-slice warnings."""
+    finite = np.isfinite(ys)
+    n = finite.sum(0)
+    mean = np.where(n > 0, np.where(finite, ys, 0.0).sum(0) / np.maximum(n, 1), np.nan)
+    lo = np.where(n > 0, np.where(finite, ys, np.inf).min(0), np.nan)
+    hi = np.where(n > 0, np.where(finite, ys, -np.inf).max(0), np.nan)
+    return mean, lo, hi
+
+
 def training_curves(
     runs: Mapping[str, Sequence[str | Path]], path, window: int = 5, points: int = 200
 ):
@@ -72,13 +84,10 @@ def training_curves(
         for ax, k in ((ax_r, 1), (ax_s, 2)):
             ys = np.array([np.interp(grid, c[0], c[k]) for c in curves])
             n = len(curves)
-            (line,) = ax.plot(
-                grid, np.nanmean(ys, 0), label=f"{label} ({n} seed{'' if n == 1 else 's'})"
-            )
+            mean, lo, hi = _band(ys)
+            (line,) = ax.plot(grid, mean, label=f"{label} ({n} seed{'' if n == 1 else 's'})")
             if len(curves) > 1:
-                ax.fill_between(
-                    grid, np.nanmin(ys, 0), np.nanmax(ys, 0), alpha=0.2, color=line.get_color()
-                )
+                ax.fill_between(grid, lo, hi, alpha=0.2, color=line.get_color())
     ax_r.set(xlabel="episodes", ylabel="episode return", title="Return")
     ax_s.set(xlabel="episodes", ylabel="success rate (%)", title="Success", ylim=(0, 100))
     for ax in (ax_r, ax_s):

@@ -117,7 +117,7 @@ def test_sigkill_anywhere_then_resume_is_bit_for_bit(reference, tmp_path):
     assert checkpoint.steps(run_dir) == [1]  # the torn save never took chunk 2's name
     assert list((run_dir / "checkpoints").glob(".tmp-*"))
     resume = ["--resume", str(run_dir), "--no-progress"]
-    kills = ["kill@manifest-half:2", "kill@renamed:1", "kill@metrics-rewrite:1"]
+    kills = ["kill@manifest-half:2", "kill@renamed:1"]  # and metrics: the test below
     for fault in kills:
         rc, out, err = run(fault, *resume)
         assert rc == -signal.SIGKILL, err
@@ -161,22 +161,20 @@ def test_a_full_disk_is_one_line_and_the_run_resumes(reference, tmp_path):
     assert all(reference["largest"][s] > limit for s in reference["largest"])
     small = [ref / "metrics.jsonl", *ref.glob("tb/*"), ref / "checkpoints" / "6" / "navjax.json"]
     assert max(p.stat().st_size for p in small) < limit
-    # Four chunks with space to spare, then two more on a full disk.
-    steps = f"train.total_env_steps={400 * (CHUNKS - 2)}"
-    rc, _, err = run("none", *TRAIN, f"run_dir={tmp_path}", steps)
-    assert rc == 0, err
+    # The reference as it stood after chunk 5; chunk 6 then meets a full disk.
     run_dir = tmp_path / "smoke"
-    text = (run_dir / "config.yaml").read_text()
-    (run_dir / "config.yaml").write_text(
-        text.replace(f"total_env_steps: {400 * (CHUNKS - 2)}", f"total_env_steps: {400 * CHUNKS}")
-    )
+    shutil.copytree(ref, run_dir)
+    shutil.rmtree(run_dir / "checkpoints" / str(CHUNKS))
+    for name in ("summary.json", "policy"):
+        shutil.rmtree(run_dir / name) if name == "policy" else (run_dir / name).unlink()
     rc, out, err = run(f"fsize={limit}", "--resume", str(run_dir), "--no-progress")
     assert rc == runner.WriteFailed.exit_code, err
     no_traceback(err)
     line = one_error_line(err)
-    assert f"cannot write checkpoint {CHUNKS - 1}" in line and "File too large" in line
-    assert f"the last complete checkpoint is chunk {CHUNKS - 2}" in line
-    assert checkpoint.steps(run_dir) == [CHUNKS - 3, CHUNKS - 2]
+    assert line.startswith(f"error: cannot write checkpoint {CHUNKS} in ")
+    assert ": File too large (errno 27); " in line
+    assert f"the last complete checkpoint is chunk {CHUNKS - 1}" in line
+    assert checkpoint.steps(run_dir) == [CHUNKS - 1]
     assert not list((run_dir / "checkpoints").glob(".tmp-*"))  # the torn save is removed
     # Space is back: the run resumes and ends as if nothing had happened.
     rc, out, err = run("none", "--resume", str(run_dir), "--no-progress")

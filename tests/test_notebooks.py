@@ -10,10 +10,13 @@ pytestmark = pytest.mark.slow
 NOTEBOOKS = Path(__file__).resolve().parents[1] / "notebooks"
 
 
-# Each variant and scene family is a program to compile: the state-space notebook runs
-# two of its variants (proposed and the one without deltas) on one family here.
+# Each variant and scene family is a program to compile: each notebook runs two of its
+# variants on one scene family here.
 SCENES = {"ablation_state_space": ["dynamic-3"], "ablation_reward": ["dynamic-3", "dynamic-5"]}
-EXTRA = {"ablation_state_space": {"ONLY": ["no-deltas"]}, "ablation_reward": {}}
+EXTRA = {
+    "ablation_state_space": {"ONLY": ["no-deltas"]},
+    "ablation_reward": {"ONLY": ["dynamic", "model2"]},
+}
 
 
 @pytest.mark.parametrize("name", ["ablation_state_space", "ablation_reward"])

@@ -1,6 +1,7 @@
 """The figures write non-empty PNGs with what they should show."""
 
 import json
+import warnings
 
 import jax
 import numpy as np
@@ -43,6 +44,24 @@ def test_training_curves(tmp_path):
     ax_return, ax_success = fig.axes
     assert len(ax_return.lines) == 2 and len(ax_success.lines) == 2
     assert len(ax_return.collections) == 1  # a band only where there are several seeds
+
+
+def test_training_curves_before_any_episode_ends(tmp_path):
+    """Early chunks of a short run have no finished episode yet (None in the
+    metrics): the curve is blank there, with no numpy warning."""
+    runs = []
+    for seed in range(2):
+        run = fake_run(tmp_path / f"early{seed}", seed)
+        records = [json.loads(x) for x in run.joinpath("metrics.jsonl").read_text().splitlines()]
+        for r in records[:8]:
+            r["episode_return"] = r["success_rate"] = None
+        run.joinpath("metrics.jsonl").write_text("\n".join(json.dumps(r) for r in records))
+        runs.append(run)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        fig = plots.training_curves({"ours": runs}, tmp_path / "c.png", window=1)
+    y = fig.axes[1].lines[0].get_ydata()
+    assert np.isfinite(y).any() and np.isnan(y[:5]).all()
 
 
 def test_trajectories(tmp_path):

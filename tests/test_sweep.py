@@ -18,9 +18,13 @@ CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 @pytest.fixture(scope="module")
 def two_policies(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("runs")
-    cfg = config.load(CONFIGS / "smoke.yaml", [f"run_dir={tmp}", "train.eval_episodes=0"])
-    result = runner.train(cfg, seeds=[0, 1], progress=False, say=lambda m: None)
-    return [result.run_dir / "seed0", result.run_dir / "seed1"]
+    runs = []
+    for seed in (0, 1):
+        cfg = config.load(
+            CONFIGS / "smoke.yaml", [f"run_dir={tmp}", f"seed={seed}", "train.eval_episodes=0"]
+        )
+        runs.append(runner.train(cfg, progress=False, say=lambda m: None).run_dir)
+    return runs
 
 
 def test_one_program_per_scene_family(load_benchmark, two_policies, tmp_path):

@@ -96,13 +96,13 @@ def test_terminal_flags_in_the_buffer():
     assert int(m["collisions"]) == 400 and exp.terminal.min() == 1.0
 
 
-@pytest.mark.slow
-def test_seeds_vmap_in_one_program():
+def test_the_pure_train_function_vmaps_over_seeds():
+    """``jax.vmap(make_train(cfg))`` is one program over seeds (traced, not run: the
+    runner trains seeds this way, and its tests run it)."""
     t = train_lib.make_train(smoke(**{"train.total_env_steps": 800}))
-    rs, metrics = jax.jit(jax.vmap(t))(jax.random.split(jax.random.key(0), 2))
-    assert metrics["env_steps"].shape == (2, t.num_chunks)
-    w = jax.tree.leaves(rs.agent.actor)[0]
-    assert w.shape[0] == 2 and not np.allclose(w[0], w[1])
+    rs, metrics = jax.eval_shape(jax.vmap(t), jax.random.split(jax.random.key(0), 3))
+    assert metrics["env_steps"].shape == (3, t.num_chunks)
+    assert all(x.shape[0] == 3 for x in jax.tree.leaves(rs))
 
 
 @pytest.mark.slow

@@ -47,7 +47,9 @@ import numpy as np
 from navjax import checkpoint
 from navjax import config as config_lib
 from navjax.train import COUNTS, Trainer, make_train
-from navjax.xla import counted
+from navjax.xla import counted, watch_lowerings
+
+watch_lowerings()
 
 RUN_FILE = "run.json"
 LOCK_FILE = ".lock"
@@ -459,6 +461,14 @@ def programs(cfg: config_lib.Config) -> tuple[Trainer, Callable, Callable]:
     return _PROGRAMS[key]
 
 
+def _home() -> jax.sharding.Sharding:
+    """Where a run's training state lives: the default device, committed."""
+    device = jax.config.jax_default_device or jax.devices()[0]
+    if isinstance(device, str):  # a platform name
+        device = jax.devices(device)[0]
+    return jax.sharding.SingleDeviceSharding(device)
+
+
 def num_chunks(cfg: config_lib.Config) -> int:
     iters = math.ceil(cfg.train.total_env_steps / cfg.env.num_envs)
     return math.ceil(iters / cfg.train.iters_per_chunk)
@@ -598,6 +608,9 @@ def _run(cfg, run_dir: Path, seeds, resume, sinks, progress, say, warn) -> RunRe
         say(f"no checkpoint in {str(run_dir)!r} yet: starting from the beginning")
     if rs is None:
         rs = init(seeds_array)
+    # One placement for a fresh and a restored state (orbax restores committed arrays,
+    # a jitted init returns uncommitted ones): else the chunk compiles once for each.
+    rs = jax.device_put(rs, _home())
 
     def elapsed() -> float:
         return prior + time.perf_counter() - t_start

@@ -45,6 +45,29 @@ def counted(name: str):
     return wrap
 
 
+# How often each jitted function has been lowered to an XLA program in this process,
+# by module name (``jit_chunk``): a retrace counts, and so does a new placement of the
+# same arguments, which TRACES does not see.
+LOWERINGS: collections.Counter = collections.Counter()
+_LOWERING_EVENT = "/jax/core/compile/jaxpr_to_mlir_module_duration"
+_watching = False
+
+
+def _count_lowering(event: str, duration: float, **kwargs) -> None:
+    if event == _LOWERING_EVENT:
+        LOWERINGS[kwargs.get("fun_name")] += 1
+
+
+def watch_lowerings() -> None:
+    """Start counting lowerings in LOWERINGS (once per process)."""
+    global _watching
+    if not _watching:
+        from jax import monitoring
+
+        monitoring.register_event_duration_secs_listener(_count_lowering)
+        _watching = True
+
+
 def cpu_flags() -> tuple[str, ...]:
     return (
         f"--xla_force_host_platform_device_count={os.cpu_count() or 1}",

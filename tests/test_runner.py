@@ -153,9 +153,11 @@ def test_interrupted_run_resumes_bit_for_bit(reference, tmp_path):
 
 
 def test_runs_and_resumes_of_one_program_compile_it_once(reference, tmp_path):
-    from navjax.xla import TRACES
+    from navjax.xla import LOWERINGS, TRACES
 
-    before = (TRACES["train.chunk"], TRACES["run_episodes"])
+    # Traces, and lowerings: a resumed state placed otherwise than a fresh one would
+    # lower (and compile) the chunk again without tracing it again.
+    before = (TRACES["train.chunk"], TRACES["run_episodes"], LOWERINGS.copy())
     runner.train(smoke(tmp_path, "name=a", chunks=2), **quiet())
     with pytest.raises(runner.Interrupted):
         runner.train(smoke(tmp_path, "name=b"), sinks=[Collect(stop_at=1)], **quiet())
@@ -167,7 +169,8 @@ def test_runs_and_resumes_of_one_program_compile_it_once(reference, tmp_path):
     evaluate(
         navjax.load_policy(tmp_path / "b"), "train", eval_key(3), 10, **config.env_overrides(cfg)
     )
-    assert (TRACES["train.chunk"], TRACES["run_episodes"]) == before
+    assert (TRACES["train.chunk"], TRACES["run_episodes"]) == before[:2]
+    assert LOWERINGS == before[2], LOWERINGS - before[2]
 
 
 def test_resume_of_a_complete_run_does_nothing(reference):

@@ -75,7 +75,8 @@ def stored(rs):
 @pytest.mark.slow
 def test_terminal_flags_in_the_buffer():
     # Every episode times out after one step: nothing is terminal, all bootstrap.
-    t = train_lib.make_train(smoke(**{"env.params.max_steps": 1}))
+    # No updates: the buffer is what is tested, and the programs compile in half the time.
+    t = train_lib.make_train(smoke(**{"env.params.max_steps": 1, "train.updates_per_iter": 0}))
     rs, m = jax.jit(t.chunk)(jax.jit(t.init)(jax.random.key(0)))
     exp = stored(rs)
     assert int(m["timeouts"]) == 400 and exp.terminal.max() == 0.0
@@ -88,6 +89,7 @@ def test_terminal_flags_in_the_buffer():
                 "env.params.obstacle_region": "[0.3,0.31,-0.01,0.01]",
                 "env.params.start_clearance": 0.0,
                 "env.params.num_boxes": 0,
+                "train.updates_per_iter": 0,
             }
         )
     )
@@ -133,7 +135,7 @@ def test_short_training_on_an_easy_scene_learns():
         policy = jax.tree_util.Partial(t.agent.policy, actor)
         return evaluate(policy, "train", jax.random.key(7), 200, **scene)["Rs"]["value"]
 
-    untrained = rate(t.agent.actor_params(t.init(jax.random.key(0)).agent))
+    untrained = rate(t.agent.actor_params(t.agent.init(jax.random.key(0), t.obs_size)))
     trained = rate(t.agent.actor_params(rs.agent))
     assert trained >= 50.0 and trained >= untrained + 30.0, (untrained, trained)
     rates = np.asarray(metrics["successes"]) / np.maximum(np.asarray(metrics["episodes"]), 1)

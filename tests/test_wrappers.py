@@ -40,7 +40,7 @@ def test_auto_reset_keeps_the_true_next_observation(short):
     assert np.all(np.asarray(info["outcome"]) == TIMEOUT)
     assert bool(info["truncated"].all())
     # The true next observation: what the plain step of the last state gives.
-    plain = jax.vmap(env.step, in_axes=(None, 0, 0, None))
+    plain = jax.jit(jax.vmap(env.step, in_axes=(None, 0, 0, None)))
     unbatched = jax.vmap(prev.env)(jnp.arange(8))
     ref_obs, ref_state, *_ = plain(jax.random.key(0), unbatched, actions, params)
     np.testing.assert_allclose(info["next_obs"], ref_obs, atol=1e-6)
@@ -50,9 +50,9 @@ def test_auto_reset_keeps_the_true_next_observation(short):
     assert not np.allclose(obs, info["next_obs"])
     centres = np.asarray(state.obstacles.center)  # (150, 8, 2)
     assert len({centres[:, i].tobytes() for i in range(8)}) == 8
+    observe = jax.jit(env.observation)
     for i in range(8):
-        s = state.env(i)
-        np.testing.assert_allclose(env.observation(s, params), obs[i], atol=1e-6)
+        np.testing.assert_allclose(observe(state.env(i), params), obs[i], atol=1e-6)
 
 
 def test_the_batched_state_is_its_own_type(short):
@@ -101,17 +101,15 @@ def test_only_finished_environments_reset():
 @pytest.mark.slow
 def test_vmap_over_4096_environments():
     env, params = navjax.make_env("train")
-    keys = jax.random.split(jax.random.key(0), 4096)
-    obs, state = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(keys, params)
-    step = jax.jit(jax.vmap(env.step, in_axes=(0, 0, 0, None)))
     actions = jax.random.uniform(jax.random.key(1), (4096, 2), minval=-1, maxval=1)
-    obs, state, reward, done, info = step(keys, state, actions, params)
-    chex.assert_shape(obs, (4096, 83))
-    assert np.all(np.isfinite(np.asarray(obs)))
     venv = VecEnv(env, 4096)
     vobs, vstate = jax.jit(venv.reset)(jax.random.key(2), params)
-    vobs, vstate, *_ = jax.jit(venv.step)(jax.random.key(3), vstate, actions, params)
+    vobs, vstate, reward, done, info = jax.jit(venv.step)(
+        jax.random.key(3), vstate, actions, params
+    )
     chex.assert_shape(vobs, (4096, 83))
+    chex.assert_shape(info["next_obs"], (4096, 83))
+    assert vstate.num_envs == 4096 and np.all(np.isfinite(np.asarray(vobs)))
 
 
 def test_bad_sizes():

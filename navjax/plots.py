@@ -227,31 +227,58 @@ def episode_gif(
 ):
     """An animated GIF of one episode: the UAV, its LiDAR beams and the obstacles.
 
-    frames: "pos" (T, 2), "yaw" (T,), "beams" (T, num_beams), "center" (T, N, 2)."""
-    from matplotlib.animation import FuncAnimation, PillowWriter
+    frames: "pos" (T, 2), "yaw" (T,), "beams" (T, num_beams), "center" (T, N, 2).
+    The figure is drawn once; each frame moves its artists (obstacles, beams, trail)."""
+    from matplotlib.animation import PillowWriter
+    from matplotlib.collections import LineCollection, PolyCollection
 
     fig, ax = plt.subplots(figsize=(5, 5))
     idx = np.arange(0, len(frames["pos"]), every)
+    kind, size = np.asarray(obstacles0.kind), np.asarray(obstacles0.size)
+    angle, active = np.asarray(obstacles0.angle), np.asarray(obstacles0.active)
+    # Each obstacle's outline relative to its centre (a 32-gon, or the rotated square),
+    # all of them in one collection that each frame moves.
+    on = np.flatnonzero(active)
+    ring = np.linspace(0.0, 2 * np.pi, 32, endpoint=False)
+    square = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])
+    outline = []
+    for i in on:
+        if kind[i] == 0:
+            outline.append(size[i] * np.stack([np.cos(ring), np.sin(ring)], -1))
+        else:
+            c, s_ = math.cos(angle[i]), math.sin(angle[i])
+            outline.append(size[i] * square @ np.array([[c, s_], [-s_, c]]))
+    shapes = PolyCollection([], facecolors="0.3", edgecolors="none")
+    ax.add_collection(shapes)
+    beams = LineCollection([], colors="tab:cyan", linewidths=0.5)
+    ax.add_collection(beams)
+    (trail,) = ax.plot([], [], color="tab:green", lw=1)
+    uav = ax.add_patch(patches.Circle((0.0, 0.0), 0.25, fill=False, color="k"))
+    if goal is not None:
+        ax.plot(*goal, marker="*", color="gold", mec="k", ms=12)
+    h = field_half_size
+    ax.set(xlim=(-h, h), ylim=(-h, h), aspect="equal")
+    title = ax.set_title("")
+    beam_angles = np.asarray(beam_angles)
 
-    def draw(i):
-        ax.clear()
-        t = idx[i]
-        draw_scene(
-            ax, obstacles0.replace(center=frames["center"][t]), field_half_size, show_motion=False
-        )
+    def draw(k):
+        t = idx[k]
+        centers = frames["center"][t]
+        shapes.set_verts([centers[i] + rel for i, rel in zip(on, outline, strict=True)])
         p, yaw = frames["pos"][t], frames["yaw"][t]
-        for a, d in zip(beam_angles, frames["beams"][t], strict=True):
-            e = p + d * np.array([math.cos(yaw + a), math.sin(yaw + a)])
-            ax.plot([p[0], e[0]], [p[1], e[1]], color="tab:cyan", lw=0.5)
-        ax.plot(frames["pos"][: t + 1, 0], frames["pos"][: t + 1, 1], color="tab:green", lw=1)
-        ax.add_patch(patches.Circle(p, 0.25, fill=False, color="k"))
-        if goal is not None:
-            ax.plot(*goal, marker="*", color="gold", mec="k", ms=12)
-        ax.set_title(f"step {t}")
+        a = yaw + beam_angles
+        ends = p + frames["beams"][t][:, None] * np.stack([np.cos(a), np.sin(a)], -1)
+        beams.set_segments(np.stack([np.broadcast_to(p, ends.shape), ends], 1))
+        trail.set_data(frames["pos"][: t + 1, 0], frames["pos"][: t + 1, 1])
+        uav.set_center(p)
+        title.set_text(f"step {t}")
 
-    anim = FuncAnimation(fig, draw, frames=len(idx))
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    anim.save(path, writer=PillowWriter(fps=fps))
+    writer = PillowWriter(fps=fps)
+    with writer.saving(fig, path, dpi=fig.dpi):
+        for k in range(len(idx)):  # one render per frame (FuncAnimation makes two)
+            draw(k)
+            writer.grab_frame()
     plt.close(fig)
     return fig

@@ -85,6 +85,31 @@ def test_trajectories(tmp_path):
     assert sum(1 for t in ax.texts) >= 30  # and its motion arrow
 
 
+def test_episode_gif_moves_the_obstacles(tmp_path):
+    from PIL import Image
+
+    from navjax.env.lidar import beam_angles
+
+    env, params = navjax.make_env("dynamic-3")
+    _, state = env.reset(jax.random.key(0), params)
+    obstacles = jax.device_get(state.obstacles)
+    t = np.arange(21.0)[:, None]
+    frames = {
+        "pos": np.array([-5.0, -5.0]) + 0.1 * t * np.ones(2),
+        "yaw": np.zeros(21),
+        "beams": np.full((21, 25), 2.0),
+        "center": np.asarray(obstacles.center) + t[:, :, None] * np.asarray(obstacles.velocity),
+    }
+    path = tmp_path / "e.gif"
+    plots.episode_gif(frames, obstacles, np.asarray(beam_angles(params)), path, goal=(5.0, 5.0))
+    gif = Image.open(path)
+    assert gif.n_frames == 11  # every second step
+    first = np.asarray(gif.convert("RGB"))
+    gif.seek(10)
+    last = np.asarray(gif.convert("RGB"))
+    assert first.shape == last.shape and (first != last).any(axis=-1).mean() > 0.005
+
+
 def test_bars_and_success_curve(tmp_path):
     rows = [
         dict(

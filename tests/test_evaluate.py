@@ -164,6 +164,7 @@ def test_broken_checkpoints_say_which(smoke_run, tmp_path):
         navjax.load_policy(mismatch)
 
 
+@pytest.mark.slow
 def test_evaluate_command(smoke_run, tmp_path, capsys):
     run, _ = smoke_run
     out = tmp_path / "m.json"

@@ -137,6 +137,7 @@ def test_navjax_config_trains_on_its_mix(tmp_path):
         config_lib.load("configs/navjax.yaml", ["env.mix.1.weight=-2"])
 
 
+@pytest.mark.slow
 def test_auto_reset_draws_fresh_families():
     """VecEnv's auto-reset (what training runs) draws each new episode's family."""
     env, params = make_mixed_env(

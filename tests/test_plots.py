@@ -66,7 +66,7 @@ def test_training_curves_before_any_episode_ends(tmp_path):
 
 def test_trajectories(tmp_path):
     env, params = navjax.make_env("dynamic-3")
-    _, state = env.reset(jax.random.key(0), params)
+    _, state = jax.jit(env.reset)(jax.random.key(0), params)
     paths = np.cumsum(np.random.default_rng(0).normal(0, 0.05, (10, 51, 2)), axis=1)
     outcomes = np.array([1] * 5 + [2] * 4 + [3])
     fig = plots.trajectories(
@@ -91,7 +91,7 @@ def test_episode_gif_moves_the_obstacles(tmp_path):
     from navjax.env.lidar import beam_angles
 
     env, params = navjax.make_env("dynamic-3")
-    _, state = env.reset(jax.random.key(0), params)
+    _, state = jax.jit(env.reset)(jax.random.key(0), params)
     obstacles = jax.device_get(state.obstacles)
     t = np.arange(21.0)[:, None]
     frames = {

@@ -152,6 +152,7 @@ def test_interrupted_run_resumes_bit_for_bit(reference, tmp_path):
     assert records(run) == records(reference.run_dir)
 
 
+@pytest.mark.slow
 def test_runs_and_resumes_of_one_program_compile_it_once(reference, tmp_path):
     from navjax.xla import LOWERINGS, TRACES
 

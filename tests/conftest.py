@@ -17,8 +17,8 @@ os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.3")
 
 # The tests check behaviour, not speed: XLA's backend optimisation level 1 compiles
 # their programs in about three quarters of the default's time and gives the same
-# results (the whole suite, cold cache, 2-core Intel Xeon: 332 s against 417 s). NAVJAX_TEST_XLA_OPT=default keeps
-# XLA's default level.
+# results (the whole suite, cold cache, 2-core Intel Xeon: 332 s against 417 s).
+# NAVJAX_TEST_XLA_OPT=default keeps XLA's default level.
 if os.environ.get("NAVJAX_TEST_XLA_OPT", "1") != "default" and (
     "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", "")
 ):
@@ -54,3 +54,25 @@ def load_benchmark():
         return module
 
     return load
+
+
+# The longest modules first: xdist hands modules to whichever worker is free, and a long
+# module started last leaves the other core idle until it ends.
+LONGEST_FIRST = [
+    "test_faults.py",
+    "test_runner.py",
+    "test_notebooks.py",
+    "test_train.py",
+    "test_sweep.py",
+    "test_evaluate.py",
+    "test_reproduce.py",
+    "test_wrappers.py",
+    "test_agents.py",
+    "test_nav_env.py",
+    "test_mix.py",
+]
+
+
+def pytest_collection_modifyitems(config, items):
+    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))

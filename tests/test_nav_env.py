@@ -217,7 +217,7 @@ def test_any_action_keeps_observations_finite(dynamic_rollout, actions, seed):
 # The NumPy twin ---------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("scenario", ["train", "dynamic-5"])
+@pytest.mark.parametrize("scenario", ["train", pytest.param("dynamic-5", marks=pytest.mark.slow)])
 def test_step_matches_numpy_reference(scenario):
     env, params = navjax.make_env(scenario)
     twin = NumpyNavEnv(params)

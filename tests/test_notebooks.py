@@ -10,12 +10,13 @@ pytestmark = pytest.mark.slow
 NOTEBOOKS = Path(__file__).resolve().parents[1] / "notebooks"
 
 
-# Each variant and scene family is a program to compile: each notebook runs two of its
-# variants on one scene family here.
+# Each variant and scene family is a program to compile. The state-space notebook runs
+# two variants (the proposed state and one ablation) on one scene family; the reward
+# notebook its dynamic schedule, whose programs are the proposed variant's, on two.
 SCENES = {"ablation_state_space": ["dynamic-3"], "ablation_reward": ["dynamic-3", "dynamic-5"]}
 EXTRA = {
     "ablation_state_space": {"ONLY": ["no-deltas"]},
-    "ablation_reward": {"ONLY": ["dynamic", "model2"]},
+    "ablation_reward": {"ONLY": ["dynamic"]},
 }
 
 

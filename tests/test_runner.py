@@ -281,6 +281,7 @@ def test_the_lock_refuses_a_second_process_and_a_stale_one_is_taken_over(tmp_pat
     ]
 
 
+@pytest.mark.slow
 def test_resume_extends_a_run_and_rewrites_its_metrics(tmp_path):
     cfg = smoke(tmp_path, chunks=2)
     assert train_lib.run(cfg, progress=False) == 0

@@ -76,6 +76,17 @@ class TrainConfig:
     eval_episodes: int = 1000
     eval_scenario: str = "train"
     eval_seed: int = 1_000_003
+    # Held-out evaluation during training: every this many chunks (0: never), the
+    # deterministic policy of each seed flies the same heldout_episodes episodes of
+    # eval_scenario, drawn from eval_key(heldout_seed) (a stream apart from the final
+    # evaluation's, which then confirms on fresh episodes).
+    heldout_every: int = 0
+    heldout_episodes: int = 200
+    heldout_seed: int = 2_000_003
+    # Stop once every seed's held-out Rs (%) reaches this (0: train to the end; needs
+    # heldout_every > 0), or once training has run this many seconds (0: no budget).
+    target_success: float = 0.0
+    time_budget_s: float = 0.0
 
 
 @dataclass
@@ -189,6 +200,18 @@ def validate(cfg: Config) -> None:
     _require(t.iters_per_chunk >= 1, f"train.iters_per_chunk={t.iters_per_chunk} must be >= 1")
     _require(t.checkpoint_every >= 0, f"train.checkpoint_every={t.checkpoint_every} must be >= 0")
     _require(t.eval_episodes >= 0, f"train.eval_episodes={t.eval_episodes} must be >= 0")
+    _require(t.heldout_every >= 0, f"train.heldout_every={t.heldout_every} must be >= 0")
+    _require(t.heldout_episodes >= 1, f"train.heldout_episodes={t.heldout_episodes} must be >= 1")
+    _require(
+        0 <= t.target_success <= 100,
+        f"train.target_success={t.target_success} must be a percentage in [0, 100]",
+    )
+    _require(
+        not t.target_success or t.heldout_every > 0,
+        f"train.target_success={t.target_success} needs train.heldout_every > 0 "
+        "(it is judged on the held-out evaluation)",
+    )
+    _require(t.time_budget_s >= 0, f"train.time_budget_s={t.time_budget_s} must be >= 0")
     for where, scenario in (("env.scenario", e.scenario), ("train.eval_scenario", t.eval_scenario)):
         _require(
             scenario in SCENARIO_NAMES,
@@ -217,6 +240,11 @@ _NOT_PROGRAM = (
     "train.eval_episodes",
     "train.eval_scenario",
     "train.eval_seed",
+    "train.heldout_every",
+    "train.heldout_episodes",
+    "train.heldout_seed",
+    "train.target_success",
+    "train.time_budget_s",
 )
 
 

@@ -346,6 +346,7 @@ class ProgressBar(Sink):
     def __init__(self, desc: str | None = None):
         self.desc = desc
         self._bar = None
+        self._heldout = None  # the latest held-out Rs of each seed, as shown
 
     def open(self, run: RunInfo) -> None:
         from tqdm import tqdm
@@ -362,12 +363,16 @@ class ProgressBar(Sink):
     def chunk(self, run: RunInfo, records: list[dict]) -> None:
         rates = [r["recent_success_rate"] for r in records]
         first = records[0]
+        if any("heldout_Rs" in r for r in records):
+            self._heldout = " ".join(f"{r['heldout_Rs']:.0f}%" for r in records)
+        extra = {"heldout": self._heldout} if self._heldout else {}
         self._bar.update(run.steps_per_chunk)
         self._bar.set_postfix(
             episodes=first["episodes"],
             success=" ".join("-" if x is None else f"{100 * x:.0f}%" for x in rates),
             ret=f"{first['episode_return']:.0f}" if first["episode_return"] is not None else "-",
             sps=f"{first['env_steps_per_s']:.0f}",
+            **extra,
         )
 
     def close(self, run: RunInfo) -> None:
@@ -616,10 +621,7 @@ def _run(cfg, run_dir: Path, seeds, resume, sinks, progress, say, warn) -> RunRe
         return prior + time.perf_counter() - t_start
 
     def finished() -> bool:
-        if done >= total:
-            return True
-        cap = cfg.train.max_episodes
-        return bool(cap and records[0] and min(r[-1]["episodes"] for r in records) >= cap)
+        return stop_reason(cfg, records, done, total) is not None
 
     saved_at = done if resume and done else None
 
@@ -678,6 +680,10 @@ def _run(cfg, run_dir: Path, seeds, resume, sinks, progress, say, warn) -> RunRe
                 m["updates_per_s"] = m["updates"] / dt
                 records[i].append(m)
                 new.append(m)
+            every = cfg.train.heldout_every
+            if every and (k % every == 0 or k == total):
+                for m, result in zip(new, heldout(cfg, trainer, rs), strict=True):
+                    m.update(result, heldout_at_s=elapsed())
             done = k
             for sink in sinks:
                 sink.chunk(info, new)
@@ -709,6 +715,65 @@ def _run(cfg, run_dir: Path, seeds, resume, sinks, progress, say, warn) -> RunRe
     summaries = _finish(cfg, trainer, run_dir, seeds, rs, records, elapsed, say)
     say(f"done in {summaries[0]['total_seconds']:.0f} s; wrote {run_dir}")
     return RunResult(run_dir, seeds, rs, records, summaries)
+
+
+def stop_reason(cfg: config_lib.Config, records: list[list[dict]], done: int, total: int):
+    """Why a run stops after ``done`` chunks, or None while it goes on: "steps" (all
+    chunks done), "max_episodes", "target_success" (every seed's latest held-out Rs
+    reached it) or "time_budget"."""
+    t = cfg.train
+    last = [r[-1] for r in records if r]
+    if done >= total:
+        return "steps"
+    if not last or len(last) < len(records):
+        return None
+    if t.max_episodes and min(r["episodes"] for r in last) >= t.max_episodes:
+        return "max_episodes"
+    if t.target_success:
+        latest = [_latest_heldout(r) for r in records]
+        if all(x is not None and x >= t.target_success for x in latest):
+            return "target_success"
+    if t.time_budget_s and last[0]["time_s"] >= t.time_budget_s:
+        return "time_budget"
+    return None
+
+
+def _latest_heldout(records: list[dict]) -> float | None:
+    for r in reversed(records):
+        if "heldout_Rs" in r:
+            return r["heldout_Rs"]
+    return None
+
+
+def heldout(cfg: config_lib.Config, trainer: Trainer, rs) -> list[dict]:
+    """Each seed's deterministic policy on the fixed held-out episodes: Rs, Rc, Rl (%)
+    and the seconds the evaluation took. One evaluation program serves every seed and
+    every chunk of a run (compiled at the first held-out evaluation)."""
+    from navjax.evaluate import eval_key, evaluate
+    from navjax.policy import Policy
+
+    agents = jax.device_get(rs.agent)
+    out = []
+    for i in range(jax.tree.leaves(agents)[0].shape[0]):
+        actor = trainer.agent.actor_params(jax.tree.map(lambda x, i=i: x[i], agents))
+        policy = Policy(jax.device_put(actor), trainer.agent, cfg.env.state_space, cfg.name)
+        t0 = time.perf_counter()
+        result = evaluate(
+            policy,
+            cfg.train.eval_scenario,
+            eval_key(cfg.train.heldout_seed),
+            cfg.train.heldout_episodes,
+            **config_lib.env_overrides(cfg),
+        )
+        out.append(
+            {
+                "heldout_Rs": result["Rs"]["value"],
+                "heldout_Rc": result["Rc"]["value"],
+                "heldout_Rl": result["Rl"]["value"],
+                "heldout_time_s": time.perf_counter() - t0,
+            }
+        )
+    return out
 
 
 def _last_good(run_dir: Path, saved_at: int | None) -> str:
@@ -767,7 +832,24 @@ def _finish(cfg, trainer, run_dir, seeds, rs, records, elapsed, say) -> list[dic
             "episodes": last.get("episodes", 0),
             "train_seconds": last.get("time_s", 0.0),
             "first_chunk_seconds": records[i][0]["time_s"] if records[i] else None,
+            "stopped_by": stop_reason(cfg, records, last.get("chunk", 0), num_chunks(cfg)),
         }
+        marks = [r for r in records[i] if "heldout_Rs" in r]
+        if marks:
+            summary["heldout"] = {
+                "episodes": cfg.train.heldout_episodes,
+                "heldout_seed": cfg.train.heldout_seed,
+                "Rs": marks[-1]["heldout_Rs"],
+                # Seconds of the run (compilation included) at which the held-out Rs
+                # first reached each level; None where it never did.
+                "seconds_to": {
+                    str(level): next(
+                        (r["heldout_at_s"] for r in marks if r["heldout_Rs"] >= level), None
+                    )
+                    for level in (90, 95)
+                },
+                "evaluation_seconds": sum(r["heldout_time_s"] for r in marks),
+            }
         if cfg.train.eval_episodes:
             # A Policy, as load_policy gives: evaluations of loaded policies share this program.
             policy = Policy(jax.device_put(actor), trainer.agent, cfg.env.state_space, cfg.name)

@@ -370,6 +370,58 @@ def test_save_policy_and_load_policy_refuse_non_finite_actors(reference, tmp_pat
         navjax.load_policy(tmp_path / "q")
 
 
+def test_heldout_evaluation_is_logged_and_is_the_policys_own(tmp_path):
+    """Every third chunk and at the end, the deterministic policy flies the same
+    held-out episodes; the last record's figures are the exported policy's on them."""
+    from navjax.evaluate import eval_key, evaluate
+
+    cfg = smoke(tmp_path, "train.heldout_every=3", "train.heldout_episodes=10", chunks=4)
+    result = runner.train(cfg, **quiet())
+    recs = result.records[0]
+    assert ["heldout_Rs" in r for r in recs] == [False, False, True, True]
+    for r in recs[2:]:
+        assert r["heldout_Rs"] + r["heldout_Rc"] + r["heldout_Rl"] == pytest.approx(100)
+        assert r["heldout_time_s"] > 0 and r["heldout_at_s"] >= r["time_s"]
+    again = evaluate(
+        navjax.load_policy(result.run_dir),
+        "train",
+        eval_key(cfg.train.heldout_seed),
+        10,
+        **config.env_overrides(cfg),
+    )
+    assert recs[-1]["heldout_Rs"] == again["Rs"]["value"]
+    assert recs[-1]["heldout_Rc"] == again["Rc"]["value"]
+    summary = result.summaries[0]
+    assert summary["stopped_by"] == "steps" and summary["heldout"]["episodes"] == 10
+    assert summary["heldout"]["Rs"] == recs[-1]["heldout_Rs"]
+    assert [r["chunk"] for r in records(result.run_dir)] == [1, 2, 3, 4]
+
+
+def test_target_success_and_time_budget_stop_the_run(tmp_path, monkeypatch):
+    # A stand-in evaluation whose Rs climbs 40 points a chunk: the stop is the runner's.
+    calls = []
+
+    def climbing(cfg, trainer, rs):
+        calls.append(1)
+        return [
+            dict(heldout_Rs=40.0 * len(calls), heldout_Rc=0.0, heldout_Rl=0.0, heldout_time_s=0.1)
+        ]
+
+    monkeypatch.setattr(runner, "heldout", climbing)
+    cfg = smoke(tmp_path, "name=target", "train.heldout_every=1", "train.target_success=80")
+    result = runner.train(cfg, **quiet())
+    assert [r["chunk"] for r in result.records[0]] == [1, 2]
+    summary = result.summaries[0]
+    assert summary["stopped_by"] == "target_success" and summary["chunks"] == 2
+    assert summary["heldout"]["seconds_to"] == {"90": None, "95": None}
+    assert checkpoint.steps(result.run_dir)[-1] == 2 and navjax.load_policy(result.run_dir)
+    # A resume of it has nothing left to do.
+    again = runner.train(cfg, run_dir=result.run_dir, resume=True, **quiet())
+    assert len(again.records[0]) == 2 and len(calls) == 2
+    budget = runner.train(smoke(tmp_path, "name=budget", "train.time_budget_s=1e-6"), **quiet())
+    assert len(budget.records[0]) == 1 and budget.summaries[0]["stopped_by"] == "time_budget"
+
+
 @pytest.mark.parametrize(
     "args,match",
     [
@@ -380,6 +432,11 @@ def test_save_policy_and_load_policy_refuse_non_finite_actors(reference, tmp_pat
         (["env.num_envs=0"], "env.num_envs=0 must be >= 1"),
         (["env.reward_schedule=nope"], "env.reward_schedule='nope' must be one of"),
         (["--seeds", "0"], "--seeds=0 must be >= 1"),
+        (["train.target_success=95"], "train.target_success=95.0 needs train.heldout_every > 0"),
+        (
+            ["train.heldout_every=2", "train.target_success=150"],
+            "train.target_success=150.0 must be a percentage in [0, 100]",
+        ),
         (["--config", "missing.yaml"], "does not exist"),
     ],
 )

@@ -684,6 +684,12 @@ def _run(cfg, run_dir: Path, seeds, resume, sinks, progress, say, warn) -> RunRe
             if every and (k % every == 0 or k == total):
                 for m, result in zip(new, heldout(cfg, trainer, rs), strict=True):
                     m.update(result, heldout_at_s=elapsed())
+                target = cfg.train.target_success
+                if target and cfg.train.eval_episodes and k < total:
+                    if all(m["heldout_Rs"] >= target for m in new):
+                        # Reached on the held-out set: confirm on fresh episodes.
+                        for m, result in zip(new, heldout(cfg, trainer, rs, True), strict=True):
+                            m.update(result, confirm_at_s=elapsed())
             done = k
             for sink in sinks:
                 sink.chunk(info, new)
@@ -730,28 +736,30 @@ def stop_reason(cfg: config_lib.Config, records: list[list[dict]], done: int, to
     if t.max_episodes and min(r["episodes"] for r in last) >= t.max_episodes:
         return "max_episodes"
     if t.target_success:
-        latest = [_latest_heldout(r) for r in records]
-        if all(x is not None and x >= t.target_success for x in latest):
+        # The held-out Rs reached the target, and so did the confirming evaluation on
+        # fresh episodes (where there is one: train.eval_episodes > 0).
+        key = "confirm_Rs" if t.eval_episodes else "heldout_Rs"
+        if all(r.get(key, -1.0) >= t.target_success for r in last):
             return "target_success"
     if t.time_budget_s and last[0]["time_s"] >= t.time_budget_s:
         return "time_budget"
     return None
 
 
-def _latest_heldout(records: list[dict]) -> float | None:
-    for r in reversed(records):
-        if "heldout_Rs" in r:
-            return r["heldout_Rs"]
-    return None
-
-
-def heldout(cfg: config_lib.Config, trainer: Trainer, rs) -> list[dict]:
-    """Each seed's deterministic policy on the fixed held-out episodes: Rs, Rc, Rl (%)
-    and the seconds the evaluation took. One evaluation program serves every seed and
-    every chunk of a run (compiled at the first held-out evaluation)."""
+def heldout(cfg: config_lib.Config, trainer: Trainer, rs, confirm: bool = False) -> list[dict]:
+    """Each seed's deterministic policy on the fixed held-out episodes (``heldout_*``:
+    Rs, Rc, Rl in %, and the seconds the evaluation took), or with ``confirm`` on the
+    final evaluation's episodes (``confirm_*``: ``eval_episodes`` from
+    ``eval_key(eval_seed)``). One evaluation program serves every seed and chunk."""
     from navjax.evaluate import eval_key, evaluate
     from navjax.policy import Policy
 
+    t = cfg.train
+    prefix, seed, episodes = (
+        ("confirm", t.eval_seed, t.eval_episodes)
+        if confirm
+        else ("heldout", t.heldout_seed, t.heldout_episodes)
+    )
     agents = jax.device_get(rs.agent)
     out = []
     for i in range(jax.tree.leaves(agents)[0].shape[0]):
@@ -759,18 +767,14 @@ def heldout(cfg: config_lib.Config, trainer: Trainer, rs) -> list[dict]:
         policy = Policy(jax.device_put(actor), trainer.agent, cfg.env.state_space, cfg.name)
         t0 = time.perf_counter()
         result = evaluate(
-            policy,
-            cfg.train.eval_scenario,
-            eval_key(cfg.train.heldout_seed),
-            cfg.train.heldout_episodes,
-            **config_lib.env_overrides(cfg),
+            policy, t.eval_scenario, eval_key(seed), episodes, **config_lib.env_overrides(cfg)
         )
         out.append(
             {
-                "heldout_Rs": result["Rs"]["value"],
-                "heldout_Rc": result["Rc"]["value"],
-                "heldout_Rl": result["Rl"]["value"],
-                "heldout_time_s": time.perf_counter() - t0,
+                f"{prefix}_Rs": result["Rs"]["value"],
+                f"{prefix}_Rc": result["Rc"]["value"],
+                f"{prefix}_Rl": result["Rl"]["value"],
+                f"{prefix}_time_s": time.perf_counter() - t0,
             }
         )
     return out
@@ -849,6 +853,12 @@ def _finish(cfg, trainer, run_dir, seeds, rs, records, elapsed, say) -> list[dic
                     for level in (90, 95)
                 },
                 "evaluation_seconds": sum(r["heldout_time_s"] for r in marks),
+                # Confirmations on the final evaluation's episodes (train.target_success).
+                "confirmations": [
+                    {"chunk": r["chunk"], "Rs": r["confirm_Rs"], "at_s": r["confirm_at_s"]}
+                    for r in records[i]
+                    if "confirm_Rs" in r
+                ],
             }
         if cfg.train.eval_episodes:
             # A Policy, as load_policy gives: evaluations of loaded policies share this program.

@@ -398,26 +398,34 @@ def test_heldout_evaluation_is_logged_and_is_the_policys_own(tmp_path):
 
 
 def test_target_success_and_time_budget_stop_the_run(tmp_path, monkeypatch):
-    # A stand-in evaluation whose Rs climbs 40 points a chunk: the stop is the runner's.
-    calls = []
+    # Stand-in evaluations: the held-out Rs climbs 40 points a chunk, and the confirming
+    # one on fresh episodes says 70% the first time and 90% the second. The stop is the
+    # runner's: at the first chunk where both reach the target.
+    held, confirmations = [], iter([70.0, 90.0])
 
-    def climbing(cfg, trainer, rs):
-        calls.append(1)
-        return [
-            dict(heldout_Rs=40.0 * len(calls), heldout_Rc=0.0, heldout_Rl=0.0, heldout_time_s=0.1)
-        ]
+    def evaluation(cfg, trainer, rs, confirm=False):
+        if confirm:
+            rate, prefix = next(confirmations), "confirm"
+        else:
+            held.append(1)
+            rate, prefix = min(100.0, 40.0 * len(held)), "heldout"
+        values = {"Rs": rate, "Rc": 0.0, "Rl": 100 - rate, "time_s": 0.1}
+        return [{f"{prefix}_{k}": v for k, v in values.items()}]
 
-    monkeypatch.setattr(runner, "heldout", climbing)
+    monkeypatch.setattr(runner, "heldout", evaluation)
     cfg = smoke(tmp_path, "name=target", "train.heldout_every=1", "train.target_success=80")
     result = runner.train(cfg, **quiet())
-    assert [r["chunk"] for r in result.records[0]] == [1, 2]
+    recs = result.records[0]
+    assert [r["chunk"] for r in recs] == [1, 2, 3]
+    assert "confirm_Rs" not in recs[0] and [r["confirm_Rs"] for r in recs[1:]] == [70.0, 90.0]
     summary = result.summaries[0]
-    assert summary["stopped_by"] == "target_success" and summary["chunks"] == 2
-    assert summary["heldout"]["seconds_to"] == {"90": None, "95": None}
-    assert checkpoint.steps(result.run_dir)[-1] == 2 and navjax.load_policy(result.run_dir)
+    assert summary["stopped_by"] == "target_success" and summary["chunks"] == 3
+    assert summary["heldout"]["seconds_to"]["90"] == recs[2]["heldout_at_s"]
+    assert [c["chunk"] for c in summary["heldout"]["confirmations"]] == [2, 3]
+    assert checkpoint.steps(result.run_dir)[-1] == 3 and navjax.load_policy(result.run_dir)
     # A resume of it has nothing left to do.
     again = runner.train(cfg, run_dir=result.run_dir, resume=True, **quiet())
-    assert len(again.records[0]) == 2 and len(calls) == 2
+    assert len(again.records[0]) == 3 and len(held) == 3
     budget = runner.train(smoke(tmp_path, "name=budget", "train.time_budget_s=1e-6"), **quiet())
     assert len(budget.records[0]) == 1 and budget.summaries[0]["stopped_by"] == "time_budget"
 

@@ -397,6 +397,7 @@ def test_heldout_evaluation_is_logged_and_is_the_policys_own(tmp_path):
     assert [r["chunk"] for r in records(result.run_dir)] == [1, 2, 3, 4]
 
 
+@pytest.mark.slow
 def test_target_success_and_time_budget_stop_the_run(tmp_path, monkeypatch):
     # Stand-in evaluations: the held-out Rs climbs 40 points a chunk, and the confirming
     # one on fresh episodes says 70% the first time and 90% the second. The stop is the

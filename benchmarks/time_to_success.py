@@ -1,0 +1,218 @@
+"""Time to a good policy: wall-clock from the command's start to held-out Rs 90% / 95%.
+
+For each config and seed, runs ``python -m navjax.train`` as a process of its own (so
+that imports and compilation count; the compilation cache is turned off unless
+``--warm-cache``) with the held-out evaluation on, and reads its records. The seconds
+to a level are the process's start-up (its wall-clock less the runner's own clock) plus
+the runner's clock when the held-out evaluation that first reached the level ended.
+Prints a table (median and range over seeds), writes the runs to a JSON file with the
+machine (and its measured f32 matmul GFLOP/s), and a figure of held-out Rs against
+seconds with the band between the lowest and highest seed.
+
+    python benchmarks/time_to_success.py                      # the default config, 3 seeds
+    python benchmarks/time_to_success.py --configs configs/ours.yaml configs/td3.yaml \\
+        --seeds 0 1 2 --target 95 --set env.num_envs=64
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+LEVELS = (90, 95)
+
+
+def run_one(config: str, seed: int, work: Path, args) -> dict:
+    name = f"{Path(config).stem}-seed{seed}"
+    cmd = [
+        sys.executable,
+        "-m",
+        "navjax.train",
+        "--config",
+        config,
+        "--no-progress",
+        f"seed={seed}",
+        f"name={name}",
+        f"run_dir={work}",
+        f"train.heldout_every={args.heldout_every}",
+        f"train.heldout_episodes={args.heldout_episodes}",
+        *([f"train.target_success={args.target}"] if args.target else []),
+        *args.set,
+    ]
+    env = dict(os.environ)
+    if not args.warm_cache:
+        # Compile from scratch: no navjax cache, and none inherited from this process.
+        env["NAVJAX_COMPILATION_CACHE"] = "0"
+        for var in list(env):
+            if var.startswith(("JAX_COMPILATION_CACHE", "JAX_PERSISTENT_CACHE")):
+                del env[var]
+    t0 = time.perf_counter()
+    proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    if proc.returncode != 0:
+        last = (proc.stderr.strip().splitlines() or ["(no output)"])[-1]
+        raise SystemExit(f"error: {name} exited {proc.returncode}: {last}")
+    run = work / name
+    try:
+        summary = json.loads((run / "summary.json").read_text())
+        records = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
+    except (OSError, ValueError) as err:
+        raise SystemExit(f"error: {name}: cannot read its run folder {str(run)!r}: {err}") from None
+    startup = wall - summary["total_seconds"]
+    curve = [
+        (startup + r["heldout_at_s"], r["env_steps"], r["heldout_Rs"])
+        for r in records
+        if "heldout_Rs" in r
+    ]
+    to = {
+        str(level): next(((s, n) for s, n, rs in curve if rs >= level), (None, None))
+        for level in LEVELS
+    }
+    return {
+        "config": config,
+        "seed": seed,
+        "overrides": list(args.set),
+        "wall_s": wall,
+        "startup_s": startup,
+        "first_chunk_s": summary["first_chunk_seconds"],
+        "seconds_to": {k: v[0] for k, v in to.items()},
+        "env_steps_to": {k: v[1] for k, v in to.items()},
+        "stopped_by": summary["stopped_by"],
+        "final_Rs": summary.get("eval", {}).get("Rs"),
+        "heldout_curve": curve,
+        "heldout_evaluation_s": summary.get("heldout", {}).get("evaluation_seconds"),
+    }
+
+
+def _seconds(value) -> str:
+    return "-" if value is None else f"{value:.0f} s"
+
+
+def table(rows: list[dict]) -> str:
+    lines = [
+        "| config | seeds | to held-out 90% (s) | to held-out 95% (s) | final Rs (%) | wall (s) |",
+        "| --- | ---: | ---: | ---: | ---: | ---: |",
+    ]
+
+    def spread(values):
+        got = [v for v in values if v is not None]
+        if not got:
+            return "not reached"
+        missing = f", {len(values) - len(got)} not reached" if len(got) < len(values) else ""
+        return f"{statistics.median(got):.0f} [{min(got):.0f}, {max(got):.0f}]{missing}"
+
+    for config in dict.fromkeys(r["config"] for r in rows):
+        sel = [r for r in rows if r["config"] == config]
+        finals = [r["final_Rs"]["value"] for r in sel if r["final_Rs"]]
+        lines.append(
+            f"| {Path(config).stem} | {len(sel)} | "
+            + " | ".join(spread([r["seconds_to"][str(lv)] for r in sel]) for lv in LEVELS)
+            + f" | {spread(finals)} | {spread([r['wall_s'] for r in sel])} |"
+        )
+    return "\n".join(lines)
+
+
+def figure(rows: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for config in dict.fromkeys(r["config"] for r in rows):
+        sel = [r for r in rows if r["config"] == config and r["heldout_curve"]]
+        if not sel:
+            continue
+        top = max(r["heldout_curve"][-1][0] for r in sel)
+        grid = np.linspace(0, top, 300)
+        ys = []
+        for r in sel:
+            t = np.array([c[0] for c in r["heldout_curve"]])
+            rs = np.array([c[2] for c in r["heldout_curve"]])
+            # The latest held-out figure known at each moment; NaN before the first and
+            # after the run ended.
+            idx = np.searchsorted(t, grid, side="right") - 1
+            y = np.where(idx >= 0, rs[np.clip(idx, 0, None)], np.nan)
+            ys.append(np.where(grid <= t[-1], y, np.nan))
+        ys = np.array(ys)
+        known = np.isfinite(ys).any(0)
+        mean = np.full(grid.shape, np.nan)
+        lo, hi = mean.copy(), mean.copy()
+        mean[known] = np.nanmean(ys[:, known], 0)
+        lo[known], hi[known] = np.nanmin(ys[:, known], 0), np.nanmax(ys[:, known], 0)
+        (line,) = ax.plot(grid, mean, label=f"{Path(config).stem} ({len(sel)} seeds)")
+        ax.fill_between(grid, lo, hi, alpha=0.2, color=line.get_color())
+    for level in LEVELS:
+        ax.axhline(level, color="0.6", lw=0.6, ls="--")
+    ax.set(xlabel="seconds from the command's start", ylabel="held-out Rs (%)", ylim=(0, 100))
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right", fontsize=8)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120, bbox_inches="tight")
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--configs", nargs="+", default=[str(ROOT / "configs" / "ours.yaml")])
+    ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    ap.add_argument("--heldout-every", type=int, default=5, help="chunks between evaluations")
+    ap.add_argument("--heldout-episodes", type=int, default=200)
+    ap.add_argument("--target", type=float, default=95.0, help="stop at this Rs (0: never)")
+    ap.add_argument("--set", nargs="*", default=[], help="config overrides for every run")
+    ap.add_argument("--warm-cache", action="store_true", help="load cached compiled programs")
+    ap.add_argument("--work", help="run folders here (default: a temporary folder)")
+    ap.add_argument("--out", default=str(ROOT / "results" / "speed" / "time_to_success.json"))
+    ap.add_argument("--figure", default=str(ROOT / "results" / "figures" / "time_to_success.png"))
+    args = ap.parse_args(argv)
+    if len(args.seeds) < 1 or args.heldout_every < 1:
+        ap.error("need at least one seed and --heldout-every >= 1")
+    for config in args.configs:
+        if not Path(config).is_file():
+            ap.error(f"--configs: {config!r} does not exist")
+
+    from navjax.xla import configure_cpu, machine
+
+    configure_cpu()
+    info = machine()
+    print(f"machine: {info['cpu']}, {info['cores']} cores, {info['matmul_gflops']} GFLOP/s")
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="navjax-tts-") as tmp:
+        work = Path(args.work or tmp)
+        # Alternate configs seed by seed, so that a drift of the machine hits all alike.
+        for seed in args.seeds:
+            for config in args.configs:
+                row = run_one(config, seed, work, args)
+                rows.append(row)
+                reached = ", ".join(
+                    f"{lv}% at {_seconds(row['seconds_to'][str(lv)])}" for lv in LEVELS
+                )
+                print(
+                    f"{Path(config).stem} seed {seed}: {reached}; stopped by "
+                    f"{row['stopped_by']} after {row['wall_s']:.0f} s",
+                    flush=True,
+                )
+    md = table(rows)
+    print(md)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    given = sys.argv[1:] if argv is None else argv
+    command = " ".join(["python benchmarks/time_to_success.py", *given])
+    record = {"machine": info, "command": command, "rows": rows, "table": md}
+    out.write_text(json.dumps(record, indent=2))
+    figure(rows, Path(args.figure))
+    print(f"wrote {out} and {args.figure}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

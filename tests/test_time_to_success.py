@@ -1,0 +1,46 @@
+"""benchmarks/time_to_success.py: the seconds to a held-out level, its table and figure."""
+
+import json
+
+import pytest
+
+from navjax import config
+
+
+def row(cfg, seed, to90, to95, final=96.0):
+    return {
+        "config": cfg,
+        "seed": seed,
+        "seconds_to": {"90": to90, "95": to95},
+        "final_Rs": {"value": final},
+        "wall_s": 100.0 + seed,
+        "heldout_curve": [(10.0, 1000, 50.0), (20.0, 2000, 96.0)],
+    }
+
+
+def test_table_gives_median_and_range_and_counts_misses(load_benchmark, tmp_path):
+    tts = load_benchmark("time_to_success")
+    rows = [row("a.yaml", 0, 30, 60), row("a.yaml", 1, 50, None), row("a.yaml", 2, 40, 80)]
+    md = tts.table(rows)
+    want = "| a | 3 | 40 [30, 50] | 70 [60, 80], 1 not reached | 96 [96, 96] | 101 [100, 102] |"
+    assert want in md
+    tts.figure(rows, tmp_path / "f.png")
+    assert (tmp_path / "f.png").read_bytes()[:4] == b"\x89PNG"
+
+
+@pytest.mark.slow
+def test_a_real_run_is_timed_from_the_command_start(load_benchmark, tmp_path):
+    tts = load_benchmark("time_to_success")
+    smoke = str(tts.ROOT / "configs" / "smoke.yaml")
+    out, fig = tmp_path / "t.json", tmp_path / "t.png"
+    args = ["--configs", smoke, "--seeds", "0", "--heldout-every", "2"]
+    args += ["--heldout-episodes", "10", "--target", "0", "--warm-cache"]
+    assert tts.main([*args, "--out", str(out), "--figure", str(fig)]) == 0
+    record = json.loads(out.read_text())
+    assert record["machine"]["matmul_gflops"] > 0 and "--seeds 0" in record["command"]
+    (r,) = record["rows"]
+    chunks = config.load(smoke).train.total_env_steps // 400
+    assert len(r["heldout_curve"]) == chunks // 2 and r["stopped_by"] == "steps"
+    times = [c[0] for c in r["heldout_curve"]]
+    assert r["startup_s"] > 0 and times == sorted(times) and times[-1] < r["wall_s"]
+    assert fig.stat().st_size > 1000

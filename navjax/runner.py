@@ -746,6 +746,14 @@ def stop_reason(cfg: config_lib.Config, records: list[list[dict]], done: int, to
     return None
 
 
+def seed_actors(trainer: Trainer, rs) -> list:
+    """Each seed's actor parameters (numpy) from a vmapped training state, indexed on
+    the host: no program per leaf and seed."""
+    agents = jax.device_get(rs.agent)
+    n = jax.tree.leaves(agents)[0].shape[0]
+    return [trainer.agent.actor_params(jax.tree.map(lambda x, i=i: x[i], agents)) for i in range(n)]
+
+
 def heldout(cfg: config_lib.Config, trainer: Trainer, rs, confirm: bool = False) -> list[dict]:
     """Each seed's deterministic policy on the fixed held-out episodes (``heldout_*``:
     Rs, Rc, Rl in %, and the seconds the evaluation took), or with ``confirm`` on the
@@ -760,10 +768,8 @@ def heldout(cfg: config_lib.Config, trainer: Trainer, rs, confirm: bool = False)
         if confirm
         else ("heldout", t.heldout_seed, t.heldout_episodes)
     )
-    agents = jax.device_get(rs.agent)
     out = []
-    for i in range(jax.tree.leaves(agents)[0].shape[0]):
-        actor = trainer.agent.actor_params(jax.tree.map(lambda x, i=i: x[i], agents))
+    for actor in seed_actors(trainer, rs):
         policy = Policy(jax.device_put(actor), trainer.agent, cfg.env.state_space, cfg.name)
         t0 = time.perf_counter()
         result = evaluate(
@@ -812,10 +818,8 @@ def _finish(cfg, trainer, run_dir, seeds, rs, records, elapsed, say) -> list[dic
     from navjax.policy import Policy, PolicyError, save_policy
 
     summaries = []
-    agents = jax.device_get(rs.agent)  # index on the host: no program per leaf and seed
-    for i, seed in enumerate(seeds):
+    for i, (seed, actor) in enumerate(zip(seeds, seed_actors(trainer, rs), strict=True)):
         folder = seed_dir(run_dir, seeds, i)
-        actor = trainer.agent.actor_params(jax.tree.map(lambda x, i=i: x[i], agents))
         seed_cfg = dataclasses.replace(cfg, seed=seed)
         try:
             save_policy(folder / "policy", seed_cfg, actor)

@@ -113,21 +113,69 @@ def _checkpointer():
 
 
 # tensorstore's "...: Failed to write 51059 bytes to file 16: File too large
-# [os_error_code='27']": the reason is the last part before the code.
-_OS_ERROR = re.compile(r":\s*([^:\[\]]+?)\s*\[os_error_code='?(\d+)")
+# [os_error_code='27']" (or os_error_code=27): the operating system's error number.
+_OS_ERROR = re.compile(r"os_error_code='?(\d+)")
+
+
+def _chain(err: BaseException) -> list[BaseException]:
+    """``err``, its causes and contexts, and the members of exception groups."""
+    seen, todo = [], [err]
+    while todo:
+        e = todo.pop(0)
+        if e is None or any(e is s for s in seen):
+            continue
+        seen.append(e)
+        todo += [e.__cause__, e.__context__, *getattr(e, "exceptions", ())]
+    return seen
+
+
+def os_reason(err: BaseException) -> str | None:
+    """The operating system's reason behind ``err`` ("File too large (errno 27)"), found
+    anywhere in its chain, or None."""
+    for e in _chain(err):
+        if isinstance(e, OSError) and e.errno:
+            return f"{e.strerror or os.strerror(e.errno)} (errno {e.errno})"
+        m = _OS_ERROR.search(str(e))
+        if m:
+            code = int(m.group(1))
+            return f"{os.strerror(code)} (errno {code})"
+    return None
 
 
 def describe(err: BaseException) -> str:
     """A one-line reason for an exception from a file system, orbax or tensorstore."""
+    found = os_reason(err)
+    if found:
+        return found
     if isinstance(err, OSError) and err.strerror:
-        return f"{err.strerror} (errno {err.errno})" if err.errno else err.strerror
+        return err.strerror
     text = str(err)
-    m = _OS_ERROR.search(text)
-    if m:
-        return f"{m.group(1).strip()} (errno {m.group(2)})"
     first = (text.strip().splitlines() or [type(err).__name__])[0]
     first = first.split(" See full TensorStore details")[0]
     return first[:200]
+
+
+def _probe_write(folder: Path, nbytes: int) -> str | None:
+    """Write ``nbytes`` to a scratch file in ``folder``; the OS reason it fails, or None.
+
+    orbax writes arrays concurrently, and the error it raises can be a sibling write's
+    cancellation rather than the one that met the full disk; a plain write of the same
+    size names the cause."""
+    probe = folder / f"{_TMP_PREFIX}probe-{os.getpid()}"
+    block = b"\0" * min(nbytes, 1 << 20)
+    try:
+        with probe.open("wb") as f:
+            left = nbytes
+            while left > 0:
+                left -= f.write(block[: min(left, len(block))])
+            f.flush()
+            os.fsync(f.fileno())
+        return None
+    except OSError as e:
+        return describe(e)
+    finally:
+        with contextlib.suppress(OSError):
+            probe.unlink()
 
 
 # Tree signatures and checksums --------------------------------------------------------
@@ -220,8 +268,12 @@ def save(run_dir: str | Path, step: int, state: Any, meta: dict, keep: int = 2) 
         tmp.rename(final)
     except Exception as err:  # orbax and tensorstore raise many kinds
         shutil.rmtree(tmp, ignore_errors=True)
+        reason = os_reason(err)
+        if reason is None and root.is_dir():
+            nbytes = sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(state))
+            reason = _probe_write(root, nbytes)
         raise CheckpointWriteError(
-            f"cannot write checkpoint {step} in {str(root)!r}: {describe(err)}"
+            f"cannot write checkpoint {step} in {str(root)!r}: {reason or describe(err)}"
         ) from None
     for old in steps(run_dir)[:-keep] if keep else []:
         shutil.rmtree(root / str(old), ignore_errors=True)

@@ -172,7 +172,7 @@ def test_a_full_disk_is_one_line_and_the_run_resumes(reference, tmp_path):
     no_traceback(err)
     line = one_error_line(err)
     assert line.startswith(f"error: cannot write checkpoint {CHUNKS} in ")
-    assert ": File too large (errno 27); " in line
+    assert ": File too large (errno 27); " in line, line
     assert f"the last complete checkpoint is chunk {CHUNKS - 1}" in line
     assert checkpoint.steps(run_dir) == [CHUNKS - 1]
     assert not list((run_dir / "checkpoints").glob(".tmp-*"))  # the torn save is removed

@@ -264,6 +264,57 @@ def test_loading_never_unpickles(reference, monkeypatch):
     navjax.load_policy(reference.run_dir)
 
 
+def test_a_write_errors_os_reason_is_found_wherever_it_hides():
+    ts = ValueError(
+        'OUT_OF_RANGE: Error writing "a0/0": Failed writing: "/x/d/7a": Failed to write '
+        "582410 bytes to file 14: File too large [os_error_code='27'] [source locations=...]"
+    )
+    assert checkpoint.describe(ts) == "File too large (errno 27)"
+    try:
+        try:
+            raise OSError(28, "No space left on device")
+        except OSError as inner:
+            raise RuntimeError("CANCELLED: the write was cancelled") from inner
+    except RuntimeError as outer:
+        assert checkpoint.describe(outer) == "No space left on device (errno 28)"
+    group = ExceptionGroup("writes", [RuntimeError("CANCELLED"), ValueError("os_error_code=27")])
+    assert checkpoint.describe(group) == f"{os.strerror(27)} (errno 27)"
+    assert checkpoint.describe(RuntimeError("first line\nsecond")) == "first line"
+
+
+_HIDDEN_CAUSE = """
+import resource, signal, sys
+import jax.numpy as jnp
+from navjax import checkpoint
+
+class Cancelled:  # orbax reporting a sibling write's cancellation, not the full disk
+    def save(self, path, state):
+        raise RuntimeError("CANCELLED: the operation was cancelled")
+
+checkpoint._checkpointer = Cancelled
+signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+resource.setrlimit(resource.RLIMIT_FSIZE, (20_000, resource.RLIM_INFINITY))
+try:
+    checkpoint.save(sys.argv[1], 1, {"x": jnp.zeros(50_000)}, {})
+except checkpoint.CheckpointWriteError as err:
+    print(err)
+"""
+
+
+def test_a_write_error_that_hides_its_cause_is_named_by_a_probe(tmp_path):
+    import subprocess
+    import sys
+
+    out = subprocess.run(
+        [sys.executable, "-c", _HIDDEN_CAUSE, str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert out.stdout.strip().endswith(": File too large (errno 27)"), out.stdout + out.stderr
+    assert not list(checkpoint.checkpoint_dir(tmp_path).iterdir())  # probe and torn save gone
+
+
 def test_the_lock_refuses_a_second_process_and_a_stale_one_is_taken_over(tmp_path):
     cfg = smoke(tmp_path, chunks=1)
     run = tmp_path / "smoke"

@@ -12,6 +12,11 @@ seconds with the band between the lowest and highest seed.
     python benchmarks/time_to_success.py                      # the default config, 3 seeds
     python benchmarks/time_to_success.py --configs configs/ours.yaml configs/td3.yaml \\
         --seeds 0 1 2 --target 95 --set env.num_envs=64
+    python benchmarks/time_to_success.py --variant "base:" \\
+        --variant "envs128: env.num_envs=128 train.updates_per_iter=1"
+
+A ``--variant "LABEL: OVERRIDES"`` is the first ``--configs`` file with those overrides
+(after ``--set``'s), shown as LABEL; variants replace the list of configs.
 """
 
 from __future__ import annotations
@@ -30,8 +35,9 @@ ROOT = Path(__file__).resolve().parents[1]
 LEVELS = (90, 95)
 
 
-def run_one(config: str, seed: int, work: Path, args) -> dict:
-    name = f"{Path(config).stem}-seed{seed}"
+def run_one(config: str, seed: int, work: Path, args, label=None, extra=()) -> dict:
+    label = label or Path(config).stem
+    name = f"{label}-seed{seed}"
     cmd = [
         sys.executable,
         "-m",
@@ -46,6 +52,7 @@ def run_one(config: str, seed: int, work: Path, args) -> dict:
         f"train.heldout_episodes={args.heldout_episodes}",
         *([f"train.target_success={args.target}"] if args.target else []),
         *args.set,
+        *extra,
     ]
     env = dict(os.environ)
     if not args.warm_cache:
@@ -78,8 +85,9 @@ def run_one(config: str, seed: int, work: Path, args) -> dict:
     }
     return {
         "config": config,
+        "label": label,
         "seed": seed,
-        "overrides": list(args.set),
+        "overrides": [*args.set, *extra],
         "wall_s": wall,
         "startup_s": startup,
         "first_chunk_s": summary["first_chunk_seconds"],
@@ -96,6 +104,23 @@ def _seconds(value) -> str:
     return "-" if value is None else f"{value:.0f} s"
 
 
+def _label(row: dict) -> str:
+    return row.get("label") or Path(row["config"]).stem
+
+
+def parse_variant(text: str) -> tuple[str, list[str]]:
+    """``"LABEL: k=v k=v"`` -> (LABEL, [k=v, k=v]); raises ValueError when malformed."""
+    label, sep, rest = text.partition(":")
+    label = label.strip()
+    if not sep or not label or "/" in label or " " in label:
+        raise ValueError(f"--variant {text!r} is not of the form 'LABEL: key=value ...'")
+    overrides = rest.split()
+    bad = [o for o in overrides if "=" not in o]
+    if bad:
+        raise ValueError(f"--variant {label}: {bad[0]!r} is not of the form key=value")
+    return label, overrides
+
+
 def table(rows: list[dict]) -> str:
     lines = [
         "| config | seeds | to held-out 90% (s) | to held-out 95% (s) | final Rs (%) | wall (s) |",
@@ -109,11 +134,11 @@ def table(rows: list[dict]) -> str:
         missing = f", {len(values) - len(got)} not reached" if len(got) < len(values) else ""
         return f"{statistics.median(got):.0f} [{min(got):.0f}, {max(got):.0f}]{missing}"
 
-    for config in dict.fromkeys(r["config"] for r in rows):
-        sel = [r for r in rows if r["config"] == config]
+    for label in dict.fromkeys(_label(r) for r in rows):
+        sel = [r for r in rows if _label(r) == label]
         finals = [r["final_Rs"]["value"] for r in sel if r["final_Rs"]]
         lines.append(
-            f"| {Path(config).stem} | {len(sel)} | "
+            f"| {label} | {len(sel)} | "
             + " | ".join(spread([r["seconds_to"][str(lv)] for r in sel]) for lv in LEVELS)
             + f" | {spread(finals)} | {spread([r['wall_s'] for r in sel])} |"
         )
@@ -128,8 +153,8 @@ def figure(rows: list[dict], path: Path) -> None:
     import numpy as np
 
     fig, ax = plt.subplots(figsize=(7, 4))
-    for config in dict.fromkeys(r["config"] for r in rows):
-        sel = [r for r in rows if r["config"] == config and r["heldout_curve"]]
+    for label in dict.fromkeys(_label(r) for r in rows):
+        sel = [r for r in rows if _label(r) == label and r["heldout_curve"]]
         if not sel:
             continue
         top = max(r["heldout_curve"][-1][0] for r in sel)
@@ -149,7 +174,7 @@ def figure(rows: list[dict], path: Path) -> None:
         lo, hi = mean.copy(), mean.copy()
         mean[known] = np.nanmean(ys[:, known], 0)
         lo[known], hi[known] = np.nanmin(ys[:, known], 0), np.nanmax(ys[:, known], 0)
-        (line,) = ax.plot(grid, mean, label=f"{Path(config).stem} ({len(sel)} seeds)")
+        (line,) = ax.plot(grid, mean, label=f"{label} ({len(sel)} seeds)")
         ax.fill_between(grid, lo, hi, alpha=0.2, color=line.get_color())
     for level in LEVELS:
         ax.axhline(level, color="0.6", lw=0.6, ls="--")
@@ -169,6 +194,12 @@ def main(argv=None) -> int:
     ap.add_argument("--heldout-episodes", type=int, default=200)
     ap.add_argument("--target", type=float, default=95.0, help="stop at this Rs (0: never)")
     ap.add_argument("--set", nargs="*", default=[], help="config overrides for every run")
+    ap.add_argument(
+        "--variant",
+        action="append",
+        default=[],
+        help="'LABEL: key=value ...': the first config with these overrides (repeatable)",
+    )
     ap.add_argument("--warm-cache", action="store_true", help="load cached compiled programs")
     ap.add_argument("--work", help="run folders here (default: a temporary folder)")
     ap.add_argument("--out", default=str(ROOT / "results" / "speed" / "time_to_success.json"))
@@ -179,36 +210,53 @@ def main(argv=None) -> int:
     for config in args.configs:
         if not Path(config).is_file():
             ap.error(f"--configs: {config!r} does not exist")
+    try:
+        variants = [parse_variant(v) for v in args.variant]
+    except ValueError as err:
+        ap.error(str(err))
+    if len({label for label, _ in variants}) < len(variants):
+        ap.error("--variant labels must differ")
+    runs = [(args.configs[0], label, extra) for label, extra in variants] or [
+        (config, None, ()) for config in args.configs
+    ]
 
     from navjax.xla import configure_cpu, machine
 
     configure_cpu()
     info = machine()
     print(f"machine: {info['cpu']}, {info['cores']} cores, {info['matmul_gflops']} GFLOP/s")
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    given = sys.argv[1:] if argv is None else argv
+    command = " ".join(["python benchmarks/time_to_success.py", *given])
+
+    def write(rows, md=None):
+        # After every run, so that a long comparison cut short keeps what it measured.
+        record = {"machine": info, "command": command, "rows": rows, "table": md or table(rows)}
+        tmp = out.with_name(out.name + ".tmp")
+        tmp.write_text(json.dumps(record, indent=2))
+        tmp.replace(out)
+
     rows = []
     with tempfile.TemporaryDirectory(prefix="navjax-tts-") as tmp:
         work = Path(args.work or tmp)
         # Alternate configs seed by seed, so that a drift of the machine hits all alike.
         for seed in args.seeds:
-            for config in args.configs:
-                row = run_one(config, seed, work, args)
+            for config, label, extra in runs:
+                row = run_one(config, seed, work, args, label, extra)
                 rows.append(row)
+                write(rows)
                 reached = ", ".join(
                     f"{lv}% at {_seconds(row['seconds_to'][str(lv)])}" for lv in LEVELS
                 )
                 print(
-                    f"{Path(config).stem} seed {seed}: {reached}; stopped by "
+                    f"{_label(row)} seed {seed}: {reached}; stopped by "
                     f"{row['stopped_by']} after {row['wall_s']:.0f} s",
                     flush=True,
                 )
     md = table(rows)
     print(md)
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    given = sys.argv[1:] if argv is None else argv
-    command = " ".join(["python benchmarks/time_to_success.py", *given])
-    record = {"machine": info, "command": command, "rows": rows, "table": md}
-    out.write_text(json.dumps(record, indent=2))
+    write(rows, md)
     figure(rows, Path(args.figure))
     print(f"wrote {out} and {args.figure}")
     return 0

@@ -60,6 +60,10 @@ class AgentConfig:
     noise_clip: float = 0.5
     explore_noise: float = 0.1
     reward_scale: float = 1.0
+    # ours: LayerNorm before each ReLU of the critics.
+    critic_layer_norm: bool = False
+    # ours: n-step returns (1: the one-step targets of SPEC 6).
+    n_step: int = 1
 
 
 @dataclass
@@ -189,6 +193,7 @@ def validate(cfg: Config) -> None:
         a.batch_size <= a.buffer_size,
         f"agent.batch_size={a.batch_size} exceeds agent.buffer_size={a.buffer_size}",
     )
+    _require(1 <= a.n_step <= 64, f"agent.n_step={a.n_step} must be in [1, 64]")
     _require(a.policy_delay >= 1, f"agent.policy_delay={a.policy_delay} must be >= 1")
     for name in ("target_noise", "noise_clip", "explore_noise"):
         value = getattr(a, name)

@@ -58,6 +58,9 @@ class RunnerState:
     iteration: jnp.ndarray
     ep_return: jnp.ndarray  # (num_envs,) return of the running episodes
     ep_length: jnp.ndarray  # (num_envs,)
+    # With n-step returns, each environment's last n transitions (leading axis n, oldest
+    # first); None (no arrays) for one-step returns.
+    window: Any = None
 
 
 class Trainer:
@@ -86,13 +89,20 @@ class Trainer:
         agent = self.agent.init(k_agent, self.obs_size, 2)
         obs, env_state = self.venv.reset(k_env, self.params)
         n = self.cfg.env.num_envs
+        n_step = self.cfg.agent.n_step
         example = Transition(
             obs=jnp.zeros(self.obs_size),
             action=jnp.zeros(2),
             reward=jnp.zeros(()),
             next_obs=jnp.zeros(self.obs_size),
             terminal=jnp.zeros(()),
+            discount=jnp.zeros(()) if n_step > 1 else None,
         )
+        window = None
+        if n_step > 1:
+            step = {**example._asdict(), "done": jnp.zeros(())}
+            del step["discount"]
+            window = jax.tree.map(lambda x: jnp.zeros((n_step, n, *x.shape), x.dtype), step)
         # No weakly typed leaves (flashbax's index is one): a checkpoint restores arrays
         # of plain dtypes, which must fit the compiled chunk as the initial state does.
         buffer = jax.tree.map(lambda x: jnp.asarray(x, x.dtype), self.buffer.init(example))
@@ -107,6 +117,7 @@ class Trainer:
             iteration=jnp.zeros((), jnp.int32),
             ep_return=jnp.zeros(n),
             ep_length=jnp.zeros(n, jnp.int32),
+            window=window,
         )
 
     # One iteration ------------------------------------------------------------------
@@ -135,9 +146,15 @@ class Trainer:
         params = self.params.replace(episode=rs.episode)
         obs, env_state, reward, done, info = self.venv.step(k_step, rs.env_state, action, params)
         terminal = (done & ~info["truncated"]).astype(jnp.float32)
-        buffer = self.buffer.add(
-            rs.buffer, Transition(rs.obs, action, reward, info["next_obs"], terminal)
-        )
+        transition = Transition(rs.obs, action, reward, info["next_obs"], terminal)
+        window = rs.window
+        if self.cfg.agent.n_step > 1:
+            window, transition = self._n_step(window, transition, done)
+            # The window is full from the n-th iteration on; before, nothing is added.
+            full = rs.iteration >= self.cfg.agent.n_step - 1
+            buffer = jax.lax.cond(full, self.buffer.add, lambda b, _: b, rs.buffer, transition)
+        else:
+            buffer = self.buffer.add(rs.buffer, transition)
         ep_return = rs.ep_return + reward
         ep_length = rs.ep_length + 1
         outcome = info["outcome"]
@@ -168,8 +185,36 @@ class Trainer:
             iteration=rs.iteration + 1,
             ep_return=jnp.where(done, 0.0, ep_return),
             ep_length=jnp.where(done, 0, ep_length),
+            window=window,
         )
         return rs, {**stats, **upd, "updated": ready}
+
+    def _n_step(self, window: dict, step: Transition, done: jnp.ndarray):
+        """Push this iteration's transitions into the window and return the n-step
+        transition of its oldest entry: the discounted rewards up to n steps or to the
+        end of its episode (a success, collision or timeout), whichever comes first,
+        bootstrapping from the observation after the last of them."""
+        n, gamma = self.cfg.agent.n_step, self.cfg.agent.gamma
+        new = {**step._asdict(), "done": done.astype(jnp.float32)}
+        del new["discount"]
+        window = jax.tree.map(lambda w, x: jnp.concatenate([w[1:], x[None]]), window, new)
+        ended = window["done"]  # (n, num_envs)
+        # Entry k counts while no earlier entry ended its episode.
+        counts = jnp.concatenate([jnp.ones_like(ended[:1]), jnp.cumprod(1.0 - ended, 0)[:-1]])
+        powers = gamma ** jnp.arange(n, dtype=jnp.float32)
+        reward = (counts * powers[:, None] * window["reward"]).sum(0)
+        m = counts.sum(0)
+        last = (m - 1).astype(jnp.int32)
+        envs = jnp.arange(ended.shape[1])
+        out = Transition(
+            obs=window["obs"][0],
+            action=window["action"][0],
+            reward=reward,
+            next_obs=window["next_obs"][last, envs],
+            terminal=window["terminal"][last, envs],
+            discount=jnp.power(jnp.float32(gamma), m),
+        )
+        return window, out
 
     # A chunk and the whole run -------------------------------------------------------
     def chunk(self, rs: RunnerState) -> tuple[RunnerState, dict]:

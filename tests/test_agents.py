@@ -161,3 +161,35 @@ def test_terminal_transitions_do_not_bootstrap_in_the_update(name):
         return float(jnp.abs(q - b.reward).mean())
 
     assert fit(term) < fit(boot)
+
+
+def test_n_step_discount_replaces_gamma_in_the_target():
+    reward, value, terminal = jnp.array([1.0, 1.0]), jnp.array([10.0, 10.0]), jnp.zeros(2)
+    y = td_target(reward, terminal, 0.99, value, discount=jnp.array([0.99**3, 0.99]))
+    np.testing.assert_allclose(y, [1.0 + 0.99**3 * 10.0, 1.0 + 0.99 * 10.0], rtol=1e-6)
+    # In the learners: a batch whose discount is 0 regresses the critic to the reward.
+    for agent in (SAC(hidden=(32, 32)), TD3(hidden=(32, 32))):
+        s = agent.init(jax.random.key(0), OBS, 2)
+        batch = fixed_batch()._replace(terminal=jnp.zeros(64), discount=jnp.zeros(64))
+
+        def body(st, k, agent=agent, batch=batch):
+            return agent.update(st, batch, k)
+
+        st, _ = jax.jit(
+            lambda s, a=agent, b=body: jax.lax.scan(b, s, jax.random.split(jax.random.key(1), 300))
+        )(s)
+        q = agent.critic_net.apply(st.critic, batch.obs, batch.action)[0]
+        assert float(jnp.abs(q - batch.reward).mean()) < 0.3
+
+
+def test_critic_layer_norm():
+    plain, normed = SAC(hidden=(32, 32)), SAC(hidden=(32, 32), critic_layer_norm=True)
+    p = normed.init(jax.random.key(0), OBS, 2).critic["params"]
+    assert (
+        "LayerNorm_0" in p["VmapMLP_0"]
+        and "LayerNorm_0"
+        not in (plain.init(jax.random.key(0), OBS, 2).critic["params"]["VmapMLP_0"])
+    )
+    s = normed.init(jax.random.key(0), OBS, 2)
+    s2, m = jax.jit(normed.update)(s, fixed_batch(), jax.random.key(1))
+    assert np.isfinite(float(m["critic_loss"])) and int(s2.steps) == 1

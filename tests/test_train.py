@@ -140,3 +140,48 @@ def test_short_training_on_an_easy_scene_learns():
     assert trained >= 50.0 and trained >= untrained + 30.0, (untrained, trained)
     rates = np.asarray(metrics["successes"]) / np.maximum(np.asarray(metrics["episodes"]), 1)
     assert rates[-1] > rates[0]
+
+
+def test_n_step_transitions_stop_at_episode_ends():
+    """The window's oldest entry becomes r_0 + g r_1 + ... up to n rewards or its
+    episode's end, bootstrapping from the observation after the last of them."""
+    n, gamma, envs, iters = 3, 0.9, 2, 9
+    t = train_lib.make_train(
+        smoke(**{"agent.n_step": n, "agent.gamma": gamma, "env.num_envs": envs})
+    )
+    rng = np.random.default_rng(0)
+    rewards = rng.normal(size=(iters, envs)).astype(np.float32)
+    done = np.zeros((iters, envs), bool)
+    done[2, 0] = done[3, 0] = done[5, 1] = True  # env 0: a one-step episode at 3
+    terminal = done & np.array([[True, False]])  # env 1's end is a timeout
+    obs = rng.normal(size=(iters, envs, t.obs_size)).astype(np.float32)
+    next_obs = rng.normal(size=(iters, envs, t.obs_size)).astype(np.float32)
+    window = t.init(jax.random.key(0)).window
+    step = jax.jit(t._n_step)
+    for i in range(iters):
+        tr = train_lib.Transition(
+            obs[i], np.zeros((envs, 2), np.float32), rewards[i], next_obs[i], terminal[i] * 1.0
+        )
+        window, out = step(window, tr, done[i])
+        first = i - n + 1
+        if first < 0:
+            continue
+        for e in range(envs):
+            ret, k = 0.0, 0
+            while True:
+                ret += gamma**k * rewards[first + k, e]
+                if done[first + k, e] or k == n - 1:
+                    break
+                k += 1
+            np.testing.assert_allclose(out.reward[e], ret, rtol=1e-6)
+            np.testing.assert_allclose(out.discount[e], gamma ** (k + 1), rtol=1e-6)
+            np.testing.assert_array_equal(out.obs[e], obs[first, e])
+            np.testing.assert_array_equal(out.next_obs[e], next_obs[first + k, e])
+            assert out.terminal[e] == terminal[first + k, e]
+
+
+def test_one_step_runs_carry_no_window_and_store_no_discount():
+    t = train_lib.make_train(smoke())
+    rs = jax.eval_shape(t.init, jax.random.key(0))
+    assert rs.window is None
+    assert "discount" not in str(jax.tree_util.tree_structure(rs.buffer))

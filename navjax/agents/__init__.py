@@ -18,6 +18,7 @@ def make_agent(cfg) -> Agent:
         gamma=cfg.gamma,
         tau=cfg.tau,
         reward_scale=cfg.reward_scale,
+        critic_layer_norm=cfg.critic_layer_norm,
     )
     if cfg.algo == "sac":
         return SAC(

@@ -15,6 +15,11 @@ class Transition(NamedTuple):
     ``next_obs`` is the true next observation, never the first observation of the
     episode an auto-reset started. ``terminal`` is 1.0 for a success or a collision
     and 0.0 otherwise, a timeout included: targets bootstrap through timeouts.
+
+    With n-step returns (``agent.n_step`` > 1) ``reward`` is the discounted sum of up to
+    n rewards, ``next_obs`` the observation after the last of them, and ``discount``
+    gamma to the power of their number; it is None (no array) for one-step transitions,
+    whose discount is the learner's gamma.
     """
 
     obs: jnp.ndarray
@@ -22,10 +27,13 @@ class Transition(NamedTuple):
     reward: jnp.ndarray
     next_obs: jnp.ndarray
     terminal: jnp.ndarray
+    discount: jnp.ndarray | None = None
 
 
-def td_target(reward, terminal, gamma, next_value):
-    """r + gamma (1 - terminal) V(s')."""
+def td_target(reward, terminal, gamma, next_value, discount=None):
+    """r + gamma (1 - terminal) V(s'), with ``discount`` (gamma^n of n-step
+    transitions) in place of gamma where given."""
+    gamma = gamma if discount is None else discount
     return reward + gamma * (1.0 - terminal) * next_value
 
 

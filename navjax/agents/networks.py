@@ -1,7 +1,8 @@
 """Flax networks shared by the learners: MLP torsos, actors and twin critics.
 
-Every network is the same MLP (hidden sizes from the config, ReLU); actors end in
-tanh so that their actions lie in [-1, 1]^2, which `navjax.env.dynamics` maps to
+Every network is the same MLP (hidden sizes from the config, ReLU, optionally a
+LayerNorm before each ReLU: ``agent.critic_layer_norm`` puts it in the critics); actors
+end in tanh so that their actions lie in [-1, 1]^2, which `navjax.env.dynamics` maps to
 velocities.
 """
 
@@ -19,11 +20,15 @@ LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 class MLP(nn.Module):
     hidden: Sequence[int]
     out: int
+    layer_norm: bool = False
 
     @nn.compact
     def __call__(self, x):
         for h in self.hidden:
-            x = nn.relu(nn.Dense(h)(x))
+            x = nn.Dense(h)(x)
+            if self.layer_norm:
+                x = nn.LayerNorm()(x)
+            x = nn.relu(x)
         return nn.Dense(self.out)(x)
 
 
@@ -66,6 +71,7 @@ class Critics(nn.Module):
 
     hidden: Sequence[int]
     num: int = 2
+    layer_norm: bool = False
 
     @nn.compact
     def __call__(self, obs, action):
@@ -78,4 +84,4 @@ class Critics(nn.Module):
             out_axes=0,
             axis_size=self.num,
         )
-        return ensemble(self.hidden, 1)(x)[..., 0]
+        return ensemble(self.hidden, 1, self.layer_norm)(x)[..., 0]

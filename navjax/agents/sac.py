@@ -38,6 +38,7 @@ class SAC:
     init_alpha: float = 1.0
     target_entropy: float = -2.0
     reward_scale: float = 1.0
+    critic_layer_norm: bool = False
     action_size: int = 2
 
     @property
@@ -46,7 +47,7 @@ class SAC:
 
     @property
     def critic_net(self):
-        return Critics(tuple(self.hidden), 2)
+        return Critics(tuple(self.hidden), 2, self.critic_layer_norm)
 
     def _opts(self):
         return optax.adam(self.actor_lr), optax.adam(self.critic_lr), optax.adam(self.alpha_lr)
@@ -93,6 +94,7 @@ class SAC:
             batch.terminal,
             self.gamma,
             next_q - alpha * next_logp,
+            batch.discount,
         )
         target = jax.lax.stop_gradient(target)
 

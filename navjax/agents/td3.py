@@ -43,6 +43,7 @@ class TD3:
     explore_noise: float = 0.1
     num_critics: int = 2
     reward_scale: float = 1.0
+    critic_layer_norm: bool = False
     action_size: int = 2
 
     @property
@@ -51,7 +52,7 @@ class TD3:
 
     @property
     def critic_net(self):
-        return Critics(tuple(self.hidden), self.num_critics)
+        return Critics(tuple(self.hidden), self.num_critics, self.critic_layer_norm)
 
     def init(self, key: jax.Array, obs_size: int, action_size: int | None = None) -> TD3State:
         k_actor, k_critic = jax.random.split(key)
@@ -86,7 +87,9 @@ class TD3:
             noise = jnp.clip(noise, -self.noise_clip, self.noise_clip)
             next_action = jnp.clip(next_action + noise, -1.0, 1.0)
         next_q = self.critic_net.apply(state.target_critic, batch.next_obs, next_action).min(0)
-        target = td_target(self.reward_scale * batch.reward, batch.terminal, self.gamma, next_q)
+        target = td_target(
+            self.reward_scale * batch.reward, batch.terminal, self.gamma, next_q, batch.discount
+        )
         target = jax.lax.stop_gradient(target)
 
         def critic_loss(params):

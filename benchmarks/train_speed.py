@@ -7,6 +7,7 @@ times ``--chunks`` chunks and prints the rates; figures also go to a JSON file.
     python benchmarks/train_speed.py
     python benchmarks/train_speed.py --chunks 5 --settings "env.num_envs=64"
     python benchmarks/train_speed.py --settings "" --programs runner plain --rounds 3
+    python benchmarks/train_speed.py --settings "" "train.devices=2" --rounds 3  # 1 vs 2 devices
 """
 
 from __future__ import annotations
@@ -44,8 +45,9 @@ def programs(cfg, kind: str):
     """(init state, compiled chunk) of a config: ``runner`` is the program the runner
     trains with (vmapped over one seed), ``plain`` the chunk on its own."""
     if kind == "runner":
-        _, init, chunk = runner.programs(cfg)
-        return init(jax.numpy.asarray([0])), chunk
+        trainer, init, chunk = runner.programs(cfg)
+        # Placed as the runner places it: one device, or split over the devices.
+        return jax.device_put(init(jax.numpy.asarray([0])), runner._home(trainer)), chunk
     trainer = make_train(cfg)
     return jax.jit(trainer.init)(jax.random.key(0)), jax.jit(trainer.chunk, donate_argnums=0)
 

@@ -91,6 +91,9 @@ class TrainConfig:
     # heldout_every > 0), or once training has run this many seconds (0: no budget).
     target_success: float = 0.0
     time_budget_s: float = 0.0
+    # Data parallel over this many devices (environments and replay split, gradients
+    # averaged; env.num_envs and agent.batch_size must divide by it); 0: all devices.
+    devices: int = 1
 
 
 @dataclass
@@ -217,6 +220,9 @@ def validate(cfg: Config) -> None:
         "(it is judged on the held-out evaluation)",
     )
     _require(t.time_budget_s >= 0, f"train.time_budget_s={t.time_budget_s} must be >= 0")
+    _require(t.devices >= 0, f"train.devices={t.devices} must be >= 0 (0: all devices)")
+    if t.devices > 1:
+        _check_split(cfg, t.devices)
     for where, scenario in (("env.scenario", e.scenario), ("train.eval_scenario", t.eval_scenario)):
         _require(
             scenario in SCENARIO_NAMES,
@@ -231,6 +237,32 @@ def validate(cfg: Config) -> None:
             make_mixed_params(e.mix, **env_overrides(cfg))
         except ValueError as err:
             raise ConfigError(f"env.{err}") from None
+
+
+def _check_split(cfg: Config, devices: int) -> None:
+    e, a = cfg.env, cfg.agent
+    for key, value in (("env.num_envs", e.num_envs), ("agent.batch_size", a.batch_size)):
+        _require(
+            value % devices == 0,
+            f"{key}={value} must divide by the {devices} devices of train.devices",
+        )
+
+
+def resolve_devices(cfg: Config) -> int:
+    """The number of devices a run spreads over (train.devices, 0 meaning all of them);
+    ConfigError when there are not that many or the batch does not split over them."""
+    import jax
+
+    have = jax.device_count()
+    want = cfg.train.devices or have
+    _require(
+        want <= have,
+        f"train.devices={cfg.train.devices} exceeds the {have} devices JAX sees "
+        f"({jax.default_backend()})",
+    )
+    if want > 1:
+        _check_split(cfg, want)
+    return want
 
 
 # Fields that do not change the compiled training program or the state it carries: a

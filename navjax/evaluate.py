@@ -7,8 +7,10 @@ successful episodes, with Student-t 95% intervals.
 
 from __future__ import annotations
 
+import concurrent.futures
 import functools
 import math
+import threading
 from collections.abc import Callable
 
 import jax
@@ -56,10 +58,7 @@ def run_episodes(
     flies the first episode's scene and goal, from its own start heading (for
     trajectory figures).
     """
-    if not isinstance(policy, jax.tree_util.Partial) and not hasattr(policy, "params"):
-        policy = jax.tree_util.Partial(policy)
-    if isinstance(policy, Policy) and policy.name:
-        policy = policy.replace(name="")  # a label, not the architecture: one program for all
+    policy = _program_arg(policy)
     run = _batch_runner(env, int(params.max_steps), trajectories, same_scene)
     batch = max(1, min(batch, episodes))
     out: dict[str, list] = {}
@@ -67,7 +66,7 @@ def run_episodes(
     for i, start in enumerate(range(0, episodes, batch)):
         n = min(batch, episodes - start)
         keys = jax.random.split(jax.random.fold_in(key, i), batch)
-        res = jax.device_get(run(policy, keys, params))
+        res = jax.device_get(_call(run, policy, keys, params))
         scene = (res.pop("obstacles", None), res.pop("goal", None))
         if first is None:
             first = scene
@@ -77,6 +76,58 @@ def run_episodes(
     if trajectories:
         result["obstacles"], result["goal"] = first
     return result
+
+
+def _program_arg(policy):
+    if not isinstance(policy, jax.tree_util.Partial) and not hasattr(policy, "params"):
+        policy = jax.tree_util.Partial(policy)
+    if isinstance(policy, Policy) and policy.name:
+        policy = policy.replace(name="")  # a label, not the architecture: one program for all
+    return policy
+
+
+# Programs compiled ahead of their first use (`precompile`), by runner and argument
+# signature: a Future of the compiled program, so that a call waits for a compilation
+# under way instead of starting a second one.
+_AHEAD: dict[tuple, concurrent.futures.Future] = {}
+_AHEAD_LOCK = threading.Lock()
+
+
+def _signature(run, *args) -> tuple:
+    leaves, tree = jax.tree_util.tree_flatten(args)
+    return (run, tree, tuple((jnp.shape(x), jnp.result_type(x)) for x in leaves))
+
+
+def _call(run, *args):
+    """``run(*args)``, through the program compiled ahead for these args if there is one
+    (waiting for it while it compiles)."""
+    with _AHEAD_LOCK:
+        ahead = _AHEAD.get(_signature(run, *args))
+    if ahead is not None:
+        try:
+            return ahead.result()(*args)
+        except Exception:  # compiling ahead failed, or for other placements: the plain
+            pass  # call compiles, and reports what is wrong if it fails too
+    return run(*args)
+
+
+def precompile(policy, scenario: str, episodes: int, batch: int = 1000, **overrides) -> None:
+    """Compile the program that ``evaluate(policy, scenario, key, episodes, **overrides)``
+    runs, without running it (for a thread that prepares an evaluation to come: the
+    evaluation then starts at once). A compilation that fails is left to the call."""
+    env, params = navjax.make_env(scenario, **overrides)
+    policy = _program_arg(policy)
+    run = _batch_runner(env, int(params.max_steps), False, False)
+    keys = jax.random.split(jax.random.key(0), max(1, min(batch, episodes)))
+    sig = _signature(run, policy, keys, params)
+    with _AHEAD_LOCK:
+        if sig in _AHEAD:
+            return
+        future = _AHEAD[sig] = concurrent.futures.Future()
+    try:
+        future.set_result(run.lower(policy, keys, params).compile())
+    except Exception as err:
+        future.set_exception(err)
 
 
 @functools.lru_cache(maxsize=64)

@@ -34,6 +34,7 @@ import math
 import os
 import socket
 import sys
+import threading
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
@@ -466,8 +467,12 @@ def programs(cfg: config_lib.Config) -> tuple[Trainer, Callable, Callable]:
     return _PROGRAMS[key]
 
 
-def _home() -> jax.sharding.Sharding:
-    """Where a run's training state lives: the default device, committed."""
+def _home(trainer: Trainer | None = None) -> jax.sharding.Sharding:
+    """Where a run's training state lives: the default device, committed, or split
+    over the trainer's devices when it trains data parallel."""
+    split = trainer.sharding() if trainer is not None else None
+    if split is not None:
+        return split
     device = jax.config.jax_default_device or jax.devices()[0]
     if isinstance(device, str):  # a platform name
         device = jax.devices(device)[0]
@@ -527,6 +532,10 @@ def train(
     Raises `RunError` (one line; see its subclasses) and returns a `RunResult`.
     """
     config_lib.validate(cfg)
+    try:  # the devices a run spreads over are known only here
+        config_lib.resolve_devices(cfg)
+    except config_lib.ConfigError as err:
+        raise BadInput(str(err)) from None
     if seeds is not None:
         seeds = [int(s) for s in seeds]
         if not seeds or len(set(seeds)) != len(seeds) or min(seeds) < 0:
@@ -615,7 +624,9 @@ def _run(cfg, run_dir: Path, seeds, resume, sinks, progress, say, warn) -> RunRe
         rs = init(seeds_array)
     # One placement for a fresh and a restored state (orbax restores committed arrays,
     # a jitted init returns uncommitted ones): else the chunk compiles once for each.
-    rs = jax.device_put(rs, _home())
+    rs = jax.device_put(rs, _home(trainer))
+    going = stop_reason(cfg, records, done, total) is None
+    ahead = compile_ahead(cfg, trainer, rs) if going else None
 
     def elapsed() -> float:
         return prior + time.perf_counter() - t_start
@@ -718,6 +729,8 @@ def _run(cfg, run_dir: Path, seeds, resume, sinks, progress, say, warn) -> RunRe
         for sink in opened:
             sink.close(info)
 
+    if ahead is not None:
+        ahead.join()
     summaries = _finish(cfg, trainer, run_dir, seeds, rs, records, elapsed, say)
     say(f"done in {summaries[0]['total_seconds']:.0f} s; wrote {run_dir}")
     return RunResult(run_dir, seeds, rs, records, summaries)
@@ -746,12 +759,41 @@ def stop_reason(cfg: config_lib.Config, records: list[list[dict]], done: int, to
     return None
 
 
+def compile_ahead(cfg: config_lib.Config, trainer: Trainer, rs) -> threading.Thread | None:
+    """Compile the evaluation programs the run will need (held-out, confirmation and
+    final) in a thread while it trains, so that none waits for its compilation then."""
+    from navjax.evaluate import precompile
+    from navjax.policy import Policy
+
+    t = cfg.train
+    sizes = list(dict.fromkeys([t.heldout_episodes] * bool(t.heldout_every) + [t.eval_episodes]))
+    sizes = [n for n in sizes if n > 0]
+    if not sizes:
+        return None
+    actor = seed_actors(trainer, rs)[0]  # now: the state is donated to the first chunk
+
+    def work():
+        policy = Policy(jax.device_put(actor), trainer.agent, cfg.env.state_space, cfg.name)
+        for episodes in sizes:
+            try:
+                precompile(policy, t.eval_scenario, episodes, **config_lib.env_overrides(cfg))
+            except Exception:  # the evaluation itself compiles then, and reports failures
+                return
+
+    thread = threading.Thread(target=work, name="navjax-compile-ahead", daemon=True)
+    thread.start()
+    return thread
+
+
 def seed_actors(trainer: Trainer, rs) -> list:
     """Each seed's actor parameters (numpy) from a vmapped training state, indexed on
     the host: no program per leaf and seed."""
     agents = jax.device_get(rs.agent)
     n = jax.tree.leaves(agents)[0].shape[0]
-    return [trainer.agent.actor_params(jax.tree.map(lambda x, i=i: x[i], agents)) for i in range(n)]
+    return [
+        trainer.agent.actor_params(trainer.replica(jax.tree.map(lambda x, i=i: x[i], agents)))
+        for i in range(n)
+    ]
 
 
 def heldout(cfg: config_lib.Config, trainer: Trainer, rs, confirm: bool = False) -> list[dict]:

@@ -41,6 +41,7 @@ from navjax.agents import Transition, make_agent  # noqa: E402
 from navjax.env import COLLISION, SUCCESS, TIMEOUT, VecEnv, VecEnvState  # noqa: E402
 from navjax.env.reward import reward_coefficients  # noqa: E402
 
+DATA_AXIS = "data"
 COUNTS = ("episodes", "successes", "collisions", "timeouts", "return_sum", "length_sum")
 
 
@@ -70,14 +71,25 @@ class Trainer:
         config_lib.validate(cfg)
         self.cfg = cfg
         a, t = cfg.agent, cfg.train
+        # Data parallel over `devices`: each holds num_envs / devices environments and
+        # their share of the replay buffer, samples batch_size / devices transitions and
+        # averages gradients with the others, so all hold the same learner.
+        self.devices = config_lib.resolve_devices(cfg)
+        self.axis = DATA_AXIS if self.devices > 1 else None
+        self.mesh = (
+            jax.make_mesh((self.devices,), (DATA_AXIS,), devices=jax.devices()[: self.devices])
+            if self.axis
+            else None
+        )
+        self.local_envs = cfg.env.num_envs // self.devices
         self.env, self.params = config_lib.make_train_env(cfg)
-        self.venv = VecEnv(self.env, cfg.env.num_envs)
-        self.agent = make_agent(a)
+        self.venv = VecEnv(self.env, self.local_envs)
+        self.agent = make_agent(a, axis_name=self.axis)
         self.obs_size = self.params.observation_size
         self.buffer = fbx.make_item_buffer(
-            max_length=a.buffer_size,
-            min_length=a.batch_size,
-            sample_batch_size=a.batch_size,
+            max_length=math.ceil(a.buffer_size / self.devices),
+            min_length=a.batch_size // self.devices,
+            sample_batch_size=a.batch_size // self.devices,
             add_batches=True,
         )
         self.num_iters = math.ceil(t.total_env_steps / cfg.env.num_envs)
@@ -85,10 +97,19 @@ class Trainer:
 
     # State ---------------------------------------------------------------------------
     def init(self, key: jax.Array) -> RunnerState:
+        """The run's first state; data parallel, every leaf has a leading (devices,)
+        axis: the same learner on each, their own environments, buffer and keys."""
+        if self.axis is None:
+            return self._init(key, None)
+        return jax.vmap(lambda i: self._init(key, i))(jnp.arange(self.devices))
+
+    def _init(self, key: jax.Array, device) -> RunnerState:
         k_agent, k_env, key = jax.random.split(key, 3)
+        if device is not None:
+            k_env, key = jax.random.fold_in(k_env, device), jax.random.fold_in(key, device)
         agent = self.agent.init(k_agent, self.obs_size, 2)
         obs, env_state = self.venv.reset(k_env, self.params)
-        n = self.cfg.env.num_envs
+        n = self.local_envs
         n_step = self.cfg.agent.n_step
         example = Transition(
             obs=jnp.zeros(self.obs_size),
@@ -129,7 +150,14 @@ class Trainer:
 
         keys = jax.random.split(key, self.cfg.train.updates_per_iter)
         agent, metrics = jax.lax.scan(one, agent, keys)
-        return agent, jax.tree.map(jnp.mean, metrics)
+        return agent, jax.tree.map(lambda m: self._mean(jnp.mean(m)), metrics)
+
+    def _sum(self, x):
+        """``x`` summed over the devices (itself on one)."""
+        return x if self.axis is None else jax.lax.psum(x, self.axis)
+
+    def _mean(self, x):
+        return x if self.axis is None else jax.lax.pmean(x, self.axis)
 
     def _no_updates(self, agent, buffer, key):
         shapes = jax.eval_shape(self._updates, agent, buffer, key)[1]
@@ -166,6 +194,7 @@ class Trainer:
             "return_sum": jnp.where(done, ep_return, 0.0).sum(),
             "length_sum": jnp.where(done, ep_length, 0).sum(),
         }
+        stats = jax.tree.map(self._sum, stats)  # over all environments of all devices
         env_steps = rs.env_steps + self.cfg.env.num_envs
         ready = (env_steps >= t.learning_starts) & self.buffer.can_sample(buffer)
         if t.updates_per_iter:
@@ -180,7 +209,7 @@ class Trainer:
             env_state=env_state,
             obs=obs,
             key=jax.random.key_data(key),
-            episode=rs.episode + done.sum(),
+            episode=rs.episode + stats["episodes"],
             env_steps=env_steps,
             iteration=rs.iteration + 1,
             ep_return=jnp.where(done, 0.0, ep_return),
@@ -224,7 +253,39 @@ class Trainer:
         Q) and each part of the agent's state (actor, critics, optimiser states, ...)
         to the iteration of the chunk where it was first NaN or infinite, or -1: the
         metrics are checked at every iteration, the state at the end of the chunk.
+        Data parallel, each device runs its share (`jax.shard_map` over the leading
+        axis) and the summary, the same on all, is over all of them.
         """
+        if self.axis is None:
+            return self._chunk(rs)
+
+        def local(rs):
+            rs, summary = self._chunk(jax.tree.map(lambda x: x[0], rs))
+            return jax.tree.map(lambda x: x[None], rs), summary
+
+        spec = jax.sharding.PartitionSpec(DATA_AXIS)
+        run = jax.shard_map(
+            local,
+            mesh=self.mesh,
+            in_specs=spec,
+            out_specs=(spec, jax.sharding.PartitionSpec()),
+            check_vma=False,  # the summary is reduced over the devices: one value
+        )
+        return run(rs)
+
+    def sharding(self, batch_axes: int = 1):
+        """Where a state of this trainer lives, with ``batch_axes`` leading axes before
+        the device axis (the runner's seeds): one device, or split over the mesh."""
+        if self.axis is None:
+            return None
+        spec = jax.sharding.PartitionSpec(*(None,) * batch_axes, DATA_AXIS)
+        return jax.sharding.NamedSharding(self.mesh, spec)
+
+    def replica(self, tree):
+        """One device's copy of a state's learner (the same on every device)."""
+        return tree if self.axis is None else jax.tree.map(lambda x: x[0], tree)
+
+    def _chunk(self, rs: RunnerState) -> tuple[RunnerState, dict]:
         iters = self.cfg.train.iters_per_chunk
         rs, per_iter = jax.lax.scan(self._iteration, rs, None, iters)
         updated = per_iter.pop("updated")

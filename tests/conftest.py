@@ -15,6 +15,10 @@ from hypothesis import HealthCheck, settings
 os.environ.setdefault("NAVJAX_CACHE_DIR", os.path.join(tempfile.gettempdir(), "navjax-tests-xla"))
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.3")
 
+# Two CPU devices whatever the machine, for the data-parallel tests (programs of one
+# device run on the first, as everywhere).
+os.environ.setdefault("JAX_NUM_CPU_DEVICES", "2")
+
 # The tests check behaviour, not speed: XLA's backend optimisation level 1 compiles
 # their programs in about three quarters of the default's time and gives the same
 # results (the whole suite, cold cache, 2-core Intel Xeon: 332 s against 417 s).

@@ -5,6 +5,7 @@ checkpoints of another run, the folder lock, divergence, and the command's error
 Every run here shares one compiled program (the smoke config; only its length and
 checkpointing differ, which the program does not depend on)."""
 
+import dataclasses
 import json
 import os
 import pickle
@@ -172,6 +173,53 @@ def test_runs_and_resumes_of_one_program_compile_it_once(reference, tmp_path):
     )
     assert (TRACES["train.chunk"], TRACES["run_episodes"]) == before[:2]
     assert LOWERINGS == before[2], LOWERINGS - before[2]
+
+
+def test_evaluation_programs_are_compiled_ahead_once(tmp_path):
+    from navjax import evaluate
+    from navjax.xla import LOWERINGS, watch_lowerings
+
+    watch_lowerings()
+    # Episode counts no other test uses: programs of their own.
+    cfg = smoke(tmp_path, "train.heldout_every=1", "train.heldout_episodes=7", chunks=2)
+    cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, eval_episodes=11))
+    before = LOWERINGS["jit(run)"]
+    result = runner.train(cfg, **quiet())
+    assert [r["heldout_Rs"] is not None for r in result.records[0]] == [True, True]
+    # The held-out and the final evaluation: one lowering each, made by the thread that
+    # compiled them ahead (the plain call would have lowered them a second time).
+    assert LOWERINGS["jit(run)"] - before == 2
+    ahead = {
+        shape[0]: future
+        for (_, _, leaves), future in evaluate._AHEAD.items()
+        for shape, dtype in leaves
+        if jax.dtypes.issubdtype(dtype, jax.dtypes.prng_key)
+    }
+    for n in (7, 11):
+        assert ahead[n].done() and ahead[n].exception() is None
+
+
+def test_data_parallel_run_keeps_one_learner_and_resumes(tmp_path):
+    """Two devices: environments and replay split, the learner the same on both, and a
+    resume continues as an uninterrupted run does."""
+    cfg = smoke(tmp_path, "train.devices=2", "name=dp", chunks=3)
+    whole = runner.train(cfg, **quiet())
+    agent = jax.device_get(whole.state.agent)
+    for x in jax.tree.leaves(agent):
+        assert x.shape[:2] == (1, 2)
+        np.testing.assert_array_equal(x[:, 0], x[:, 1])
+    envs = jax.device_get(whole.state.obs)
+    assert envs.shape[:2] == (1, 2) and not np.array_equal(envs[0, 0], envs[0, 1])
+    assert whole.records[0][-1]["env_steps"] == 3 * 400 and whole.records[0][-1]["updates"] > 0
+    assert navjax.load_policy(tmp_path / "dp").params is not None
+    with pytest.raises(runner.Interrupted):
+        runner.train(
+            smoke(tmp_path, "train.devices=2", "name=cut", chunks=3),
+            sinks=[Collect(stop_at=2)],
+            **quiet(),
+        )
+    resumed = runner.train(cfg, run_dir=tmp_path / "cut", resume=True, **quiet())
+    leaves_equal(resumed.state, whole.state)
 
 
 def test_resume_of_a_complete_run_does_nothing(reference):
@@ -498,6 +546,12 @@ def test_target_success_and_time_budget_stop_the_run(tmp_path, monkeypatch):
             "train.target_success=150.0 must be a percentage in [0, 100]",
         ),
         (["--config", "missing.yaml"], "does not exist"),
+        (["train.devices=3"], "env.num_envs=8 must divide by the 3 devices of train.devices"),
+        (["train.devices=-1"], "train.devices=-1 must be >= 0"),
+        (
+            ["train.devices=64", "env.num_envs=64", "agent.batch_size=64"],
+            "train.devices=64 exceeds the",
+        ),
     ],
 )
 def test_bad_configs_exit_cleanly_and_write_nothing(tmp_path, capsys, args, match):

@@ -8,8 +8,9 @@ from navjax.agents.sac import SAC
 from navjax.agents.td3 import TD3
 
 
-def make_agent(cfg) -> Agent:
-    """The learner an `AgentConfig` names, with its hyperparameters."""
+def make_agent(cfg, axis_name: str | None = None) -> Agent:
+    """The learner an `AgentConfig` names, with its hyperparameters; ``axis_name``: the
+    mapped axis its gradients are averaged over (data-parallel training)."""
     hidden = tuple(cfg.hidden)
     common = dict(
         hidden=hidden,
@@ -19,6 +20,7 @@ def make_agent(cfg) -> Agent:
         tau=cfg.tau,
         reward_scale=cfg.reward_scale,
         critic_layer_norm=cfg.critic_layer_norm,
+        axis_name=axis_name,
     )
     if cfg.algo == "sac":
         return SAC(

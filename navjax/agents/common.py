@@ -42,8 +42,18 @@ def polyak(target, online, tau):
     return jax.tree.map(lambda t, o: (1.0 - tau) * t + tau * o, target, online)
 
 
-def adam(lr: float) -> optax.GradientTransformation:
-    return optax.adam(lr)
+def adam(lr: float, axis_name: str | None = None) -> optax.GradientTransformation:
+    """Adam; with ``axis_name`` the gradients are first averaged over that mapped axis
+    (data-parallel training: every device then takes the same step)."""
+    if axis_name is None:
+        return optax.adam(lr)
+
+    def average(grads, state, params=None):
+        del params
+        return jax.lax.pmean(grads, axis_name), state
+
+    mean = optax.GradientTransformation(lambda _: optax.EmptyState(), average)
+    return optax.chain(mean, optax.adam(lr))
 
 
 class Agent(Protocol):

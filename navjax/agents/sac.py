@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from navjax.agents.common import Transition, polyak, td_target
+from navjax.agents.common import Transition, adam, polyak, td_target
 from navjax.agents.networks import Critics, GaussianActor, sample_tanh_gaussian
 
 
@@ -39,6 +39,8 @@ class SAC:
     target_entropy: float = -2.0
     reward_scale: float = 1.0
     critic_layer_norm: bool = False
+    # Data-parallel training: the mapped axis the gradients are averaged over.
+    axis_name: str | None = None
     action_size: int = 2
 
     @property
@@ -50,7 +52,8 @@ class SAC:
         return Critics(tuple(self.hidden), 2, self.critic_layer_norm)
 
     def _opts(self):
-        return optax.adam(self.actor_lr), optax.adam(self.critic_lr), optax.adam(self.alpha_lr)
+        lrs = (self.actor_lr, self.critic_lr, self.alpha_lr)
+        return tuple(adam(lr, self.axis_name) for lr in lrs)
 
     def init(self, key: jax.Array, obs_size: int, action_size: int | None = None) -> SACState:
         k_actor, k_critic = jax.random.split(key)

@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from navjax.agents.common import Transition, polyak, td_target
+from navjax.agents.common import Transition, adam, polyak, td_target
 from navjax.agents.networks import Critics, DeterministicActor
 
 
@@ -44,6 +44,8 @@ class TD3:
     num_critics: int = 2
     reward_scale: float = 1.0
     critic_layer_norm: bool = False
+    # Data-parallel training: the mapped axis the gradients are averaged over.
+    axis_name: str | None = None
     action_size: int = 2
 
     @property
@@ -64,8 +66,8 @@ class TD3:
             critic=critic,
             target_actor=actor,
             target_critic=critic,
-            actor_opt=optax.adam(self.actor_lr).init(actor),
-            critic_opt=optax.adam(self.critic_lr).init(critic),
+            actor_opt=adam(self.actor_lr, self.axis_name).init(actor),
+            critic_opt=adam(self.critic_lr, self.axis_name).init(critic),
             steps=jnp.zeros((), jnp.int32),
         )
 
@@ -97,7 +99,7 @@ class TD3:
             return 0.5 * ((q - target) ** 2).mean(axis=1).sum(), q
 
         (c_loss, q), grads = jax.value_and_grad(critic_loss, has_aux=True)(state.critic)
-        updates, critic_opt = optax.adam(self.critic_lr).update(grads, state.critic_opt)
+        updates, critic_opt = adam(self.critic_lr, self.axis_name).update(grads, state.critic_opt)
         critic = optax.apply_updates(state.critic, updates)
 
         def actor_step(_):
@@ -106,7 +108,7 @@ class TD3:
                 return -self.critic_net.apply(critic, batch.obs, action)[0].mean()
 
             a_loss, grads = jax.value_and_grad(actor_loss)(state.actor)
-            updates, actor_opt = optax.adam(self.actor_lr).update(grads, state.actor_opt)
+            updates, actor_opt = adam(self.actor_lr, self.axis_name).update(grads, state.actor_opt)
             actor = optax.apply_updates(state.actor, updates)
             return (
                 actor,

@@ -178,9 +178,15 @@ class Trainer:
         window = rs.window
         if self.cfg.agent.n_step > 1:
             window, transition = self._n_step(window, transition, done)
-            # The window is full from the n-th iteration on; before, nothing is added.
+            # The window is full from the n-th iteration on. Before, the write does not
+            # count: the buffer's index stays, and the next write overwrites it (a
+            # lax.cond around the add would copy the whole buffer every iteration).
             full = rs.iteration >= self.cfg.agent.n_step - 1
-            buffer = jax.lax.cond(full, self.buffer.add, lambda b, _: b, rs.buffer, transition)
+            added = self.buffer.add(rs.buffer, transition)
+            buffer = added.replace(
+                current_index=jnp.where(full, added.current_index, rs.buffer.current_index),
+                is_full=jnp.where(full, added.is_full, rs.buffer.is_full),
+            )
         else:
             buffer = self.buffer.add(rs.buffer, transition)
         ep_return = rs.ep_return + reward

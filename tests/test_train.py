@@ -185,3 +185,15 @@ def test_one_step_runs_carry_no_window_and_store_no_discount():
     rs = jax.eval_shape(t.init, jax.random.key(0))
     assert rs.window is None
     assert "discount" not in str(jax.tree_util.tree_structure(rs.buffer))
+
+
+def test_n_step_writes_count_once_the_window_is_full():
+    n = 3
+    cfg = smoke(**{"agent.n_step": n, "train.updates_per_iter": 0})
+    t = train_lib.make_train(cfg)
+    rs, _ = jax.jit(t.chunk)(jax.jit(t.init)(jax.random.key(0)))
+    iters, envs = cfg.train.iters_per_chunk, cfg.env.num_envs
+    count = (iters - (n - 1)) * envs
+    assert int(rs.buffer.current_index) == count
+    discount = np.asarray(rs.buffer.experience.discount[0, :count])
+    assert discount.min() > 0  # every counted write is a real n-step transition

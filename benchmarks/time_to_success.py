@@ -188,7 +188,7 @@ def figure(rows: list[dict], path: Path) -> None:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--configs", nargs="+", default=[str(ROOT / "configs" / "ours.yaml")])
+    ap.add_argument("--configs", nargs="+", default=[str(ROOT / "configs" / "fast.yaml")])
     ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     ap.add_argument("--heldout-every", type=int, default=5, help="chunks between evaluations")
     ap.add_argument("--heldout-episodes", type=int, default=200)

@@ -1,4 +1,5 @@
 # The paper's DDPG baseline: baseline (31-d) state, fixed reward, Gaussian noise 0.1.
+base: ours.yaml           # every value not set here is ours.yaml's
 name: ddpg
 env:
   state_space: baseline

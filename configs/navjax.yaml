@@ -7,6 +7,7 @@
 #   sparse and moving: the dynamic scenes' start, goal and 30 obstacles in |y| <= 5 m,
 #     moving along +-x at one speed per episode uniform in [0.05, 0.3] m/s, so that
 #     fast crossings (dynamic-4 and -5) are common in training.
+base: ours.yaml           # every value not set here is ours.yaml's
 name: navjax
 env:
   mix:

@@ -1,7 +1,9 @@
-# The paper's proposed model, SAC + proposed (83-d) state + dynamic reward, with
-# navjax's defaults tuned for wall-clock on a 2-core CPU (about 8 minutes).
-# These values equal the schema's defaults in navjax/config.py; they are spelled out
-# here to be read and copied. (ours) marks a choice the paper does not make.
+# The paper's proposed model, SAC + proposed (83-d) state + dynamic reward, with the
+# settings that made results/ (2 M steps, about 6-7 minutes on a 2-core CPU). The
+# paper's other models (sac, td3, ddpg, model1, model2) and navjax's own start from
+# this file (their `base`), so every value is spelled out here: they do not move when
+# the schema's defaults (the fast recipe of `python -m navjax.train`) do.
+# (ours) marks a choice the paper does not make.
 name: ours
 seed: 0
 run_dir: runs
@@ -24,7 +26,13 @@ agent:
   buffer_size: 1000000      # paper 10,000: far too small to learn here (see README)
   init_alpha: 1.0
   target_entropy: -2.0
+  policy_delay: 2
+  target_noise: 0.2
+  noise_clip: 0.5
+  explore_noise: 0.1
   reward_scale: 1.0
+  critic_layer_norm: false
+  n_step: 1
 train:
   total_env_steps: 2000000
   max_episodes: 0
@@ -34,3 +42,10 @@ train:
   checkpoint_every: 20
   eval_episodes: 1000
   eval_scenario: train
+  eval_seed: 1000003
+  heldout_every: 0
+  heldout_episodes: 200
+  heldout_seed: 2000003
+  target_success: 0
+  time_budget_s: 0
+  devices: 1

@@ -1,6 +1,7 @@
 # The paper's own settings (SPEC 6): one environment, 400 episodes, replay buffer
 # 10,000, batch 512, two hidden layers of 256, E_max = 400. Slow on a CPU, and the
 # small buffer learns poorly here; kept to compare against.
+base: ours.yaml           # every value not set here is ours.yaml's
 name: paper
 env:
   num_envs: 1

@@ -1,4 +1,5 @@
 # The paper's TD3 baseline: baseline (31-d) state, fixed reward.
+base: ours.yaml           # every value not set here is ours.yaml's
 name: td3
 env:
   state_space: baseline

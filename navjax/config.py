@@ -1,7 +1,10 @@
 """Typed training configuration: YAML file + ``key=value`` overrides, validated.
 
-The dataclasses below are the schema and their defaults are the shipped ``ours``
-model (``configs/ours.yaml`` repeats them for reading). OmegaConf checks keys and
+The dataclasses below are the schema and their defaults are what
+``python -m navjax.train`` trains: the paper's proposed model (SAC, proposed state,
+dynamic reward) with navjax's fast recipe, stopped at a held-out success rate of 95%
+(``configs/fast.yaml`` repeats them for reading). The paper's models train with the
+settings of ``configs/ours.yaml``, which made ``results/``. OmegaConf checks keys and
 types when a YAML file or an override is merged; `validate` then checks values and
 the relations between them, including every environment override, before anything
 is compiled or written. Every problem surfaces as a `ConfigError` whose message is a
@@ -15,7 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from omegaconf import MISSING, OmegaConf  # noqa: F401
+from omegaconf import MISSING, DictConfig, OmegaConf  # noqa: F401
 from omegaconf.errors import OmegaConfBaseException
 
 ALGOS = ("sac", "td3", "ddpg")
@@ -45,9 +48,9 @@ class EnvConfig:
 @dataclass
 class AgentConfig:
     algo: str = "sac"
-    hidden: list[int] = field(default_factory=lambda: [128, 128])
-    actor_lr: float = 3e-4
-    critic_lr: float = 3e-4
+    hidden: list[int] = field(default_factory=lambda: [64, 64])
+    actor_lr: float = 1e-3
+    critic_lr: float = 1e-3
     alpha_lr: float = 3e-4
     gamma: float = 0.99
     tau: float = 0.005
@@ -63,7 +66,7 @@ class AgentConfig:
     # ours: LayerNorm before each ReLU of the critics.
     critic_layer_norm: bool = False
     # ours: n-step returns (1: the one-step targets of SPEC 6).
-    n_step: int = 1
+    n_step: int = 3
 
 
 @dataclass
@@ -84,21 +87,22 @@ class TrainConfig:
     # deterministic policy of each seed flies the same heldout_episodes episodes of
     # eval_scenario, drawn from eval_key(heldout_seed) (a stream apart from the final
     # evaluation's, which then confirms on fresh episodes).
-    heldout_every: int = 0
+    heldout_every: int = 4
     heldout_episodes: int = 200
     heldout_seed: int = 2_000_003
     # Stop once every seed's held-out Rs (%) reaches this (0: train to the end; needs
     # heldout_every > 0), or once training has run this many seconds (0: no budget).
-    target_success: float = 0.0
+    target_success: float = 95.0
     time_budget_s: float = 0.0
     # Data parallel over this many devices (environments and replay split, gradients
-    # averaged; env.num_envs and agent.batch_size must divide by it); 0: all devices.
+    # averaged; env.num_envs and agent.batch_size must divide by it); 0: as many of the
+    # devices as divide both.
     devices: int = 1
 
 
 @dataclass
 class Config:
-    name: str = "ours"
+    name: str = "fast"
     seed: int = 0
     run_dir: str = "runs"
     env: EnvConfig = field(default_factory=EnvConfig)
@@ -113,8 +117,27 @@ def _one_line(err: Exception) -> str:
     return f"{key}: {head}" if key and key not in head else head
 
 
+def _read(path: Path, seen: tuple[Path, ...] = ()):
+    """A YAML file's values over those of the file its ``base`` key names (a path
+    relative to it), recursively."""
+    if not path.is_file():
+        raise ConfigError(f"config file {str(path)!r} does not exist")
+    if path.resolve() in seen:
+        raise ConfigError(f"config file {str(path)!r}: its base files form a cycle")
+    data = OmegaConf.load(path)
+    base = data.pop("base", None) if isinstance(data, DictConfig) else None
+    if base is None:
+        return data
+    if not isinstance(base, str):
+        raise ConfigError(f"config file {str(path)!r}: base={base!r} must be a file name")
+    parent = _read(path.parent / base, (*seen, path.resolve()))
+    return OmegaConf.merge(parent, data)
+
+
 def load(path: str | Path | None = None, overrides: list[str] | tuple[str, ...] = ()) -> Config:
     """The config of a YAML file (or the defaults) with ``key=value`` overrides applied.
+    A file may start from another: ``base: ours.yaml`` (relative to it) takes that
+    file's values, and the file's own replace them.
 
     Raises ConfigError, naming the key, for an unknown key, a wrong type, or a bad value.
     """
@@ -122,10 +145,7 @@ def load(path: str | Path | None = None, overrides: list[str] | tuple[str, ...] 
     try:
         merged = schema
         if path is not None:
-            path = Path(path)
-            if not path.is_file():
-                raise ConfigError(f"config file {str(path)!r} does not exist")
-            merged = OmegaConf.merge(merged, OmegaConf.load(path))
+            merged = OmegaConf.merge(merged, _read(Path(path)))
         bad = [o for o in overrides if "=" not in o]
         if bad:
             raise ConfigError(f"override {bad[0]!r} is not of the form key=value")
@@ -249,12 +269,16 @@ def _check_split(cfg: Config, devices: int) -> None:
 
 
 def resolve_devices(cfg: Config) -> int:
-    """The number of devices a run spreads over (train.devices, 0 meaning all of them);
-    ConfigError when there are not that many or the batch does not split over them."""
+    """The number of devices a run spreads over: train.devices, or for 0 the most of
+    the devices JAX sees that env.num_envs and agent.batch_size divide by. ConfigError
+    when there are not that many, or when the batch does not split over them."""
     import jax
 
     have = jax.device_count()
-    want = cfg.train.devices or have
+    if cfg.train.devices == 0:
+        e, a = cfg.env, cfg.agent
+        return max(d for d in range(1, have + 1) if e.num_envs % d == 0 == a.batch_size % d)
+    want = cfg.train.devices
     _require(
         want <= have,
         f"train.devices={cfg.train.devices} exceeds the {have} devices JAX sees "

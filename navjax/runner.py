@@ -662,6 +662,9 @@ def _run(cfg, run_dir: Path, seeds, resume, sinks, progress, say, warn) -> RunRe
     sinks = list(default_sinks(progress) if sinks is None else sinks)
     info = RunInfo(run_dir, cfg, seeds, total, per_chunk, done, records)
     recents = [_recent_from(r) for r in records]
+    # Each seed's latest confirming evaluation (chunk, result): the final evaluation
+    # when the run stops at that chunk (the same policy on the same episodes).
+    confirmed: dict[int, tuple[int, dict]] = {}
     opened: list[Sink] = []
     try:
         for sink in sinks:
@@ -699,7 +702,11 @@ def _run(cfg, run_dir: Path, seeds, resume, sinks, progress, say, warn) -> RunRe
                 if target and cfg.train.eval_episodes and k < total:
                     if all(m["heldout_Rs"] >= target for m in new):
                         # Reached on the held-out set: confirm on fresh episodes.
-                        for m, result in zip(new, heldout(cfg, trainer, rs, True), strict=True):
+                        confirmations = heldout(cfg, trainer, rs, True)
+                        for i, (m, result) in enumerate(zip(new, confirmations, strict=True)):
+                            full = result.pop("_result", None)
+                            if full is not None:
+                                confirmed[i] = (k, full)
                             m.update(result, confirm_at_s=elapsed())
             done = k
             for sink in sinks:
@@ -731,7 +738,7 @@ def _run(cfg, run_dir: Path, seeds, resume, sinks, progress, say, warn) -> RunRe
 
     if ahead is not None:
         ahead.join()
-    summaries = _finish(cfg, trainer, run_dir, seeds, rs, records, elapsed, say)
+    summaries = _finish(cfg, trainer, run_dir, seeds, rs, records, elapsed, say, confirmed)
     say(f"done in {summaries[0]['total_seconds']:.0f} s; wrote {run_dir}")
     return RunResult(run_dir, seeds, rs, records, summaries)
 
@@ -823,6 +830,7 @@ def heldout(cfg: config_lib.Config, trainer: Trainer, rs, confirm: bool = False)
                 f"{prefix}_Rc": result["Rc"]["value"],
                 f"{prefix}_Rl": result["Rl"]["value"],
                 f"{prefix}_time_s": time.perf_counter() - t0,
+                **({"_result": result} if confirm else {}),
             }
         )
     return out
@@ -854,8 +862,9 @@ def _read_summaries(run_dir: Path, seeds) -> list[dict]:
     return out
 
 
-def _finish(cfg, trainer, run_dir, seeds, rs, records, elapsed, say) -> list[dict]:
-    """Export every seed's policy, evaluate it, and write its summary."""
+def _finish(cfg, trainer, run_dir, seeds, rs, records, elapsed, say, confirmed=None):
+    """Export every seed's policy, evaluate it (or take the confirming evaluation of the
+    chunk the run stopped at, which flew the same episodes), and write its summary."""
     from navjax.evaluate import eval_key, evaluate
     from navjax.policy import Policy, PolicyError, save_policy
 
@@ -910,13 +919,15 @@ def _finish(cfg, trainer, run_dir, seeds, rs, records, elapsed, say) -> list[dic
             # A Policy, as load_policy gives: evaluations of loaded policies share this program.
             policy = Policy(jax.device_put(actor), trainer.agent, cfg.env.state_space, cfg.name)
             t0 = time.perf_counter()
-            result = evaluate(
-                policy,
-                cfg.train.eval_scenario,
-                eval_key(cfg.train.eval_seed),
-                cfg.train.eval_episodes,
-                **config_lib.env_overrides(cfg),
-            )
+            chunk_k, result = (confirmed or {}).get(i, (None, None))
+            if chunk_k != last.get("chunk"):
+                result = evaluate(
+                    policy,
+                    cfg.train.eval_scenario,
+                    eval_key(cfg.train.eval_seed),
+                    cfg.train.eval_episodes,
+                    **config_lib.env_overrides(cfg),
+                )
             result["eval_seed"] = cfg.train.eval_seed
             summary["eval_seconds"] = time.perf_counter() - t0
             summary["eval"] = result

@@ -26,6 +26,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from navjax import xla
 from navjax.xla import configure_cpu
 
 if __name__ == "__main__":
@@ -169,7 +170,7 @@ class Trainer:
             jax.random.wrap_key_data(rs.key), 5
         )
         explore = self.agent.act(rs.agent, rs.obs, k_act)
-        random = jax.random.uniform(k_random, explore.shape, minval=-1.0, maxval=1.0)
+        random = xla.uniform(k_random, explore.shape, minval=-1.0, maxval=1.0)
         action = jnp.where(rs.env_steps < t.learning_starts, random, explore)
         params = self.params.replace(episode=rs.episode)
         obs, env_state, reward, done, info = self.venv.step(k_step, rs.env_state, action, params)

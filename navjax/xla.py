@@ -26,6 +26,8 @@ import functools
 import os
 import sys
 
+import numpy as np
+
 # How often each counted function has been traced (compiled) in this process: tests
 # hold navjax to its promises of one compile per program with it.
 TRACES: collections.Counter = collections.Counter()
@@ -66,6 +68,40 @@ def watch_lowerings() -> None:
 
         monitoring.register_event_duration_secs_listener(_count_lowering)
         _watching = True
+
+
+# Random draws of several dimensions ---------------------------------------------------
+# JAX's (partitionable) threefry indexes every dimension of a draw's shape, and XLA's CPU
+# compiler takes several times longer on a (4, 150, 2) draw than on a flat one of 1,200
+# values, which are the same numbers. Every multi-dimensional draw of the training and
+# evaluation programs goes through these.
+
+
+def uniform(key, shape, dtype=None, minval=0.0, maxval=1.0):
+    """``jax.random.uniform(key, shape, dtype, minval, maxval)``, drawn flat."""
+    import jax
+    import jax.numpy as jnp
+
+    shape = tuple(shape)
+    dtype = dtype or jnp.float32
+    if len(shape) <= 1:
+        return jax.random.uniform(key, shape, dtype, minval, maxval)
+    flat = (int(np.prod(shape)),)
+    lo = jnp.broadcast_to(jnp.asarray(minval, dtype), shape).reshape(flat)
+    hi = jnp.broadcast_to(jnp.asarray(maxval, dtype), shape).reshape(flat)
+    return jax.random.uniform(key, flat, dtype, lo, hi).reshape(shape)
+
+
+def normal(key, shape, dtype=None):
+    """``jax.random.normal(key, shape, dtype)``, drawn flat."""
+    import jax
+    import jax.numpy as jnp
+
+    shape = tuple(shape)
+    dtype = dtype or jnp.float32
+    if len(shape) <= 1:
+        return jax.random.normal(key, shape, dtype)
+    return jax.random.normal(key, (int(np.prod(shape)),), dtype).reshape(shape)
 
 
 def cpu_flags() -> tuple[str, ...]:

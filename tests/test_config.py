@@ -9,16 +9,65 @@ from navjax import config
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
 
+RESULTS = CONFIGS.parent / "results" / "configs"
+# What the settings added after results/ was made do when they are off: the behaviour
+# of the code that made it.
+ADDED_OFF = {
+    ("agent", "critic_layer_norm"): False,
+    ("agent", "n_step"): 1,
+    ("train", "heldout_every"): 0,
+    ("train", "heldout_episodes"): 200,
+    ("train", "heldout_seed"): 2_000_003,
+    ("train", "target_success"): 0,
+    ("train", "time_budget_s"): 0,
+    ("train", "devices"): 1,
+}
+
+
 @pytest.mark.parametrize(
-    "name", ["ours", "sac", "td3", "ddpg", "model1", "model2", "paper", "smoke"]
+    "name", ["ours", "sac", "td3", "ddpg", "model1", "model2", "paper", "smoke", "fast"]
 )
 def test_shipped_configs_load(name):
     cfg = config.load(CONFIGS / f"{name}.yaml")
     assert cfg.name == name
 
 
-def test_ours_yaml_is_the_default():
-    assert config.to_dict(config.load(CONFIGS / "ours.yaml")) == config.to_dict(config.load())
+def test_fast_yaml_is_the_default():
+    assert config.to_dict(config.load(CONFIGS / "fast.yaml")) == config.to_dict(config.load())
+
+
+@pytest.mark.parametrize("name", sorted(p.stem for p in RESULTS.glob("*.yaml")))
+def test_the_configs_that_made_results_still_make_them(name):
+    """configs/<model>.yaml resolves to the config results/configs/<model>.yaml recorded
+    (seed aside), with every setting added since then off."""
+    import yaml
+
+    recorded = yaml.safe_load((RESULTS / f"{name}.yaml").read_text())
+    shipped = config.to_dict(config.load(CONFIGS / f"{name}.yaml"))
+    for section, values in recorded.items():
+        if section == "seed":
+            continue
+        if not isinstance(values, dict):
+            assert shipped[section] == values, section
+            continue
+        for key, value in values.items():
+            assert shipped[section][key] == value, f"{section}.{key}"
+    for (section, key), off in ADDED_OFF.items():
+        if key not in recorded.get(section, {}):
+            assert shipped[section][key] == off, f"{section}.{key}"
+
+
+def test_a_base_file_is_read_first_and_errors_name_it(tmp_path):
+    (tmp_path / "a.yaml").write_text("base: b.yaml\nname: a\nagent: {batch_size: 64}\n")
+    (tmp_path / "b.yaml").write_text("name: b\nagent: {batch_size: 32, n_step: 3}\n")
+    cfg = config.load(tmp_path / "a.yaml")
+    assert (cfg.name, cfg.agent.batch_size, cfg.agent.n_step) == ("a", 64, 3)
+    (tmp_path / "b.yaml").write_text("base: a.yaml\n")
+    with pytest.raises(config.ConfigError, match="its base files form a cycle"):
+        config.load(tmp_path / "a.yaml")
+    (tmp_path / "a.yaml").write_text("base: missing.yaml\n")
+    with pytest.raises(config.ConfigError, match="missing.yaml' does not exist"):
+        config.load(tmp_path / "a.yaml")
 
 
 def test_the_six_models():

@@ -510,7 +510,11 @@ def test_target_success_and_time_budget_stop_the_run(tmp_path, monkeypatch):
             held.append(1)
             rate, prefix = min(100.0, 40.0 * len(held)), "heldout"
         values = {"Rs": rate, "Rc": 0.0, "Rl": 100 - rate, "time_s": 0.1}
-        return [{f"{prefix}_{k}": v for k, v in values.items()}]
+        out = {f"{prefix}_{k}": v for k, v in values.items()}
+        if confirm:  # the full result, which the final evaluation reuses at the stop
+            full = {n: {"value": values[n], "ci95": [0.0, 100.0]} for n in ("Rs", "Rc", "Rl")}
+            out["_result"] = {**full, "episodes": 20, "stand_in": len(held)}
+        return [out]
 
     monkeypatch.setattr(runner, "heldout", evaluation)
     cfg = smoke(tmp_path, "name=target", "train.heldout_every=1", "train.target_success=80")
@@ -522,6 +526,9 @@ def test_target_success_and_time_budget_stop_the_run(tmp_path, monkeypatch):
     assert summary["stopped_by"] == "target_success" and summary["chunks"] == 3
     assert summary["heldout"]["seconds_to"]["90"] == recs[2]["heldout_at_s"]
     assert [c["chunk"] for c in summary["heldout"]["confirmations"]] == [2, 3]
+    # The final evaluation is the confirmation of chunk 3: the same policy and episodes.
+    assert summary["eval"]["stand_in"] == 3 and summary["eval"]["Rs"]["value"] == 90.0
+    assert not any("_result" in r for r in recs)
     assert checkpoint.steps(result.run_dir)[-1] == 3 and navjax.load_policy(result.run_dir)
     # A resume of it has nothing left to do.
     again = runner.train(cfg, run_dir=result.run_dir, resume=True, **quiet())

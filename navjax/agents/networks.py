@@ -14,6 +14,8 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
+from navjax import xla
+
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 
 
@@ -59,7 +61,7 @@ class GaussianActor(nn.Module):
 def sample_tanh_gaussian(mean, log_std, key):
     """A reparameterised tanh-Gaussian action and its log-probability (per sample)."""
     std = jnp.exp(log_std)
-    u = mean + std * jax.random.normal(key, mean.shape, mean.dtype)
+    u = mean + std * xla.normal(key, mean.shape, mean.dtype)
     # log N(u; mean, std) - sum log(1 - tanh(u)^2), the last in a stable form.
     log_prob = -0.5 * (((u - mean) / std) ** 2 + 2 * log_std + jnp.log(2 * jnp.pi))
     log_prob -= 2.0 * (jnp.log(2.0) - u - jax.nn.softplus(-2.0 * u))

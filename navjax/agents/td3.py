@@ -15,6 +15,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
+from navjax import xla
 from navjax.agents.common import Transition, adam, polyak, td_target
 from navjax.agents.networks import Critics, DeterministicActor
 
@@ -79,13 +80,13 @@ class TD3:
 
     def act(self, state: TD3State, obs, key):
         a = self.policy(state.actor, obs)
-        noise = self.explore_noise * jax.random.normal(key, a.shape, a.dtype)
+        noise = self.explore_noise * xla.normal(key, a.shape, a.dtype)
         return jnp.clip(a + noise, -1.0, 1.0)
 
     def update(self, state: TD3State, batch: Transition, key: jax.Array):
         next_action = self.policy(state.target_actor, batch.next_obs)
         if self.target_noise > 0:
-            noise = self.target_noise * jax.random.normal(key, next_action.shape)
+            noise = self.target_noise * xla.normal(key, next_action.shape)
             noise = jnp.clip(noise, -self.noise_clip, self.noise_clip)
             next_action = jnp.clip(next_action + noise, -1.0, 1.0)
         next_q = self.critic_net.apply(state.target_critic, batch.next_obs, next_action).min(0)

@@ -14,6 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from navjax import xla
 from navjax.env.params import EnvParams
 
 CYLINDER = 0
@@ -195,7 +196,7 @@ def sample_obstacles(
     )
     lo = params.obstacle_region[jnp.array([0, 2])]
     hi = params.obstacle_region[jnp.array([1, 3])]
-    candidates = jax.random.uniform(k_pos, (params.placement_rounds, n, 2), minval=lo, maxval=hi)
+    candidates = xla.uniform(k_pos, (params.placement_rounds, n, 2), minval=lo, maxval=hi)
 
     def valid(center):
         obs = Obstacles.create(center, params.max_cylinders, size, angle, active=active)

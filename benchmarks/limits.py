@@ -3,9 +3,13 @@
 - Update: XLA's cost analysis of one compiled gradient update (the config's learner,
   batch and width) gives its floating-point operations; a jitted scan of updates on a
   fixed batch gives their time. Achieved GFLOP/s against the measured f32 matmul peak.
-- Environment: the same for one `VecEnv` step of ``--envs`` environments (random
-  actions; LiDAR, motion, reward, auto-reset). Env-steps/s, the brute-force ray tests
-  per second (beams x obstacle slots per step) and the achieved GFLOP/s.
+- Environment: env-steps/s of one `VecEnv` step of ``--envs`` environments (random
+  actions; LiDAR, motion, reward, auto-reset), and its brute-force limit: a step casts
+  every beam against every obstacle slot (25 x 150 ray tests on ``train``); XLA's
+  count of one ray-circle and one ray-square test times those pairs is the step's
+  ray-test work, and the matmul peak over that work the env-steps/s at which the ray
+  tests alone would keep the machine busy. (XLA's count of the whole step is printed
+  too, but it counts the LiDAR's chunk loop once, not once per chunk.)
 
     python benchmarks/limits.py
     python benchmarks/limits.py --set agent.hidden=[64,64] agent.batch_size=1024
@@ -106,16 +110,30 @@ def env_limit(cfg, envs: int, steps: int, repeats: int) -> dict:
     per_step = flops(one)
     slots = int(params.max_cylinders + params.max_boxes)
     rate = envs / seconds
+    circle, square = pair_flops()
+    beams = int(params.num_beams)
+    brute = beams * (int(params.max_cylinders) * circle + int(params.max_boxes) * square)
     return {
         "num_envs": envs,
         "scenario": cfg.env.scenario,
         "obstacle_slots": slots,
-        "beams": int(params.num_beams),
-        "flops_per_env_step": per_step / envs,
+        "beams": beams,
+        "xla_flops_per_env_step": per_step / envs,
         "env_steps_per_s": rate,
-        "ray_tests_per_s": rate * slots * int(params.num_beams),
-        "gflops": per_step / seconds / 1e9,
+        "ray_tests_per_s": rate * slots * beams,
+        "flops_per_ray_test": {"circle": circle, "square": square},
+        "brute_force_flops_per_env_step": brute,
     }
+
+
+def pair_flops(pairs: int = 1 << 16) -> tuple[float, float]:
+    """XLA's floating-point operations of one ray-circle and one ray-square test."""
+    from navjax.env.lidar import ray_circle, ray_square
+
+    x = jnp.linspace(0.1, 1.0, pairs)
+    circle = jax.jit(ray_circle).lower(x, x, x, x, x).compile()
+    square = jax.jit(ray_square).lower(x, x, x, x, x, x, x).compile()
+    return flops(circle) / pairs, flops(square) / pairs
 
 
 def main(argv=None) -> int:
@@ -141,12 +159,17 @@ def main(argv=None) -> int:
         f"{upd['flops_per_update'] / 1e6:.1f} MFLOP, {upd['updates_per_s']:,.0f} updates/s, "
         f"{upd['gflops']:.1f} GFLOP/s = {100 * upd['gflops'] / peak:.0f}% of the matmul peak"
     )
+    limit = peak * 1e9 / env["brute_force_flops_per_env_step"]
+    env["brute_force_limit_env_steps_per_s"] = limit
     print(
-        f"env ({env['scenario']}, {env['num_envs']} envs): {env['env_steps_per_s']:,.0f} "
-        f"env-steps/s, {env['ray_tests_per_s'] / 1e6:,.0f} M ray tests/s "
-        f"({env['beams']} beams x {env['obstacle_slots']} slots), "
-        f"{env['flops_per_env_step'] / 1e3:.1f} kFLOP per env step, {env['gflops']:.1f} "
-        f"GFLOP/s = {100 * env['gflops'] / peak:.0f}% of the matmul peak"
+        f"env ({env['scenario']}, {env['num_envs']} envs, one device): "
+        f"{env['env_steps_per_s']:,.0f} env-steps/s, {env['ray_tests_per_s'] / 1e6:,.0f} M "
+        f"ray tests/s ({env['beams']} beams x {env['obstacle_slots']} slots); a test is "
+        f"{env['flops_per_ray_test']['circle']:.0f} (circle) / "
+        f"{env['flops_per_ray_test']['square']:.0f} (square) FLOP, so a step's ray tests "
+        f"are {env['brute_force_flops_per_env_step'] / 1e3:.0f} kFLOP and the peak would "
+        f"run {limit:,.0f} env-steps/s: {100 * env['env_steps_per_s'] / limit:.0f}% of that "
+        f"(XLA counts {env['xla_flops_per_env_step'] / 1e3:.1f} kFLOP for the whole step)"
     )
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)

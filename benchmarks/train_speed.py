@@ -1,6 +1,6 @@
 """Speed of the fused training program: env-steps/s and gradient updates/s.
 
-Each setting is the default (``ours``) config with a few overrides. The benchmark
+Each setting is the default config (``configs/fast.yaml``) with a few overrides. The benchmark
 compiles one chunk, runs it once to warm up (with updates from the first step), then
 times ``--chunks`` chunks and prints the rates; figures also go to a JSON file.
 
@@ -29,7 +29,11 @@ from navjax.train import make_train  # noqa: E402
 from navjax.xla import machine  # noqa: E402
 
 SETTINGS = (
-    "",  # the shipped default: 32 envs, 2 x 128, batch 256, 2 updates per iteration
+    "",  # the shipped default: 32 envs, 2 x 64, batch 256, 2 updates per iteration, 3-step
+    "train.devices=2",  # the same, data parallel over the two devices of the CPU
+    # ours.yaml's learner (the settings that made results/): 2 x 128, one-step returns
+    "agent.hidden=[128,128] agent.n_step=1",
+    "agent.hidden=[128,128] agent.n_step=1 train.devices=2",
     "agent.hidden=[256,256]",
     "agent.batch_size=512",
     "train.updates_per_iter=1",

@@ -33,7 +33,7 @@ agent:
   explore_noise: 0.1
   reward_scale: 1.0
   critic_layer_norm: false  # ours
-  n_step: 3                 # ours: 3-step returns (SPEC: 1)
+  n_step: 5                 # ours: 5-step returns (SPEC: 1)
 train:
   total_env_steps: 2000000  # at most
   max_episodes: 0

@@ -66,7 +66,7 @@ class AgentConfig:
     # ours: LayerNorm before each ReLU of the critics.
     critic_layer_norm: bool = False
     # ours: n-step returns (1: the one-step targets of SPEC 6).
-    n_step: int = 3
+    n_step: int = 5
 
 
 @dataclass

@@ -8,6 +8,9 @@ env:
     num_boxes: 8
 agent:
   hidden: [32, 32]
+  actor_lr: 3.0e-4
+  critic_lr: 3.0e-4
+  n_step: 1
   batch_size: 32
   buffer_size: 4096
 train:
@@ -17,3 +20,5 @@ train:
   iters_per_chunk: 50
   checkpoint_every: 2
   eval_episodes: 20
+  heldout_every: 0          # the tests turn the held-out evaluation and its stop on
+  target_success: 0

@@ -111,10 +111,11 @@ def _call(run, *args):
     return run(*args)
 
 
-def precompile(policy, scenario: str, episodes: int, batch: int = 1000, **overrides) -> None:
-    """Compile the program that ``evaluate(policy, scenario, key, episodes, **overrides)``
-    runs, without running it (for a thread that prepares an evaluation to come: the
-    evaluation then starts at once). A compilation that fails is left to the call."""
+def precompile(policy, scenario: str, episodes: int, batch: int = 1000, **overrides):
+    """Reserve the program that ``evaluate(policy, scenario, key, episodes, **overrides)``
+    runs and return a function that compiles it without running it (for a thread that
+    prepares an evaluation to come). From now on that evaluation waits for this
+    compilation instead of starting its own; a compilation that fails is left to it."""
     env, params = navjax.make_env(scenario, **overrides)
     policy = _program_arg(policy)
     run = _batch_runner(env, int(params.max_steps), False, False)
@@ -122,12 +123,16 @@ def precompile(policy, scenario: str, episodes: int, batch: int = 1000, **overri
     sig = _signature(run, policy, keys, params)
     with _AHEAD_LOCK:
         if sig in _AHEAD:
-            return
+            return lambda: None
         future = _AHEAD[sig] = concurrent.futures.Future()
-    try:
-        future.set_result(run.lower(policy, keys, params).compile())
-    except Exception as err:
-        future.set_exception(err)
+
+    def compile_now() -> None:
+        try:
+            future.set_result(run.lower(policy, keys, params).compile())
+        except BaseException as err:  # the waiting call then compiles for itself
+            future.set_exception(err)
+
+    return compile_now
 
 
 @functools.lru_cache(maxsize=64)

@@ -625,8 +625,13 @@ def _run(cfg, run_dir: Path, seeds, resume, sinks, progress, say, warn) -> RunRe
     # One placement for a fresh and a restored state (orbax restores committed arrays,
     # a jitted init returns uncommitted ones): else the chunk compiles once for each.
     rs = jax.device_put(rs, _home(trainer))
+    # The evaluation programs compile in a thread once the first chunk has compiled
+    # (started earlier, that thread slows the first chunk's compilation as much as it
+    # saves later); the thread needs an actor of the right shapes, taken now, before
+    # the state is donated to the chunk.
     going = stop_reason(cfg, records, done, total) is None
-    ahead = compile_ahead(cfg, trainer, rs) if going else None
+    actor0 = seed_actors(trainer, rs)[0] if going else None
+    ahead = None
 
     def elapsed() -> float:
         return prior + time.perf_counter() - t_start
@@ -673,6 +678,8 @@ def _run(cfg, run_dir: Path, seeds, resume, sinks, progress, say, warn) -> RunRe
         while not finished():
             t0 = time.perf_counter()
             rs, raw = chunk(rs)
+            if actor0 is not None:
+                ahead, actor0 = compile_ahead(cfg, trainer, actor0), None
             raw = jax.device_get(raw)
             dt = time.perf_counter() - t0
             k = done + 1
@@ -739,7 +746,13 @@ def _run(cfg, run_dir: Path, seeds, resume, sinks, progress, say, warn) -> RunRe
     if ahead is not None:
         ahead.join()
     summaries = _finish(cfg, trainer, run_dir, seeds, rs, records, elapsed, say, confirmed)
-    say(f"done in {summaries[0]['total_seconds']:.0f} s; wrote {run_dir}")
+    why = {
+        "steps": f"all {cfg.train.total_env_steps:,} env steps",
+        "max_episodes": f"{cfg.train.max_episodes:,} episodes",
+        "target_success": f"held-out Rs reached {cfg.train.target_success:g}%, confirmed",
+        "time_budget": f"the time budget of {cfg.train.time_budget_s:g} s",
+    }.get(summaries[0]["stopped_by"], summaries[0]["stopped_by"])
+    say(f"done in {summaries[0]['total_seconds']:.0f} s ({why}); wrote {run_dir}")
     return RunResult(run_dir, seeds, rs, records, summaries)
 
 
@@ -766,9 +779,10 @@ def stop_reason(cfg: config_lib.Config, records: list[list[dict]], done: int, to
     return None
 
 
-def compile_ahead(cfg: config_lib.Config, trainer: Trainer, rs) -> threading.Thread | None:
+def compile_ahead(cfg: config_lib.Config, trainer: Trainer, actor) -> threading.Thread | None:
     """Compile the evaluation programs the run will need (held-out, confirmation and
-    final) in a thread while it trains, so that none waits for its compilation then."""
+    final) in a thread while it trains, so that none waits for its compilation then.
+    ``actor``: one seed's actor parameters (any values; their shapes matter)."""
     from navjax.evaluate import precompile
     from navjax.policy import Policy
 
@@ -777,15 +791,19 @@ def compile_ahead(cfg: config_lib.Config, trainer: Trainer, rs) -> threading.Thr
     sizes = [n for n in sizes if n > 0]
     if not sizes:
         return None
-    actor = seed_actors(trainer, rs)[0]  # now: the state is donated to the first chunk
+    policy = Policy(jax.device_put(actor), trainer.agent, cfg.env.state_space, cfg.name)
+    jobs = []
+    for episodes in sizes:  # reserved here, so that no evaluation compiles them twice
+        try:
+            jobs.append(
+                precompile(policy, t.eval_scenario, episodes, **config_lib.env_overrides(cfg))
+            )
+        except Exception:  # the evaluation itself compiles then, and reports failures
+            break
 
     def work():
-        policy = Policy(jax.device_put(actor), trainer.agent, cfg.env.state_space, cfg.name)
-        for episodes in sizes:
-            try:
-                precompile(policy, t.eval_scenario, episodes, **config_lib.env_overrides(cfg))
-            except Exception:  # the evaluation itself compiles then, and reports failures
-                return
+        for job in jobs:
+            job()
 
     thread = threading.Thread(target=work, name="navjax-compile-ahead", daemon=True)
     thread.start()

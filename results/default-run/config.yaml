@@ -1,4 +1,4 @@
-name: ours
+name: fast
 seed: 0
 run_dir: runs
 env:
@@ -12,10 +12,10 @@ env:
 agent:
   algo: sac
   hidden:
-  - 128
-  - 128
-  actor_lr: 0.0003
-  critic_lr: 0.0003
+  - 64
+  - 64
+  actor_lr: 0.001
+  critic_lr: 0.001
   alpha_lr: 0.0003
   gamma: 0.99
   tau: 0.005
@@ -28,6 +28,8 @@ agent:
   noise_clip: 0.5
   explore_noise: 0.1
   reward_scale: 1.0
+  critic_layer_norm: false
+  n_step: 5
 train:
   total_env_steps: 2000000
   max_episodes: 0
@@ -38,3 +40,9 @@ train:
   eval_episodes: 1000
   eval_scenario: train
   eval_seed: 1000003
+  heldout_every: 4
+  heldout_episodes: 200
+  heldout_seed: 2000003
+  target_success: 95.0
+  time_budget_s: 0.0
+  devices: 1

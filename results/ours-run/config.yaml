@@ -1,6 +1,6 @@
-name: ours-target
+name: ours
 seed: 0
-run_dir: /tmp/runs_t
+run_dir: runs
 env:
   scenario: train
   num_envs: 32
@@ -38,8 +38,3 @@ train:
   eval_episodes: 1000
   eval_scenario: train
   eval_seed: 1000003
-  heldout_every: 5
-  heldout_episodes: 200
-  heldout_seed: 2000003
-  target_success: 95.0
-  time_budget_s: 0.0

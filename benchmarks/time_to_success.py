@@ -11,12 +11,14 @@ seconds with the band between the lowest and highest seed.
 
     python benchmarks/time_to_success.py                      # the default config, 3 seeds
     python benchmarks/time_to_success.py --configs configs/ours.yaml configs/td3.yaml \\
-        --seeds 0 1 2 --target 95 --set env.num_envs=64
+        --seeds 0 1 2 --target 95 --heldout-every 4 --set env.num_envs=64
     python benchmarks/time_to_success.py --variant "base:" \\
         --variant "envs128: env.num_envs=128 train.updates_per_iter=1"
 
 A ``--variant "LABEL: OVERRIDES"`` is the first ``--configs`` file with those overrides
-(after ``--set``'s), shown as LABEL; variants replace the list of configs.
+(after ``--set``'s), shown as LABEL; variants replace the list of configs. The held-out
+evaluation runs every ``--heldout-every`` chunks, or as the config says (the default
+config: every 4; the paper's models' configs have it off, so they need the option).
 """
 
 from __future__ import annotations
@@ -48,7 +50,7 @@ def run_one(config: str, seed: int, work: Path, args, label=None, extra=()) -> d
         f"seed={seed}",
         f"name={name}",
         f"run_dir={work}",
-        f"train.heldout_every={args.heldout_every}",
+        *([f"train.heldout_every={args.heldout_every}"] if args.heldout_every else []),
         f"train.heldout_episodes={args.heldout_episodes}",
         *([f"train.target_success={args.target}"] if args.target else []),
         *args.set,
@@ -190,7 +192,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--configs", nargs="+", default=[str(ROOT / "configs" / "fast.yaml")])
     ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
-    ap.add_argument("--heldout-every", type=int, default=5, help="chunks between evaluations")
+    ap.add_argument(
+        "--heldout-every", type=int, help="chunks between evaluations (default: the config's)"
+    )
     ap.add_argument("--heldout-episodes", type=int, default=200)
     ap.add_argument("--target", type=float, default=95.0, help="stop at this Rs (0: never)")
     ap.add_argument("--set", nargs="*", default=[], help="config overrides for every run")
@@ -205,7 +209,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=str(ROOT / "results" / "speed" / "time_to_success.json"))
     ap.add_argument("--figure", default=str(ROOT / "results" / "figures" / "time_to_success.png"))
     args = ap.parse_args(argv)
-    if len(args.seeds) < 1 or args.heldout_every < 1:
+    if len(args.seeds) < 1 or (args.heldout_every is not None and args.heldout_every < 1):
         ap.error("need at least one seed and --heldout-every >= 1")
     for config in args.configs:
         if not Path(config).is_file():

@@ -28,13 +28,46 @@ import numpy as np
 from navjax import config as config_lib
 
 
-def initialize(coordinator: str, num_processes: int, process_id: int) -> None:
-    """Join the distributed runtime (before any other JAX call of the process). CPU
-    devices exchange through gloo; accelerators use their own collectives."""
+def initialize(coordinator: str, num_processes: int, process_id: int, timeout: int = 300) -> None:
+    """Join the distributed runtime (before any other JAX call of the process), waiting
+    at most ``timeout`` seconds for the others. CPU devices exchange through gloo;
+    accelerators use their own collectives."""
     jax.config.update("jax_cpu_collectives_implementation", "gloo")
     jax.distributed.initialize(
-        coordinator_address=coordinator, num_processes=num_processes, process_id=process_id
+        coordinator_address=coordinator,
+        num_processes=num_processes,
+        process_id=process_id,
+        initialization_timeout=timeout,
     )
+
+
+def check_coordinator(coordinator: str, process_id: int, timeout: float) -> str | None:
+    """Why the distributed runtime could not start, or None. JAX's runtime aborts the
+    process (with a C++ stack trace) when it cannot reach the coordinator, so this is
+    asked first: process 0 must be able to listen on the port, the others to connect
+    to it within ``timeout`` seconds."""
+    import socket
+
+    host, _, port = coordinator.rpartition(":")
+    if not host or not port.isdigit():
+        return f"--coordinator {coordinator!r} is not of the form HOST:PORT"
+    if process_id == 0:
+        with socket.socket() as s:
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            try:
+                s.bind(("", int(port)))
+            except OSError as err:
+                return f"process 0 cannot listen on port {port}: {err.strerror}"
+        return None
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            with socket.create_connection((host, int(port)), timeout=2):
+                return None
+        except OSError as err:
+            if time.monotonic() > deadline:
+                return f"no coordinator answers at {coordinator} ({err.strerror or err})"
+            time.sleep(0.5)
 
 
 def local_value(x: jax.Array) -> np.ndarray:
@@ -68,7 +101,7 @@ def train(cfg: config_lib.Config, chunks: int | None = None, say=print) -> tuple
                 f"{time.perf_counter() - t0:.0f} s"
             )
     # Each device's copy of the learner is the same; take this process's first one.
-    agent = jax.tree.map(lambda x: local_value(x)[0], rs.agent)
+    agent = trainer.replica(jax.tree.map(local_value, rs.agent))
     return trainer.agent.actor_params(agent), summaries
 
 
@@ -79,6 +112,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--coordinator", required=True, help="host:port of process 0")
     ap.add_argument("--num-processes", type=int, required=True)
     ap.add_argument("--process-id", type=int, required=True)
+    ap.add_argument(
+        "--timeout", type=int, default=300, help="seconds to wait for the other processes"
+    )
     ap.add_argument("--config", help="YAML config (default: the shipped ours config)")
     ap.add_argument("--chunks", type=int, help="chunks to train (default: the config's)")
     ap.add_argument("--out", help="process 0 exports the policy here")
@@ -91,8 +127,17 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 2
+    problem = check_coordinator(args.coordinator, args.process_id, args.timeout)
+    if problem:
+        print(f"error: {problem}", file=sys.stderr)
+        return 2
     # Before the config: checking it builds arrays, which starts JAX's backend.
-    initialize(args.coordinator, args.num_processes, args.process_id)
+    try:
+        initialize(args.coordinator, args.num_processes, args.process_id, args.timeout)
+    except Exception as err:  # unreachable coordinator, a port in use, a timeout
+        first = (str(err).strip().splitlines() or [type(err).__name__])[0][:300]
+        print(f"error: cannot join the processes at {args.coordinator}: {first}", file=sys.stderr)
+        return 2
     try:
         cfg = config_lib.load(args.config, ["train.devices=0", *args.overrides])
         config_lib.resolve_devices(cfg)

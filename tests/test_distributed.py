@@ -68,3 +68,19 @@ def test_two_processes_train_what_one_process_of_two_devices_trains(runs):
     assert one["summary/updates"][-1] > 0
     for key in one:
         np.testing.assert_allclose(two[key], one[key], rtol=1e-4, atol=1e-5, err_msg=key)
+
+
+@pytest.mark.parametrize(
+    "args,match",
+    [
+        (["--coordinator", "localhost", "--process-id", "1"], "is not of the form HOST:PORT"),
+        (["--coordinator", "localhost:{port}", "--process-id", "1"], "no coordinator answers"),
+        (["--coordinator", "localhost:1", "--process-id", "5"], "--process-id 5 must be in"),
+    ],
+)
+def test_a_coordinator_that_cannot_be_reached_is_one_line(args, match):
+    args = [a.format(port=free_port()) for a in args]
+    cmd = [sys.executable, "-m", "navjax.distributed", "--num-processes", "2", "--timeout", "1"]
+    out = subprocess.run([*cmd, *args], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    lines = out.stderr.strip().splitlines()
+    assert out.returncode == 2 and len(lines) == 1 and match in lines[0], out.stderr

@@ -115,7 +115,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--timeout", type=int, default=300, help="seconds to wait for the other processes"
     )
-    ap.add_argument("--config", help="YAML config (default: the shipped ours config)")
+    ap.add_argument("--config", help="YAML config (default: configs/fast.yaml's values)")
     ap.add_argument("--chunks", type=int, help="chunks to train (default: the config's)")
     ap.add_argument("--out", help="process 0 exports the policy here")
     ap.add_argument("--arrays", help="process 0 writes the actor and summaries here (.npz)")

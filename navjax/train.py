@@ -13,7 +13,7 @@ traced schedule functions turn it into the reward coefficients. The host sees th
 in chunks (``Trainer.chunk``: a scan of ``iters_per_chunk`` iterations per call) for
 progress, logging and checkpoints.
 
-    python -m navjax.train                               # configs/ours.yaml defaults
+    python -m navjax.train                               # the defaults (configs/fast.yaml)
     python -m navjax.train --config configs/td3.yaml seed=3 env.num_envs=64
     python -m navjax.train --resume runs/ours
 """
@@ -354,7 +354,7 @@ def main(argv: list[str] | None = None) -> int:
         "checkpoint), 3 diverged (NaN or infinity), 4 cannot write the run folder, "
         "130 interrupted.",
     )
-    ap.add_argument("--config", help="YAML config (default: the shipped ours config)")
+    ap.add_argument("--config", help="YAML config (default: configs/fast.yaml's values)")
     ap.add_argument("--resume", metavar="RUN_DIR", help="continue an interrupted run")
     ap.add_argument(
         "--seeds",

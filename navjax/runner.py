@@ -948,6 +948,8 @@ def _finish(cfg, trainer, run_dir, seeds, rs, records, elapsed, say, confirmed=N
                 )
             result["eval_seed"] = cfg.train.eval_seed
             summary["eval_seconds"] = time.perf_counter() - t0
+            # The confirming evaluation of the last chunk, taken as it is (no second run).
+            summary["eval_from_confirmation"] = chunk_k == last.get("chunk")
             summary["eval"] = result
             who = f"seed {seed}: " if len(seeds) > 1 else ""
             say(

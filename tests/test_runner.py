@@ -107,6 +107,7 @@ def test_the_run_folder(reference):
     assert summary["chunks"] == CHUNKS and summary["seeds_in_program"] == 1
     ev = summary["eval"]
     assert ev["episodes"] == 10 and ev["eval_seed"] == 1_000_003
+    assert summary["eval_from_confirmation"] is False  # no target stop: its own evaluation
     assert ev["Rs"]["value"] + ev["Rc"]["value"] + ev["Rl"]["value"] == pytest.approx(100)
     assert (run / ".lock").read_text() == ""  # released
 
@@ -528,6 +529,7 @@ def test_target_success_and_time_budget_stop_the_run(tmp_path, monkeypatch):
     assert [c["chunk"] for c in summary["heldout"]["confirmations"]] == [2, 3]
     # The final evaluation is the confirmation of chunk 3: the same policy and episodes.
     assert summary["eval"]["stand_in"] == 3 and summary["eval"]["Rs"]["value"] == 90.0
+    assert summary["eval_from_confirmation"]
     assert not any("_result" in r for r in recs)
     assert checkpoint.steps(result.run_dir)[-1] == 3 and navjax.load_policy(result.run_dir)
     # A resume of it has nothing left to do.

@@ -155,6 +155,11 @@ def describe(err: BaseException) -> str:
     return first[:200]
 
 
+# A probe as large as the state, up to this: enough for a file-size limit or a disk
+# that is nearly full, without writing the whole replay buffer a second time.
+_PROBE_MAX_BYTES = 64 * 1024**2
+
+
 def _probe_write(folder: Path, nbytes: int) -> str | None:
     """Write ``nbytes`` to a scratch file in ``folder``; the OS reason it fails, or None.
 
@@ -271,7 +276,7 @@ def save(run_dir: str | Path, step: int, state: Any, meta: dict, keep: int = 2) 
         reason = os_reason(err)
         if reason is None and root.is_dir():
             nbytes = sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(state))
-            reason = _probe_write(root, nbytes)
+            reason = _probe_write(root, min(nbytes, _PROBE_MAX_BYTES))
         raise CheckpointWriteError(
             f"cannot write checkpoint {step} in {str(root)!r}: {reason or describe(err)}"
         ) from None

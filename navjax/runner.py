@@ -742,9 +742,12 @@ def _run(cfg, run_dir: Path, seeds, resume, sinks, progress, say, warn) -> RunRe
     finally:
         for sink in opened:
             sink.close(info)
+        # Also when the run fails: a process that exits while the thread is inside
+        # XLA's compiler aborts ("terminate called ..." and SIGABRT) instead of
+        # reporting its error and exit status.
+        if ahead is not None:
+            ahead.join()
 
-    if ahead is not None:
-        ahead.join()
     summaries = _finish(cfg, trainer, run_dir, seeds, rs, records, elapsed, say, confirmed)
     why = {
         "steps": f"all {cfg.train.total_env_steps:,} env steps",
@@ -805,7 +808,8 @@ def compile_ahead(cfg: config_lib.Config, trainer: Trainer, actor) -> threading.
         for job in jobs:
             job()
 
-    thread = threading.Thread(target=work, name="navjax-compile-ahead", daemon=True)
+    # Not a daemon: the interpreter waits for it at exit rather than killing it mid-compile.
+    thread = threading.Thread(target=work, name="navjax-compile-ahead")
     thread.start()
     return thread
 

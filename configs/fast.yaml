@@ -34,6 +34,10 @@ agent:
   reward_scale: 1.0
   critic_layer_norm: false  # ours
   n_step: 5                 # ours: 5-step returns (SPEC: 1)
+  crossq: false             # ours: CrossQ critics (batch renorm, no target network)
+  critic_bins: 0            # ours: >= 2 for distributional (HL-Gauss) critics
+  value_min: -500.0         # the histogram's range, in return units
+  value_max: 1500.0
 train:
   total_env_steps: 2000000  # at most
   max_episodes: 0

@@ -33,6 +33,10 @@ agent:
   reward_scale: 1.0
   critic_layer_norm: false
   n_step: 1
+  crossq: false
+  critic_bins: 0
+  value_min: -500.0
+  value_max: 1500.0
 train:
   total_env_steps: 2000000
   max_episodes: 0

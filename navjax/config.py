@@ -67,6 +67,14 @@ class AgentConfig:
     critic_layer_norm: bool = False
     # ours: n-step returns (1: the one-step targets of SPEC 6).
     n_step: int = 5
+    # ours, SAC only: CrossQ's critics (batch-normalised, no target network).
+    crossq: bool = False
+    # ours, SAC only: distributional critics, a histogram over this many bins of
+    # [value_min, value_max] (reward-scaled return units) trained by HL-Gauss
+    # cross-entropy; 0: scalar critics.
+    critic_bins: int = 0
+    value_min: float = -500.0
+    value_max: float = 1500.0
 
 
 @dataclass
@@ -217,6 +225,23 @@ def validate(cfg: Config) -> None:
         f"agent.batch_size={a.batch_size} exceeds agent.buffer_size={a.buffer_size}",
     )
     _require(1 <= a.n_step <= 64, f"agent.n_step={a.n_step} must be in [1, 64]")
+    for name in ("crossq", "critic_bins"):
+        _require(
+            a.algo == "sac" or not getattr(a, name),
+            f"agent.{name}={getattr(a, name)} is for agent.algo=sac, not {a.algo!r}",
+        )
+    _require(
+        not (a.crossq and a.critic_layer_norm),
+        "agent.crossq=true batch-renormalises the critics: set agent.critic_layer_norm=false",
+    )
+    _require(
+        a.critic_bins == 0 or a.critic_bins >= 2,
+        f"agent.critic_bins={a.critic_bins} must be 0 (scalar critics) or >= 2",
+    )
+    _require(
+        a.value_min < a.value_max,
+        f"agent.value_min={a.value_min} must be < agent.value_max={a.value_max}",
+    )
     _require(a.policy_delay >= 1, f"agent.policy_delay={a.policy_delay} must be >= 1")
     for name in ("target_noise", "noise_clip", "explore_noise"):
         value = getattr(a, name)

@@ -193,3 +193,107 @@ def test_critic_layer_norm():
     s = normed.init(jax.random.key(0), OBS, 2)
     s2, m = jax.jit(normed.update)(s, fixed_batch(), jax.random.key(1))
     assert np.isfinite(float(m["critic_loss"])) and int(s2.steps) == 1
+
+
+def test_hl_gauss_histogram():
+    from math import erf, sqrt
+
+    from navjax.agents.networks import bin_centres, hl_gauss
+
+    low, high, bins, sigma = -2.0, 2.0, 8, 0.3
+    probs = np.asarray(hl_gauss(jnp.array([0.1, -5.0, 1.95]), low, high, bins, sigma))
+    np.testing.assert_allclose(probs.sum(-1), 1.0, rtol=1e-5)
+    # The mass of each bin is the Gaussian's, renormalised to the interval.
+    edges = np.linspace(low, high, bins + 1)
+    cdf = np.array([0.5 * (1 + erf((e - 0.1) / (sqrt(2) * sigma))) for e in edges])
+    np.testing.assert_allclose(probs[0], np.diff(cdf) / (cdf[-1] - cdf[0]), atol=1e-5)
+    centres = np.asarray(bin_centres(low, high, bins))
+    assert abs((probs[0] * centres).sum() - 0.1) < 0.02
+    # A target outside the range is clipped to its edge: all mass in the end bins.
+    assert probs[1, :2].sum() > 0.99 and probs[2, -2:].sum() > 0.99
+
+
+def fit_to_reward(agent, updates=300):
+    """The agent's critics after ``updates`` updates on a batch that never bootstraps,
+    and their mean distance to the reward."""
+    batch = fixed_batch()._replace(terminal=jnp.ones(64))
+    s = agent.init(jax.random.key(0), OBS, 2)
+
+    def run(s):
+        return jax.lax.scan(
+            lambda st, k: agent.update(st, batch, k), s, jax.random.split(jax.random.key(1), updates)
+        )
+
+    st, history = jax.jit(run)(s)
+    q = agent._q(st.critic, batch.obs, batch.action)[0]
+    return st, history, float(jnp.abs(q - batch.reward).mean())
+
+
+def test_distributional_critics_fit_the_target():
+    agent = SAC(hidden=(32, 32), critic_lr=1e-3, critic_bins=51, value_min=-4.0, value_max=4.0)
+    st, history, error = fit_to_reward(agent)
+    assert st.critic["params"]["VmapMLP_0"]["Dense_2"]["kernel"].shape[-1] == 51
+    loss = np.asarray(history["critic_loss"])
+    assert loss[-20:].mean() < loss[:5].mean()
+    assert error < 0.3, error
+
+
+def test_crossq_has_no_target_network_and_normalises_its_batches():
+    agent = SAC(hidden=(32, 32), crossq=True)
+    s = agent.init(jax.random.key(0), OBS, 2)
+    assert s.target_critic == {} and "BatchRenorm_0" in s.critic["params"]["VmapMLP_0"]
+    stats0 = s.critic["batch_stats"]
+    batch = fixed_batch()
+    s1, m = jax.jit(agent.update)(s, batch, jax.random.key(3))
+    # The critic loss is over both critics in training mode, (s, a) and (s', a') in one
+    # batch, against their own stop-gradient values at (s', a').
+    mean, log_std = agent.actor_net.apply(s.actor, batch.next_obs)
+    from navjax.agents.networks import sample_tanh_gaussian
+
+    next_a, next_logp = sample_tanh_gaussian(mean, log_std, jax.random.split(jax.random.key(3))[0])
+    q_all, _ = agent.critic_net.apply(
+        s.critic,
+        jnp.concatenate([batch.obs, batch.next_obs]),
+        jnp.concatenate([batch.action, next_a]),
+        train=True,
+        mutable=["batch_stats"],
+    )
+    q, next_q = q_all[:, :64], q_all[:, 64:].min(0)
+    target = batch.reward + 0.99 * (1 - batch.terminal) * (next_q - 1.0 * next_logp)
+    want = 0.5 * ((q - target) ** 2).mean(axis=1).sum()
+    np.testing.assert_allclose(float(m["critic_loss"]), float(want), rtol=1e-5)
+    # The running statistics moved, towards the batch's.
+    moved = jax.tree.map(lambda a, b: float(jnp.abs(a - b).max()), stats0, s1.critic["batch_stats"])
+    assert min(jax.tree.leaves(moved)) > 0
+    _, _, error = fit_to_reward(agent)
+    assert error < 0.3, error
+
+
+def test_crossq_batch_statistics_are_averaged_over_devices():
+    """Data parallel, the critics of two devices with half a batch each normalise with
+    the statistics of the whole batch, as one device does."""
+    from navjax.agents.networks import Critics
+
+    batch = fixed_batch()
+    one, two = Critics((32, 32), 2, "batch"), Critics((32, 32), 2, "batch", axis_name="data")
+    variables = one.init(jax.random.key(0), batch.obs, batch.action)
+
+    def apply(net, obs, action):
+        return net.apply(variables, obs, action, train=True, mutable=["batch_stats"])
+
+    q, new = apply(one, batch.obs, batch.action)
+    mesh = jax.make_mesh((2,), ("data",), devices=jax.devices()[:2])
+    spec, rep = jax.sharding.PartitionSpec("data"), jax.sharding.PartitionSpec()
+    split = jax.sharding.NamedSharding(mesh, spec)
+    q2, new2 = jax.jit(
+        jax.shard_map(
+            lambda o, a: apply(two, o, a),
+            mesh=mesh,
+            in_specs=(spec, spec),
+            out_specs=(jax.sharding.PartitionSpec(None, "data"), rep),
+            check_vma=False,
+        )
+    )(jax.device_put(batch.obs, split), jax.device_put(batch.action, split))
+    np.testing.assert_allclose(np.asarray(q2), np.asarray(q), rtol=1e-4, atol=1e-5)
+    for a, b in zip(jax.tree.leaves(new2), jax.tree.leaves(new), strict=True):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-4, atol=1e-6)

@@ -15,6 +15,10 @@ RESULTS = CONFIGS.parent / "results" / "configs"
 ADDED_OFF = {
     ("agent", "critic_layer_norm"): False,
     ("agent", "n_step"): 1,
+    ("agent", "crossq"): False,
+    ("agent", "critic_bins"): 0,
+    ("agent", "value_min"): -500.0,
+    ("agent", "value_max"): 1500.0,
     ("train", "heldout_every"): 0,
     ("train", "heldout_episodes"): 200,
     ("train", "heldout_seed"): 2_000_003,
@@ -134,10 +138,18 @@ def test_overrides_apply_and_round_trip():
         ("train.total_env_steps=-1", r"train.total_env_steps=-1 must be >= 1"),
         ("agent.gamma=1.5", r"agent.gamma=1.5 must be in \(0, 1\]"),
         ("seed", r"override 'seed' is not of the form key=value"),
+        ("agent.critic_bins=1", r"agent.critic_bins=1 must be 0 \(scalar critics\) or >= 2"),
+        ("agent.value_max=-600", r"agent.value_min=-500.0 must be < agent.value_max=-600.0"),
+        ("agent.crossq=true", r"agent.crossq=True is for agent.algo=sac, not 'td3'"),
+        ("agent.critic_layer_norm=true", r"agent.crossq=true batch-renormalises the critics"),
     ],
 )
 def test_bad_values_give_one_line_errors(override, match):
-    overrides = ["agent.buffer_size=1000"] if "batch_size=4096" in override else []
+    overrides = {
+        "agent.batch_size=4096": ["agent.buffer_size=1000"],
+        "agent.crossq=true": ["agent.algo=td3"],
+        "agent.critic_layer_norm=true": ["agent.crossq=true"],
+    }.get(override, [])
     with pytest.raises(config.ConfigError, match=match) as info:
         config.load(CONFIGS / "ours.yaml", [*overrides, override])
     assert "\n" not in str(info.value)

@@ -7,10 +7,13 @@ import papermill as pm
 import pytest
 
 pytestmark = pytest.mark.slow
-NOTEBOOKS = Path(__file__).resolve().parents[1] / "notebooks"
+ROOT = Path(__file__).resolve().parents[1]
+NOTEBOOKS = ROOT / "notebooks"
 
 
-# Each variant and scene family is a program to compile. The state-space notebook runs
+# The notebooks train from the smoke config here (the shipped `ours` is theirs by
+# default), whose programs the other tests compile too. Each variant and scene family is
+# a program to compile. The state-space notebook runs
 # two variants (the proposed state and one ablation) on one scene family; the reward
 # notebook its dynamic schedule, whose programs are the proposed variant's, on two.
 SCENES = {"ablation_state_space": ["dynamic-3"], "ablation_reward": ["dynamic-3", "dynamic-5"]}
@@ -28,6 +31,7 @@ def test_notebook_runs_with_a_tiny_budget(name, tmp_path):
         str(tmp_path / f"{name}.ipynb"),
         parameters=dict(
             BUDGET_STEPS=1600,
+            CONFIG=str(ROOT / "configs" / "smoke.yaml"),
             EPISODES=20,
             OUT=str(out),
             SHIPPED=str(tmp_path / "no-shipped-runs"),

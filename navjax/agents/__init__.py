@@ -27,6 +27,10 @@ def make_agent(cfg, axis_name: str | None = None) -> Agent:
             alpha_lr=cfg.alpha_lr,
             init_alpha=cfg.init_alpha,
             target_entropy=cfg.target_entropy,
+            crossq=cfg.crossq,
+            critic_bins=cfg.critic_bins,
+            value_min=cfg.value_min,
+            value_max=cfg.value_max,
             **common,
         )
     if cfg.algo == "td3":

@@ -1,5 +1,17 @@
 """Soft Actor-Critic (Haarnoja et al. 2018) with twin critics, Polyak targets and a
-learned temperature (SPEC 6): pure ``init``, ``act``, ``update`` over `SACState`."""
+learned temperature (SPEC 6): pure ``init``, ``act``, ``update`` over `SACState`.
+
+Two critic variants of ours, both off by default:
+
+- ``crossq`` (CrossQ, Bhatt et al. 2024): batch-normalised critics and no target
+  network; the critics see (s, a) and (s', a') as one batch, so that both are normalised
+  with the same statistics, and the target is their own stop-gradient value at (s', a').
+  The actor's loss reads the critics with their running statistics.
+- ``critic_bins`` > 0: distributional critics, each a histogram over ``critic_bins``
+  equal bins of [value_min, value_max] (in reward-scaled units), trained by cross-entropy
+  to a Gaussian smear of the scalar target (HL-Gauss, Farebrother et al. 2024); Q is the
+  histogram's mean.
+"""
 
 from __future__ import annotations
 
@@ -12,13 +24,21 @@ import optax
 from flax import struct
 
 from navjax.agents.common import Transition, adam, polyak, td_target
-from navjax.agents.networks import Critics, GaussianActor, sample_tanh_gaussian
+from navjax.agents.networks import (
+    Critics,
+    GaussianActor,
+    bin_centres,
+    hl_gauss,
+    sample_tanh_gaussian,
+)
 
 
 @struct.dataclass
 class SACState:
     actor: dict
+    # The critics' variables: {"params"} and, with CrossQ, {"batch_stats"}.
     critic: dict
+    # Polyak-averaged critics; with CrossQ, which has none, an empty dict.
     target_critic: dict
     log_alpha: jnp.ndarray
     actor_opt: optax.OptState
@@ -39,6 +59,10 @@ class SAC:
     target_entropy: float = -2.0
     reward_scale: float = 1.0
     critic_layer_norm: bool = False
+    crossq: bool = False
+    critic_bins: int = 0
+    value_min: float = -500.0
+    value_max: float = 1500.0
     # Data-parallel training: the mapped axis the gradients are averaged over.
     axis_name: str | None = None
     action_size: int = 2
@@ -47,9 +71,41 @@ class SAC:
     def actor_net(self):
         return GaussianActor(tuple(self.hidden), self.action_size)
 
+    def __post_init__(self):
+        if self.crossq and self.critic_layer_norm:
+            raise ValueError("crossq batch-renormalises the critics: drop critic_layer_norm")
+        if self.critic_bins == 1 or self.critic_bins < 0:
+            raise ValueError(f"critic_bins={self.critic_bins} must be 0 (scalar) or >= 2")
+        if self.critic_bins and not self.value_min < self.value_max:
+            raise ValueError(f"value_min={self.value_min} must be < value_max={self.value_max}")
+
     @property
     def critic_net(self):
-        return Critics(tuple(self.hidden), 2, self.critic_layer_norm)
+        norm = "batch" if self.crossq else ("layer" if self.critic_layer_norm else None)
+        return Critics(tuple(self.hidden), 2, norm, self.critic_bins, self.axis_name)
+
+    def _q(self, variables, obs, action, train: bool = False):
+        """Q of both critics (2, batch), their logits (2, batch, bins) or None, and the
+        updated batch statistics (CrossQ in training mode) or None."""
+        if train and self.crossq:
+            out, new = self.critic_net.apply(
+                variables, obs, action, train=True, mutable=["batch_stats"]
+            )
+            stats = new["batch_stats"]
+        else:
+            out, stats = self.critic_net.apply(variables, obs, action), None
+        if not self.critic_bins:
+            return out, None, stats
+        centres = bin_centres(self.value_min, self.value_max, self.critic_bins)
+        return (jax.nn.softmax(out) * centres).sum(-1), out, stats
+
+    def _critic_error(self, q, logits, target):
+        """The critics' loss, summed over both, against a (batch,) target."""
+        if not self.critic_bins:
+            return 0.5 * ((q - target) ** 2).mean(axis=1).sum()
+        sigma = 0.75 * (self.value_max - self.value_min) / self.critic_bins
+        probs = hl_gauss(target, self.value_min, self.value_max, self.critic_bins, sigma)
+        return -(probs * jax.nn.log_softmax(logits)).sum(-1).mean(axis=1).sum()
 
     def _opts(self):
         lrs = (self.actor_lr, self.critic_lr, self.alpha_lr)
@@ -60,16 +116,16 @@ class SAC:
         obs = jnp.zeros((1, obs_size))
         act = jnp.zeros((1, self.action_size))
         actor = self.actor_net.init(k_actor, obs)
-        critic = self.critic_net.init(k_critic, obs, act)
+        critic = dict(self.critic_net.init(k_critic, obs, act))
         log_alpha = jnp.log(jnp.asarray(self.init_alpha, jnp.float32))
         a_opt, c_opt, t_opt = self._opts()
         return SACState(
             actor=actor,
             critic=critic,
-            target_critic=critic,
+            target_critic={} if self.crossq else critic,
             log_alpha=log_alpha,
             actor_opt=a_opt.init(actor),
-            critic_opt=c_opt.init(critic),
+            critic_opt=c_opt.init({"params": critic["params"]}),
             alpha_opt=t_opt.init(log_alpha),
             steps=jnp.zeros((), jnp.int32),
         )
@@ -91,28 +147,48 @@ class SAC:
 
         mean, log_std = self.actor_net.apply(state.actor, batch.next_obs)
         next_action, next_logp = sample_tanh_gaussian(mean, log_std, k_next)
-        next_q = self.critic_net.apply(state.target_critic, batch.next_obs, next_action).min(0)
-        target = td_target(
-            self.reward_scale * batch.reward,
-            batch.terminal,
-            self.gamma,
-            next_q - alpha * next_logp,
-            batch.discount,
-        )
-        target = jax.lax.stop_gradient(target)
 
-        def critic_loss(params):
-            q = self.critic_net.apply(params, batch.obs, batch.action)
-            return 0.5 * ((q - target) ** 2).mean(axis=1).sum(), q
+        def target_from(next_q):
+            target = td_target(
+                self.reward_scale * batch.reward,
+                batch.terminal,
+                self.gamma,
+                next_q - alpha * next_logp,
+                batch.discount,
+            )
+            return jax.lax.stop_gradient(target)
 
-        (c_loss, q), grads = jax.value_and_grad(critic_loss, has_aux=True)(state.critic)
-        updates, critic_opt = c_opt.update(grads, state.critic_opt, state.critic)
-        critic = optax.apply_updates(state.critic, updates)
+        if self.crossq:
+            n = batch.obs.shape[0]
+            joint_obs = jnp.concatenate([batch.obs, batch.next_obs])
+            joint_action = jnp.concatenate([batch.action, next_action])
+
+            def critic_loss(trainable):
+                variables = {**trainable, "batch_stats": state.critic["batch_stats"]}
+                q_all, logits, stats = self._q(variables, joint_obs, joint_action, train=True)
+                target = target_from(q_all[:, n:].min(0))
+                logits = None if logits is None else logits[:, :n]
+                return self._critic_error(q_all[:, :n], logits, target), (q_all[:, :n], stats)
+
+        else:
+            next_q = self._q(state.target_critic, batch.next_obs, next_action)[0].min(0)
+            target = target_from(next_q)
+
+            def critic_loss(trainable):
+                q, logits, _ = self._q(trainable, batch.obs, batch.action)
+                return self._critic_error(q, logits, target), (q, None)
+
+        trainable = {"params": state.critic["params"]}
+        (c_loss, (q, stats)), grads = jax.value_and_grad(critic_loss, has_aux=True)(trainable)
+        updates, critic_opt = c_opt.update(grads, state.critic_opt, trainable)
+        critic = {**state.critic, **optax.apply_updates(trainable, updates)}
+        if stats is not None:
+            critic["batch_stats"] = stats
 
         def actor_loss(params):
             mean, log_std = self.actor_net.apply(params, batch.obs)
             action, logp = sample_tanh_gaussian(mean, log_std, k_new)
-            q_new = self.critic_net.apply(critic, batch.obs, action).min(0)
+            q_new = self._q(critic, batch.obs, action)[0].min(0)
             return (alpha * logp - q_new).mean(), logp
 
         (a_loss, logp), grads = jax.value_and_grad(actor_loss, has_aux=True)(state.actor)
@@ -131,7 +207,9 @@ class SAC:
         new = state.replace(
             actor=actor,
             critic=critic,
-            target_critic=polyak(state.target_critic, critic, self.tau),
+            target_critic=(
+                {} if self.crossq else polyak(state.target_critic, critic, self.tau)
+            ),
             log_alpha=log_alpha,
             actor_opt=actor_opt,
             critic_opt=critic_opt,

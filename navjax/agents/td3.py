@@ -55,7 +55,8 @@ class TD3:
 
     @property
     def critic_net(self):
-        return Critics(tuple(self.hidden), self.num_critics, self.critic_layer_norm)
+        norm = "layer" if self.critic_layer_norm else None
+        return Critics(tuple(self.hidden), self.num_critics, norm)
 
     def init(self, key: jax.Array, obs_size: int, action_size: int | None = None) -> TD3State:
         k_actor, k_critic = jax.random.split(key)

@@ -220,9 +220,8 @@ def fit_to_reward(agent, updates=300):
     s = agent.init(jax.random.key(0), OBS, 2)
 
     def run(s):
-        return jax.lax.scan(
-            lambda st, k: agent.update(st, batch, k), s, jax.random.split(jax.random.key(1), updates)
-        )
+        keys = jax.random.split(jax.random.key(1), updates)
+        return jax.lax.scan(lambda st, k: agent.update(st, batch, k), s, keys)
 
     st, history = jax.jit(run)(s)
     q = agent._q(st.critic, batch.obs, batch.action)[0]

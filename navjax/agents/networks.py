@@ -68,9 +68,8 @@ class BatchRenorm(nn.Module):
 
 class MLP(nn.Module):
     """Dense layers with ReLU; ``norm``: None, "layer" or "batch" (`BatchRenorm`) before
-    each ReLU (and, for "batch", on the input too, as CrossQ does). Batch statistics are averaged over
-    ``axis_name`` (data parallel) where given; ``train`` selects batch statistics (and
-    updates the running ones) over the running averages."""
+    each ReLU (and, for "batch", on the input too, as CrossQ does). ``train`` selects the
+    batch's statistics (and updates the running ones) over the running ones."""
 
     hidden: Sequence[int]
     out: int

@@ -207,9 +207,7 @@ class SAC:
         new = state.replace(
             actor=actor,
             critic=critic,
-            target_critic=(
-                {} if self.crossq else polyak(state.target_critic, critic, self.tau)
-            ),
+            target_critic=({} if self.crossq else polyak(state.target_critic, critic, self.tau)),
             log_alpha=log_alpha,
             actor_opt=actor_opt,
             critic_opt=critic_opt,

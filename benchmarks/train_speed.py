@@ -29,7 +29,7 @@ from navjax.train import make_train  # noqa: E402
 from navjax.xla import machine  # noqa: E402
 
 SETTINGS = (
-    "",  # the shipped default: 32 envs, 2 x 64, batch 256, 2 updates per iteration, 3-step
+    "",  # the shipped default: 32 envs, 2 x 64, batch 256, 2 updates per iteration, 5-step
     "train.devices=2",  # the same, data parallel over the two devices of the CPU
     # ours.yaml's learner (the settings that made results/): 2 x 128, one-step returns
     "agent.hidden=[128,128] agent.n_step=1",
@@ -39,6 +39,8 @@ SETTINGS = (
     "train.updates_per_iter=1",
     "env.num_envs=128",
     "env.num_envs=128 train.updates_per_iter=8",
+    "agent.crossq=true",  # CrossQ's critics
+    "agent.critic_bins=51",  # distributional critics
     "agent.algo=td3",
     "agent.algo=ddpg",
     "env.num_envs=1 agent.hidden=[256,256] agent.batch_size=512 train.updates_per_iter=1",

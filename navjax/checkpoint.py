@@ -100,8 +100,10 @@ def _contained():
     threading.excepthook = lambda *_: None
     try:
         yield
-    finally:
+    except BaseException:
         gc.collect()  # abandoned coroutines are collected (and silenced) here
+        raise
+    finally:
         absl.setLevel(level)
         sys.unraisablehook, threading.excepthook = unraisable, excepthook
 

@@ -63,19 +63,17 @@ def load_benchmark():
 # The longest modules first: xdist hands modules to whichever worker is free, and a long
 # module started last leaves the other core idle until it ends.
 LONGEST_FIRST = [
-    "test_runner.py",
     "test_faults.py",
-    "test_train.py",
-    "test_distributed.py",
+    "test_runner.py",
     "test_notebooks.py",
-    "test_evaluate.py",
+    "test_train.py",
     "test_sweep.py",
-    "test_wrappers.py",
+    "test_evaluate.py",
     "test_reproduce.py",
-    "test_mix.py",
+    "test_wrappers.py",
     "test_agents.py",
     "test_nav_env.py",
-    "test_time_to_success.py",
+    "test_mix.py",
 ]
 
 

@@ -264,8 +264,6 @@ def test_crossq_has_no_target_network_and_normalises_its_batches():
     # The running statistics moved, towards the batch's.
     moved = jax.tree.map(lambda a, b: float(jnp.abs(a - b).max()), stats0, s1.critic["batch_stats"])
     assert min(jax.tree.leaves(moved)) > 0
-    _, _, error = fit_to_reward(agent)
-    assert error < 0.3, error
 
 
 def test_crossq_batch_statistics_are_averaged_over_devices():

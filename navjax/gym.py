@@ -1,0 +1,131 @@
+"""navjax as a Gymnasium environment (the optional ``gym`` extra: ``pip install
+navjax[gym]``).
+
+    import gymnasium as gym
+    import navjax.gym  # registers the ids below
+
+    env = gym.make("navjax/density-3-v0", render_mode="rgb_array")
+    obs, info = env.reset(seed=0)
+    obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+
+One episode of the JAX environment (`navjax.env.NavEnv`), its ``reset`` and ``step``
+jitted: the same observation (float32, the config's state space), action ((v, yaw
+rate) commands in [-1, 1]^2), reward and episode end. ``terminated`` is a success or a
+collision, ``truncated`` the timeout (through which a learner should bootstrap), and
+``info["outcome"]`` names which. Ids: ``navjax/train-v0`` and one per paper scene
+(``navjax/density-1-v0`` ... ``navjax/dynamic-5-v0``); ``navjax/nav-v0`` takes any
+``scenario=`` name, and every id takes `EnvParams` overrides as keyword arguments
+(``gym.make("navjax/train-v0", num_cylinders=10, state_space="baseline")``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+try:
+    import gymnasium
+    from gymnasium import spaces
+except ImportError as err:  # pragma: no cover - exercised only without the extra
+    raise ImportError(
+        "navjax.gym needs gymnasium: pip install 'navjax[gym]' (or gymnasium>=1.0)"
+    ) from err
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from navjax.env.nav_env import COLLISION, OUTCOMES, SUCCESS, TIMEOUT
+from navjax.env.scenarios import PAPER_SCENES, make_env
+
+_RESET = jax.jit(lambda env, key, params: env.reset(key, params), static_argnums=0)
+_STEP = jax.jit(
+    lambda env, key, state, action, params: env.step(key, state, action, params),
+    static_argnums=0,
+)
+
+
+class NavJaxEnv(gymnasium.Env):
+    """One navjax episode at a time behind Gymnasium's API (see the module docstring)."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(self, scenario: str = "train", render_mode: str | None = None, **overrides):
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode={render_mode!r} must be one of {self.metadata['render_modes']}"
+            )
+        self.scenario = scenario
+        self.render_mode = render_mode
+        self._env, self._params = make_env(scenario, **overrides)
+        if self._params.mix is not None:
+            raise ValueError("navjax.gym: a mix of scene families is not supported")
+        size = self._env.observation_size(self._params)
+        self.observation_space = spaces.Box(-np.inf, np.inf, (size,), np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (self._env.num_actions,), np.float32)
+        self.metadata = {**self.metadata, "render_fps": round(1.0 / float(self._params.dt))}
+        self._key = None
+        self._state = None
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        # The episode's JAX key comes from Gymnasium's generator: the same seed, the
+        # same scene and the same noise.
+        self._key = jax.random.key(int(self.np_random.integers(0, 2**31 - 1)))
+        self._key, k = jax.random.split(self._key)
+        obs, self._state = _RESET(self._env, k, self._params)
+        return np.asarray(obs, np.float32), {"outcome": OUTCOMES[0]}
+
+    def step(self, action):
+        if self._state is None:
+            raise RuntimeError("call reset() before step()")
+        action = np.asarray(action, np.float32)
+        if action.shape != self.action_space.shape:
+            raise ValueError(f"action of shape {action.shape}, expected {self.action_space.shape}")
+        self._key, k = jax.random.split(self._key)
+        obs, self._state, reward, _, info = _STEP(
+            self._env, k, self._state, jnp.asarray(action), self._params
+        )
+        outcome = int(info["outcome"])
+        terminated = outcome in (SUCCESS, COLLISION)
+        truncated = outcome == TIMEOUT
+        return (
+            np.asarray(obs, np.float32),
+            float(reward),
+            terminated,
+            truncated,
+            {"outcome": OUTCOMES[outcome]},
+        )
+
+    def render(self):
+        if self.render_mode != "rgb_array" or self._state is None:
+            return None
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+        from matplotlib import patches
+
+        from navjax.plots import draw_scene
+
+        state = jax.device_get(self._state)
+        fig, ax = plt.subplots(figsize=(4, 4), dpi=64)
+        draw_scene(ax, state.obstacles, float(self._params.field_half_size), show_motion=False)
+        ax.add_patch(patches.Circle(np.asarray(state.pos), 0.25, fill=False, color="k"))
+        ax.plot(*np.asarray(state.goal), marker="*", color="gold", mec="k", ms=10)
+        ax.set_axis_off()
+        fig.canvas.draw()
+        frame = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
+        plt.close(fig)
+        return frame
+
+
+def _register() -> None:
+    for scenario in ("train", *PAPER_SCENES):
+        env_id = f"navjax/{scenario}-v0"
+        if env_id not in gymnasium.registry:
+            gymnasium.register(env_id, entry_point=NavJaxEnv, kwargs={"scenario": scenario})
+    if "navjax/nav-v0" not in gymnasium.registry:
+        gymnasium.register("navjax/nav-v0", entry_point=NavJaxEnv)
+
+
+_register()

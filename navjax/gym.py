@@ -12,7 +12,11 @@ One episode of the JAX environment (`navjax.env.NavEnv`), its ``reset`` and ``st
 jitted: the same observation (float32, the config's state space), action ((v, yaw
 rate) commands in [-1, 1]^2), reward and episode end. ``terminated`` is a success or a
 collision, ``truncated`` the timeout (through which a learner should bootstrap), and
-``info["outcome"]`` names which. Ids: ``navjax/train-v0`` and one per paper scene
+``info["outcome"]`` names which. `NavJaxVectorEnv` steps ``num_envs`` of them as one
+jitted batch (`navjax.env.VecEnv`) with Gymnasium's same-step autoreset: an episode
+that ends returns the next one's first observation, its own last one in
+``info["final_obs"]`` (where ``info["_final_obs"]``); ``gym.make_vec(id, num_envs=N)``
+makes one. Ids: ``navjax/train-v0`` and one per paper scene
 (``navjax/density-1-v0`` ... ``navjax/dynamic-5-v0``); ``navjax/nav-v0`` takes any
 ``scenario=`` name, and every id takes `EnvParams` overrides as keyword arguments
 (``gym.make("navjax/train-v0", num_cylinders=10, state_space="baseline")``).
@@ -33,9 +37,12 @@ except ImportError as err:  # pragma: no cover - exercised only without the extr
 import jax
 import jax.numpy as jnp
 import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
 
 from navjax.env.nav_env import COLLISION, OUTCOMES, SUCCESS, TIMEOUT
 from navjax.env.scenarios import PAPER_SCENES, make_env
+from navjax.env.wrappers import VecEnv
 
 _RESET = jax.jit(lambda env, key, params: env.reset(key, params), static_argnums=0)
 _STEP = jax.jit(
@@ -119,13 +126,78 @@ class NavJaxEnv(gymnasium.Env):
         return frame
 
 
+class NavJaxVectorEnv(VectorEnv):
+    """``num_envs`` navjax episodes as one jitted batch, same-step autoreset."""
+
+    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
+
+    def __init__(self, num_envs: int = 8, scenario: str = "train", **overrides):
+        if int(num_envs) < 1:
+            raise ValueError(f"num_envs={num_envs} must be >= 1")
+        single = NavJaxEnv(scenario, **overrides)
+        self.scenario = scenario
+        self.num_envs = int(num_envs)
+        self._params = single._params
+        self._vec = VecEnv(single._env, self.num_envs)
+        self.single_observation_space = single.observation_space
+        self.single_action_space = single.action_space
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self._reset = jax.jit(self._vec.reset)
+        self._step = jax.jit(self._vec.step)
+        self._key = None
+        self._state = None
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        self._key = jax.random.key(int(self.np_random.integers(0, 2**31 - 1)))
+        self._key, k = jax.random.split(self._key)
+        obs, self._state = self._reset(k, self._params)
+        return np.asarray(obs, np.float32), {}
+
+    def step(self, actions):
+        if self._state is None:
+            raise RuntimeError("call reset() before step()")
+        actions = np.asarray(actions, np.float32)
+        if actions.shape != self.action_space.shape:
+            raise ValueError(
+                f"actions of shape {actions.shape}, expected {self.action_space.shape}"
+            )
+        self._key, k = jax.random.split(self._key)
+        obs, self._state, reward, done, info = self._step(
+            k, self._state, jnp.asarray(actions), self._params
+        )
+        outcome = np.asarray(info["outcome"])
+        done = np.asarray(done, bool)
+        infos = {
+            "outcome": np.array([OUTCOMES[o] for o in outcome]),
+            "_outcome": np.ones(self.num_envs, bool),
+            "final_obs": np.asarray(info["next_obs"], np.float32),
+            "_final_obs": done,
+        }
+        return (
+            np.asarray(obs, np.float32),
+            np.asarray(reward, np.float64),
+            (outcome == SUCCESS) | (outcome == COLLISION),
+            outcome == TIMEOUT,
+            infos,
+        )
+
+
 def _register() -> None:
     for scenario in ("train", *PAPER_SCENES):
         env_id = f"navjax/{scenario}-v0"
         if env_id not in gymnasium.registry:
-            gymnasium.register(env_id, entry_point=NavJaxEnv, kwargs={"scenario": scenario})
+            gymnasium.register(
+                env_id,
+                entry_point=NavJaxEnv,
+                vector_entry_point=NavJaxVectorEnv,
+                kwargs={"scenario": scenario},
+            )
     if "navjax/nav-v0" not in gymnasium.registry:
-        gymnasium.register("navjax/nav-v0", entry_point=NavJaxEnv)
+        gymnasium.register(
+            "navjax/nav-v0", entry_point=NavJaxEnv, vector_entry_point=NavJaxVectorEnv
+        )
 
 
 _register()

@@ -37,14 +37,15 @@ def test_an_episode_is_the_jax_apis_episode(env):
     jenv, params = make_env("train", **SMALL)
     key = jax.random.key(int(seeding.np_random(3)[0].integers(0, 2**31 - 1)))
     key, k = jax.random.split(key)
-    want, state = jenv.reset(k, params)
+    want, state = jax.jit(jenv.reset)(k, params)
     np.testing.assert_array_equal(obs, np.asarray(want))
+    step = jax.jit(jenv.step)
     rng = np.random.default_rng(0)
     for _ in range(40):
         action = rng.uniform(-1, 1, 2).astype(np.float32)
         obs, reward, terminated, truncated, info = env.step(action)
         key, k = jax.random.split(key)
-        want, state, want_r, done, jinfo = jenv.step(k, state, action, params)
+        want, state, want_r, done, jinfo = step(k, state, action, params)
         np.testing.assert_allclose(obs, np.asarray(want), rtol=1e-6, atol=1e-6)
         assert reward == pytest.approx(float(want_r), rel=1e-5, abs=1e-5)
         assert (terminated or truncated) == bool(done)
@@ -81,3 +82,39 @@ def test_bad_arguments_are_named():
     e.reset(seed=0)
     with pytest.raises(ValueError, match=r"action of shape \(3,\), expected \(2,\)"):
         e.step(np.zeros(3, np.float32))
+
+
+def test_the_vector_env_is_the_jitted_batch_with_same_step_autoreset():
+    from navjax.env import VecEnv
+
+    n = 4
+    venv = gymnasium.make_vec(
+        "navjax/train-v0", num_envs=n, vectorization_mode="vector_entry_point", max_steps=6, **SMALL
+    )
+    assert venv.metadata["autoreset_mode"] == gymnasium.vector.AutoresetMode.SAME_STEP
+    assert venv.observation_space.shape == (n, 83) and venv.action_space.shape == (n, 2)
+    obs, _ = venv.reset(seed=1)
+    jenv, params = make_env("train", max_steps=6, **SMALL)
+    vec = VecEnv(jenv, n)
+    key = jax.random.key(int(seeding.np_random(1)[0].integers(0, 2**31 - 1)))
+    key, k = jax.random.split(key)
+    want, state = jax.jit(vec.reset)(k, params)
+    np.testing.assert_array_equal(obs, np.asarray(want))
+    step = jax.jit(vec.step)
+    ended = 0
+    for _ in range(8):
+        actions = np.full((n, 2), 0.1, np.float32)
+        obs, reward, terminated, truncated, info = venv.step(actions)
+        key, k = jax.random.split(key)
+        want, state, want_r, done, jinfo = step(k, state, actions, params)
+        np.testing.assert_allclose(obs, np.asarray(want), atol=1e-6)
+        np.testing.assert_allclose(reward, np.asarray(want_r), rtol=1e-4, atol=1e-4)
+        np.testing.assert_array_equal(terminated | truncated, np.asarray(done))
+        np.testing.assert_array_equal(info["_final_obs"], np.asarray(done))
+        np.testing.assert_allclose(info["final_obs"], np.asarray(jinfo["next_obs"]), atol=1e-6)
+        # An episode that ended returns the next one's first observation.
+        assert np.all(np.asarray(state.t)[np.asarray(done)] == 0)
+        ended += int(np.sum(done))
+    assert ended >= n  # every environment timed out at step 6 at the latest
+    with pytest.raises(ValueError, match=r"actions of shape \(2,\), expected \(4, 2\)"):
+        venv.step(np.zeros(2, np.float32))

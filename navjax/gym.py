@@ -51,6 +51,12 @@ _STEP = jax.jit(
 )
 
 
+def _keys(np_random) -> tuple[jax.Array, jax.Array]:
+    """The JAX keys of a reset, drawn from Gymnasium's seeded generator (the same seed,
+    the same scenes and noise): the key the steps split from, and the reset's."""
+    return jax.random.split(jax.random.key(int(np_random.integers(0, 2**31 - 1))))
+
+
 class NavJaxEnv(gymnasium.Env):
     """One navjax episode at a time behind Gymnasium's API (see the module docstring)."""
 
@@ -75,10 +81,7 @@ class NavJaxEnv(gymnasium.Env):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
-        # The episode's JAX key comes from Gymnasium's generator: the same seed, the
-        # same scene and the same noise.
-        self._key = jax.random.key(int(self.np_random.integers(0, 2**31 - 1)))
-        self._key, k = jax.random.split(self._key)
+        self._key, k = _keys(self.np_random)
         obs, self._state = _RESET(self._env, k, self._params)
         return np.asarray(obs, np.float32), {"outcome": OUTCOMES[0]}
 
@@ -150,8 +153,7 @@ class NavJaxVectorEnv(VectorEnv):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
-        self._key = jax.random.key(int(self.np_random.integers(0, 2**31 - 1)))
-        self._key, k = jax.random.split(self._key)
+        self._key, k = _keys(self.np_random)
         obs, self._state = self._reset(k, self._params)
         return np.asarray(obs, np.float32), {}
 

@@ -194,6 +194,7 @@ def validate(cfg: Config) -> None:
     """Check values and relations; raise ConfigError naming the first bad key."""
     from navjax.env import SCENARIO_NAMES, make_mixed_params, make_params
     from navjax.env.params import REWARD_SCHEDULES, STATE_SPACES
+    from navjax.env.scene_file import is_scene_file
 
     a, e, t = cfg.agent, cfg.env, cfg.train
     _require(bool(cfg.name) and "/" not in cfg.name, f"name={cfg.name!r} must be a plain name")
@@ -269,14 +270,16 @@ def validate(cfg: Config) -> None:
     if t.devices > 1:
         _check_split(cfg, t.devices)
     for where, scenario in (("env.scenario", e.scenario), ("train.eval_scenario", t.eval_scenario)):
+        scene_file = is_scene_file(scenario)
         _require(
-            scenario in SCENARIO_NAMES,
-            f"{where}={scenario!r} must be one of {', '.join(SCENARIO_NAMES)}",
+            scenario in SCENARIO_NAMES or scene_file,
+            f"{where}={scenario!r} must be one of {', '.join(SCENARIO_NAMES)} "
+            "or a scene file (.yaml)",
         )
         try:
             make_params(scenario, **env_overrides(cfg))
         except ValueError as err:
-            raise ConfigError(f"env.params: {err}") from None
+            raise ConfigError(f"{where}: {err}" if scene_file else f"env.params: {err}") from None
     if e.mix:
         try:
             make_mixed_params(e.mix, **env_overrides(cfg))

@@ -135,70 +135,171 @@ def precompile(policy, scenario: str, episodes: int, batch: int = 1000, **overri
     return compile_now
 
 
+def _start(env: NavEnv, source, params: EnvParams, from_scenes: bool, same_scene: bool):
+    """Observations and states of a batch: drawn from keys (n,), or started from a
+    batched `Scene`; with ``same_scene`` every episode gets the first one's scene."""
+    if from_scenes:
+        return jax.vmap(env.reset_to, in_axes=(0, None))(source, params)
+    obs, state = jax.vmap(env.reset, in_axes=(0, None))(source, params)
+    if same_scene:
+        one = jax.tree.map(lambda x: x[0], state)
+        state = jax.vmap(lambda s: s.replace(obstacles=one.obstacles, goal=one.goal))(state)
+        beams = jax.vmap(env.lidar, in_axes=(0, None))(state, params)
+        state = state.replace(beam_distances=beams)
+        obs = jax.vmap(env.observation, in_axes=(0, None))(state, params)
+    return obs, state
+
+
+def _carry(obs, state, trajectories: bool, max_steps: int) -> dict:
+    n = obs.shape[0]
+    carry = dict(
+        obs=obs,
+        state=state,
+        done=jnp.zeros(n, bool),
+        outcome=jnp.zeros(n, jnp.int32),
+        length=jnp.zeros(n, jnp.int32),
+        ret=jnp.zeros(n),
+        t=jnp.zeros((), jnp.int32),
+    )
+    if trajectories:
+        carry["path"] = jnp.zeros((n, max_steps + 1, 2)).at[:, 0].set(state.pos)
+    return carry
+
+
+def _advance(env: NavEnv, c: dict, action, params: EnvParams) -> dict:
+    """One step of every episode still flying; ended ones keep their last state."""
+    obs, state, reward, done, info = jax.vmap(env.step, in_axes=(None, 0, 0, None))(
+        jax.random.key(0),
+        c["state"],
+        action,
+        params,  # the key is unused (deterministic)
+    )
+    live = ~c["done"]
+
+    def keep(new, old):
+        return jnp.where(live.reshape((-1,) + (1,) * (new.ndim - 1)), new, old)
+
+    new = dict(
+        obs=keep(obs, c["obs"]),
+        state=jax.tree.map(keep, state, c["state"]),
+        done=c["done"] | done,
+        outcome=jnp.where(live & done, info["outcome"], c["outcome"]),
+        length=c["length"] + live,
+        ret=c["ret"] + jnp.where(live, reward, 0.0),
+        t=c["t"] + 1,
+    )
+    if "path" in c:
+        new["path"] = c["path"].at[:, c["t"] + 1].set(new["state"].pos)
+    return new
+
+
+def _results(c: dict, first_state=None) -> dict:
+    res = dict(
+        outcome=c["outcome"],
+        length=c["length"],
+        path_length=c["state"].path_length,
+        ret=c["ret"],
+    )
+    if "path" in c:
+        res["path"] = c["path"]
+        res["obstacles"] = jax.tree.map(lambda x: x[0], first_state.obstacles)
+        res["goal"] = first_state.goal[0]
+    return res
+
+
 @functools.lru_cache(maxsize=64)
-def _batch_runner(env: NavEnv, max_steps: int, trajectories: bool, same_scene: bool):
+def _batch_runner(
+    env: NavEnv, max_steps: int, trajectories: bool, same_scene: bool, from_scenes: bool = False
+):
     @counted("run_episodes")
-    def run(policy, keys, params):
-        obs, state = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
-        if same_scene:
-            one = jax.tree.map(lambda x: x[0], state)
-            state = jax.vmap(lambda s: s.replace(obstacles=one.obstacles, goal=one.goal))(state)
-            beams = jax.vmap(env.lidar, in_axes=(0, None))(state, params)
-            state = state.replace(beam_distances=beams)
-            obs = jax.vmap(env.observation, in_axes=(0, None))(state, params)
-        n = keys.shape[0]
-        carry0 = dict(
-            obs=obs,
-            state=state,
-            done=jnp.zeros(n, bool),
-            outcome=jnp.zeros(n, jnp.int32),
-            length=jnp.zeros(n, jnp.int32),
-            ret=jnp.zeros(n),
-            t=jnp.zeros((), jnp.int32),
-        )
-        if trajectories:
-            carry0["path"] = jnp.zeros((n, max_steps + 1, 2)).at[:, 0].set(state.pos)
+    def run(policy, source, params):
+        obs, state = _start(env, source, params, from_scenes, same_scene)
+        carry0 = _carry(obs, state, trajectories, max_steps)
 
         def cond(c):
             return ~jnp.all(c["done"]) & (c["t"] < max_steps)
 
         def body(c):
-            action = policy(c["obs"])
-            obs, state, reward, done, info = jax.vmap(env.step, in_axes=(None, 0, 0, None))(
-                keys[0], c["state"], action, params
-            )
-            live = ~c["done"]
+            return _advance(env, c, policy(c["obs"]), params)
 
-            def keep(new, old):
-                return jnp.where(live.reshape((-1,) + (1,) * (new.ndim - 1)), new, old)
-
-            new = dict(
-                obs=keep(obs, c["obs"]),
-                state=jax.tree.map(keep, state, c["state"]),
-                done=c["done"] | done,
-                outcome=jnp.where(live & done, info["outcome"], c["outcome"]),
-                length=c["length"] + live,
-                ret=c["ret"] + jnp.where(live, reward, 0.0),
-                t=c["t"] + 1,
-            )
-            if trajectories:
-                new["path"] = c["path"].at[:, c["t"] + 1].set(new["state"].pos)
-            return new
-
-        c = jax.lax.while_loop(cond, body, carry0)
-        res = dict(
-            outcome=c["outcome"],
-            length=c["length"],
-            path_length=c["state"].path_length,
-            ret=c["ret"],
-        )
-        if trajectories:
-            res["path"] = c["path"]
-            res["obstacles"] = jax.tree.map(lambda x: x[0], state.obstacles)
-            res["goal"] = state.goal[0]
-        return res
+        return _results(jax.lax.while_loop(cond, body, carry0), state)
 
     return jax.jit(run)
+
+
+def scene_batches(scenes, batch: int):
+    """``(start, n)`` and the batch of ``scenes`` from ``start``, padded to ``batch``
+    episodes by repeating the last (so that every batch runs one program)."""
+    total = int(np.shape(scenes.heading)[0])
+    for start in range(0, total, batch):
+        n = min(batch, total - start)
+        idx = np.minimum(np.arange(start, start + batch), total - 1)
+        yield start, n, jax.tree.map(lambda x, i=idx: jnp.asarray(np.asarray(x)[i]), scenes)
+
+
+def run_scenes(
+    policy: Callable[[jnp.ndarray], jnp.ndarray],
+    env: NavEnv,
+    params: EnvParams,
+    scenes,
+    batch: int = 1000,
+) -> dict[str, np.ndarray]:
+    """`run_episodes` on given episodes: ``scenes`` is a batched `Scene` (a suite's),
+    each episode starting from its own layout exactly as given."""
+    policy = _program_arg(policy)
+    run = _batch_runner(env, int(params.max_steps), False, False, True)
+    total = int(np.shape(scenes.heading)[0])
+    out: dict[str, list] = {}
+    for _, n, chunk in scene_batches(scenes, max(1, min(batch, total))):
+        res = jax.device_get(_call(run, policy, chunk, params))
+        for k, v in res.items():
+            out.setdefault(k, []).append(np.asarray(v)[:n])
+    return {k: np.concatenate(v) for k, v in out.items()}
+
+
+@functools.lru_cache(maxsize=16)
+def _host_programs(env: NavEnv):
+    def start(scenes, params):
+        return _carry(*_start(env, scenes, params, True, False), False, 0)
+
+    start = jax.jit(start)
+    advance = jax.jit(functools.partial(_advance, env))
+    return start, advance
+
+
+def run_scenes_host(
+    predict: Callable[[np.ndarray], np.ndarray],
+    env: NavEnv,
+    params: EnvParams,
+    scenes,
+    batch: int = 1000,
+) -> dict[str, np.ndarray]:
+    """`run_scenes` for a policy outside JAX: ``predict`` maps a NumPy batch of
+    observations (n, obs) float32 to actions (n, 2) in [-1, 1] (a PyTorch or ONNX
+    policy, another library's agent). The environment steps stay compiled; the loop
+    and the policy run on the host. The same episodes give the same outcomes as
+    `run_scenes` for the same policy."""
+    start, advance = _host_programs(env)
+    total = int(np.shape(scenes.heading)[0])
+    max_steps = int(params.max_steps)
+    out: dict[str, list] = {}
+    for _, n, chunk in scene_batches(scenes, max(1, min(batch, total))):
+        c = start(chunk, params)
+        for _ in range(max_steps):
+            if bool(jnp.all(c["done"])):
+                break
+            obs = np.asarray(c["obs"], np.float32)
+            action = np.asarray(predict(obs), np.float32)
+            if action.shape != (obs.shape[0], env.num_actions):
+                raise ValueError(
+                    f"the policy returned actions of shape {action.shape} for {obs.shape[0]} "
+                    f"observations; expected ({obs.shape[0]}, {env.num_actions})"
+                )
+            c = advance(c, jnp.asarray(action), params)
+        res = jax.device_get(_results(c))
+        for k, v in res.items():
+            out.setdefault(k, []).append(np.asarray(v)[:n])
+    return {k: np.concatenate(v) for k, v in out.items()}
 
 
 def wilson(successes: int, n: int) -> tuple[float, float]:
@@ -319,9 +420,12 @@ def main(argv: list[str] | None = None) -> int:
         prog="python -m navjax.evaluate", description="Evaluate a trained policy on a scenario."
     )
     ap.add_argument("--run", required=True, help="run directory (or policy directory)")
-    ap.add_argument("--scenario", default="train")
-    ap.add_argument("--episodes", type=int, default=1000)
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--scenario", default="train", help="a scenario name, or a scene file (.yaml)")
+    ap.add_argument(
+        "--suite", help="a suite file (.npz, python -m navjax.suite): its stored episodes"
+    )
+    ap.add_argument("--episodes", type=int, default=1000, help="fresh episodes (not with --suite)")
+    ap.add_argument("--seed", type=int, default=0, help="their eval_key seed")
     ap.add_argument("--json", help="write the metrics here")
     ap.add_argument("--gif", help="write an animation of one episode here")
     ap.add_argument("--trajectories", help="write a trajectory figure (PNG) here")
@@ -329,16 +433,29 @@ def main(argv: list[str] | None = None) -> int:
     if args.episodes < 1:
         print(f"error: --episodes={args.episodes} must be >= 1", file=sys.stderr)
         return 2
+    if args.suite and (args.gif or args.trajectories):
+        print("error: --gif and --trajectories take a --scenario, not a --suite", file=sys.stderr)
+        return 2
     try:
         policy = load_policy(args.run)
-        env, params = navjax.make_env(args.scenario, state_space=policy.state_space)
+        if args.suite:
+            from navjax import suite as suite_lib
+
+            suite = suite_lib.load(args.suite)
+        else:
+            env, params = navjax.make_env(args.scenario, state_space=policy.state_space)
     except (PolicyError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    key = eval_key(args.seed)
-    res = run_episodes(policy, env, params, key, args.episodes)
-    result = metrics(res["outcome"], res["length"], res["path_length"])
-    result.update(scenario=args.scenario, seed=args.seed, run=str(args.run))
+    if args.suite:
+        result = suite_lib.evaluate(policy, suite)
+        result.update(suite=str(args.suite), run=str(args.run))
+        result["scenario"] = f"{args.suite} ({suite.name}, seed {suite.meta.get('seed')})"
+    else:
+        key = eval_key(args.seed)
+        res = run_episodes(policy, env, params, key, args.episodes)
+        result = metrics(res["outcome"], res["length"], res["path_length"])
+        result.update(scenario=args.scenario, seed=args.seed, run=str(args.run))
     print(_table(result))
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)

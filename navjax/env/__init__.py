@@ -12,7 +12,8 @@ from navjax.env.scenarios import (
     make_mixed_params,
     make_params,
 )
-from navjax.env.scene import Obstacles
+from navjax.env.scene import Obstacles, Scene
+from navjax.env.scene_file import SceneError, read_scene, scene_params, write_scene
 from navjax.env.state import EnvState, VecEnvState
 from navjax.env.wrappers import VecEnv
 
@@ -31,6 +32,8 @@ __all__ = [
     "EpisodeMix",
     "NavEnv",
     "Obstacles",
+    "Scene",
+    "SceneError",
     "VecEnv",
     "VecEnvState",
     "make_env",
@@ -38,4 +41,7 @@ __all__ = [
     "make_mixed_params",
     "make_params",
     "observation_size",
+    "read_scene",
+    "scene_params",
+    "write_scene",
 ]

@@ -64,7 +64,10 @@ class NavEnv:
         return params.observation_size
 
     def reset(self, key: jax.Array, params: EnvParams) -> tuple[jnp.ndarray, EnvState]:
-        """Start an episode: draw the goal, the heading and the obstacles."""
+        """Start an episode: draw the goal, the heading and the obstacles (or take
+        them from ``params.scene`` when it is set)."""
+        if params.scene is not None:
+            return self.reset_to(params.scene, params)
         k_goal, k_heading, k_scene = jax.random.split(key, 3)
         if params.mix is None:
             goal = params.goals[jax.random.randint(k_goal, (), 0, params.goals.shape[0])]
@@ -77,7 +80,23 @@ class NavEnv:
         )
         yaw = dynamics.wrap_angle(heading)
         obstacles, misplaced = scene.sample_obstacles(k_scene, params, goal)
-        pos = jnp.asarray(params.start, yaw.dtype)
+        start = scene.Scene(jnp.asarray(params.start, yaw.dtype), yaw, goal, obstacles)
+        return self._start(start, misplaced, params)
+
+    def reset_to(self, start: scene.Scene, params: EnvParams) -> tuple[jnp.ndarray, EnvState]:
+        """Start an episode from a given `Scene` (a scene file's, a suite's episode)."""
+        heading = jnp.asarray(start.heading, jnp.float32)
+        # A heading already in [-pi, pi) stays bit for bit (wrapping it again would move
+        # it by a rounding step, and a suite's episodes must start exactly as stored).
+        inside = (heading >= -jnp.pi) & (heading < jnp.pi)
+        yaw = jnp.where(inside, heading, dynamics.wrap_angle(heading))
+        return self._start(start.replace(heading=yaw), jnp.zeros((), jnp.int32), params)
+
+    def _start(self, start: scene.Scene, misplaced, params: EnvParams):
+        yaw = start.heading
+        pos = jnp.asarray(start.start, yaw.dtype)
+        obstacles = start.obstacles
+        goal = start.goal
         zero = jnp.zeros((), yaw.dtype)
         state = EnvState(
             pos=pos,

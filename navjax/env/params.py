@@ -13,10 +13,14 @@ are choices the paper leaves open.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
+
+if TYPE_CHECKING:
+    from navjax.env.scene import Scene
 
 STATE_SPACES = ("baseline", "proposed")
 REWARD_SCHEDULES = ("dynamic", "model1", "model2", "fixed")
@@ -89,6 +93,8 @@ class EnvParams:
       mix: None, or an `EpisodeMix`: each episode then draws one of several scene
         families and takes the fields of `MIX_FIELDS` from it (ours, for training
         one policy on several kinds of scene; built by `navjax.env.make_mixed_env`).
+      scene: None, or a `navjax.env.scene.Scene`: every episode then starts from that
+        fixed layout instead of drawing one (a scene file, `navjax.env.load_scene`).
 
     UAV (SPEC 2)
       dt: control period (ours: 0.1 s); max_speed, max_yaw_rate: action limits.
@@ -139,6 +145,7 @@ class EnvParams:
     min_active_fraction: float = 1.0
     placement_failure_rate: float = 1e-6
     mix: EpisodeMix | None = None
+    scene: Scene | None = None
     # UAV.
     dt: float = 0.1
     max_speed: float = 0.5

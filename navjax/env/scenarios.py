@@ -31,6 +31,7 @@ from navjax.env.params import (
     EpisodeMix,
     required_placement_rounds,
 )
+from navjax.env.scene_file import is_scene_file, scene_params
 
 # The paper's test scenes (SPEC 1), defined here once.
 DENSITY_OBSTACLES = (90, 120, 150, 180, 210)
@@ -144,7 +145,10 @@ def make_params(scenario: str = "train", **overrides: Any) -> EnvParams:
 
     Raises ValueError naming the bad scenario, field or value. The obstacle slot maxima
     follow the counts unless given, and the placement rounds are derived (SPEC 1).
+    A scenario ending in .yaml or .yml is a scene file (`navjax.env.scene_file`).
     """
+    if is_scene_file(scenario):
+        return scene_params(scenario, **overrides)
     if scenario not in SCENARIOS:
         raise ValueError(f"unknown scenario {scenario!r}; valid: {', '.join(SCENARIO_NAMES)}")
     unknown = sorted(set(overrides) - set(_FIELDS))
@@ -220,7 +224,8 @@ def _check(p: EnvParams, scenario: str) -> None:
 def make_env(scenario: str = "train", **overrides: Any) -> tuple[NavEnv, EnvParams]:
     """``env, params = make_env("density-3", state_space="baseline")``.
 
-    Scenario names: train, density-1 ... density-5, dynamic-1 ... dynamic-5. Any field
+    Scenario names: train, density-1 ... density-5, dynamic-1 ... dynamic-5, or the
+    path of a scene file (``*.yaml``: one fixed layout, `navjax.env.scene_file`). Any field
     of `EnvParams` can be overridden by name; unknown names or bad values raise
     ValueError naming the field and what is allowed.
     """
@@ -263,6 +268,8 @@ def make_mixed_params(families: Sequence[Mapping[str, Any]], **common: Any) -> E
             raise ValueError(f"mix[{i}]: {clash[0]!r} is set both for the family and for all")
         if "mix" in fam or "mix" in common:
             raise ValueError(f"mix[{i}]: families cannot be mixes themselves")
+        if is_scene_file(scenario):
+            raise ValueError(f"mix[{i}]: a scene file ({scenario}) cannot be a family of a mix")
         try:
             members.append(make_params(scenario, **fam, **common))
         except ValueError as err:

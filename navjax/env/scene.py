@@ -113,6 +113,20 @@ def _replace(self: Obstacles, **changes) -> Obstacles:
 Obstacles.replace = _replace  # after struct.dataclass, which installs its own replace
 
 
+@struct.dataclass
+class Scene:
+    """The layout an episode starts from: start (2,) m, heading () rad, goal (2,) m and
+    the obstacles as they are at t = 0. A scene file or a suite's episode holds one;
+    ``params.scene`` set to one makes every episode start from it, and
+    `navjax.env.NavEnv.reset_to` starts one episode from any. Batched, every leaf has a
+    leading (episodes,) axis."""
+
+    start: jnp.ndarray
+    heading: jnp.ndarray
+    goal: jnp.ndarray
+    obstacles: Obstacles
+
+
 def square_distance(qx, qy, half):
     """Signed distance from the point (qx, qy), given in a square's own frame, to the
     surface of that square of half side ``half``; negative inside."""

@@ -12,7 +12,10 @@ One episode of the JAX environment (`navjax.env.NavEnv`), its ``reset`` and ``st
 jitted: the same observation (float32, the config's state space), action ((v, yaw
 rate) commands in [-1, 1]^2), reward and episode end. ``terminated`` is a success or a
 collision, ``truncated`` the timeout (through which a learner should bootstrap), and
-``info["outcome"]`` names which. `NavJaxVectorEnv` steps ``num_envs`` of them as one
+``info["outcome"]`` names which. The reward's dynamic coefficients follow the
+episodes ended so far (``env.episodes``, the counter E that navjax's trainer keeps;
+``episode_budget=`` sets E_max), so a learner on this face sees the reward navjax
+trains with. `NavJaxVectorEnv` steps ``num_envs`` of them as one
 jitted batch (`navjax.env.VecEnv`) with Gymnasium's same-step autoreset: an episode
 that ends returns the next one's first observation, its own last one in
 ``info["final_obs"]`` (where ``info["_final_obs"]``); ``gym.make_vec(id, num_envs=N)``
@@ -41,6 +44,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from navjax.env.nav_env import COLLISION, OUTCOMES, SUCCESS, TIMEOUT
+from navjax.env.observation import observation_bounds
 from navjax.env.scenarios import PAPER_SCENES, make_env
 from navjax.env.wrappers import VecEnv
 
@@ -72,12 +76,13 @@ class NavJaxEnv(gymnasium.Env):
         self._env, self._params = make_env(scenario, **overrides)
         if self._params.mix is not None:
             raise ValueError("navjax.gym: a mix of scene families is not supported")
-        size = self._env.observation_size(self._params)
-        self.observation_space = spaces.Box(-np.inf, np.inf, (size,), np.float32)
+        low, high = observation_bounds(self._params)
+        self.observation_space = spaces.Box(np.asarray(low), np.asarray(high), dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, (self._env.num_actions,), np.float32)
         self.metadata = {**self.metadata, "render_fps": round(1.0 / float(self._params.dt))}
         self._key = None
         self._state = None
+        self.episodes = 0  # episodes ended so far: the reward schedule's counter E
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
@@ -92,12 +97,14 @@ class NavJaxEnv(gymnasium.Env):
         if action.shape != self.action_space.shape:
             raise ValueError(f"action of shape {action.shape}, expected {self.action_space.shape}")
         self._key, k = jax.random.split(self._key)
+        params = self._params.replace(episode=jnp.float32(self.episodes))
         obs, self._state, reward, _, info = _STEP(
-            self._env, k, self._state, jnp.asarray(action), self._params
+            self._env, k, self._state, jnp.asarray(action), params
         )
         outcome = int(info["outcome"])
         terminated = outcome in (SUCCESS, COLLISION)
         truncated = outcome == TIMEOUT
+        self.episodes += terminated or truncated
         return (
             np.asarray(obs, np.float32),
             float(reward),
@@ -150,6 +157,7 @@ class NavJaxVectorEnv(VectorEnv):
         self._step = jax.jit(self._vec.step)
         self._key = None
         self._state = None
+        self.episodes = 0  # episodes ended so far, in all environments: the counter E
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
@@ -166,11 +174,13 @@ class NavJaxVectorEnv(VectorEnv):
                 f"actions of shape {actions.shape}, expected {self.action_space.shape}"
             )
         self._key, k = jax.random.split(self._key)
+        params = self._params.replace(episode=jnp.float32(self.episodes))
         obs, self._state, reward, done, info = self._step(
-            k, self._state, jnp.asarray(actions), self._params
+            k, self._state, jnp.asarray(actions), params
         )
         outcome = np.asarray(info["outcome"])
         done = np.asarray(done, bool)
+        self.episodes += int(done.sum())
         infos = {
             "outcome": np.array([OUTCOMES[o] for o in outcome]),
             "_outcome": np.ones(self.num_envs, bool),

@@ -15,6 +15,22 @@ from navjax.env.scenarios import PAPER_SCENES
 SMALL = dict(num_cylinders=5, num_boxes=5)
 
 
+def test_observations_lie_in_the_bounded_space():
+    """The space's bounds hold on random flights of both state spaces, dense scenes
+    included (beams at their clip range, the goal across the field)."""
+    for space in ("proposed", "baseline"):
+        e = gymnasium.make("navjax/density-5-v0", state_space=space)
+        box = e.observation_space
+        assert np.all(np.isfinite(box.low)) and np.all(np.isfinite(box.high))
+        obs, _ = e.reset(seed=0)
+        rng = np.random.default_rng(1)
+        for _ in range(150):
+            assert box.contains(obs), (space, obs[~((obs >= box.low) & (obs <= box.high))])
+            obs, _, terminated, truncated, _ = e.step(rng.uniform(-1, 1, 2).astype(np.float32))
+            if terminated or truncated:
+                obs, _ = e.reset()
+
+
 @pytest.fixture(scope="module")
 def env():
     return gymnasium.make("navjax/train-v0", render_mode="rgb_array", **SMALL)
@@ -106,8 +122,10 @@ def test_the_vector_env_is_the_jitted_batch_with_same_step_autoreset():
         actions = np.full((n, 2), 0.1, np.float32)
         obs, reward, terminated, truncated, info = venv.step(actions)
         key, k = jax.random.split(key)
-        want, state, want_r, done, jinfo = step(k, state, actions, params)
+        # The reward schedule reads the episodes ended so far, as in navjax's trainer.
+        want, state, want_r, done, jinfo = step(k, state, actions, params.replace(episode=ended))
         np.testing.assert_allclose(obs, np.asarray(want), atol=1e-6)
+        assert all(venv.single_observation_space.contains(o) for o in obs)
         np.testing.assert_allclose(reward, np.asarray(want_r), rtol=1e-4, atol=1e-4)
         np.testing.assert_array_equal(terminated | truncated, np.asarray(done))
         np.testing.assert_array_equal(info["_final_obs"], np.asarray(done))
@@ -116,5 +134,6 @@ def test_the_vector_env_is_the_jitted_batch_with_same_step_autoreset():
         assert np.all(np.asarray(state.t)[np.asarray(done)] == 0)
         ended += int(np.sum(done))
     assert ended >= n  # every environment timed out at step 6 at the latest
+    assert venv.unwrapped.episodes == ended
     with pytest.raises(ValueError, match=r"actions of shape \(2,\), expected \(4, 2\)"):
         venv.step(np.zeros(2, np.float32))

@@ -77,3 +77,16 @@ def observe(state: EnvState, params: EnvParams, normalize: bool = True) -> jnp.n
         raise ValueError(f"unknown state_space {params.state_space!r}")
     assert values.shape == (observation_size(params.state_space, params.num_beams),)
     return values / observation_scales(params) if normalize else values
+
+
+def observation_bounds(params: EnvParams) -> tuple[jnp.ndarray, jnp.ndarray]:
+    """Lower and upper bounds of the normalised observation, each (31,) or (83,).
+
+    Every entry lies in [-1, 1] (distances in [range_min, range_max] / range_max,
+    angles and velocities over their limits), but d_goal, which is over the field's
+    diagonal and may pass 1 slightly on a step that leaves the field: its bound is 1.1.
+    """
+    size = observation_size(params.state_space, params.num_beams)
+    low = jnp.full((size,), -1.0)
+    high = jnp.ones((size,)).at[-2].set(1.1)
+    return low, high

@@ -12,6 +12,7 @@ are choices the paper leaves open.
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import TYPE_CHECKING
 
@@ -219,8 +220,6 @@ def required_placement_rounds(params: EnvParams) -> int:
     Raises ValueError when no centre in the region is valid, or when the rounds would
     exceed 64 (the region is almost covered by the clearances).
     """
-    region = np.asarray(params.obstacle_region, dtype=np.float64)
-    x0, x1, y0, y1 = region
     extents = []
     if int(params.num_cylinders) > 0:
         extents.append(float(params.cylinder_radius))
@@ -228,17 +227,32 @@ def required_placement_rounds(params: EnvParams) -> int:
         extents.append(float(params.box_half_size) * math.sqrt(2.0))
     if not extents:
         return 1
-    extent = max(extents)
+    return _placement_rounds(
+        tuple(np.asarray(params.obstacle_region, dtype=np.float64).tolist()),
+        tuple(np.asarray(params.start, dtype=np.float64).tolist()),
+        tuple(map(tuple, np.asarray(params.goals, dtype=np.float64).reshape(-1, 2).tolist())),
+        max(extents),
+        float(params.start_clearance),
+        float(params.goal_clearance),
+        float(params.placement_failure_rate),
+    )
+
+
+@functools.lru_cache(maxsize=256)
+def _placement_rounds(region, start, goals, extent, start_clearance, goal_clearance, rate):
+    """`required_placement_rounds` of plain values (a grid of 641k points: cached, since
+    every `make_params` asks and the answer depends on these alone)."""
+    region = np.asarray(region)
+    x0, x1, y0, y1 = region
     n = 801
     xs, ys = np.meshgrid(np.linspace(x0, x1, n), np.linspace(y0, y1, n))
     centres = np.stack([xs.ravel(), ys.ravel()], axis=-1)
-    start = np.asarray(params.start, dtype=np.float64)
-    goals = np.asarray(params.goals, dtype=np.float64).reshape(-1, 2)
-    bad = np.linalg.norm(centres - start, axis=-1) - extent < float(params.start_clearance)
+    start = np.asarray(start)
+    bad = np.linalg.norm(centres - start, axis=-1) - extent < start_clearance
     # The goal is drawn per episode; the worst candidate goal sets the rounds.
     worst = 0.0
-    for goal in goals:
-        near_goal = np.linalg.norm(centres - goal, axis=-1) - extent < float(params.goal_clearance)
+    for goal in np.asarray(goals):
+        near_goal = np.linalg.norm(centres - goal, axis=-1) - extent < goal_clearance
         worst = max(worst, float(np.mean(bad | near_goal)))
     if worst >= 1.0:
         raise ValueError(
@@ -247,7 +261,7 @@ def required_placement_rounds(params: EnvParams) -> int:
         )
     if worst == 0.0:
         return 1
-    rounds = math.ceil(math.log(float(params.placement_failure_rate)) / math.log(worst))
+    rounds = math.ceil(math.log(rate) / math.log(worst))
     if rounds > 64:
         raise ValueError(
             f"start_clearance/goal_clearance cover {worst:.1%} of obstacle_region="

@@ -77,6 +77,7 @@ def test_the_numpy_observation_is_navjaxs(exported, space):
     build = fly.ObservationBuilder(meta)
     step = jax.jit(env.step)
     observe = jax.jit(env.observation)
+    act = jax.jit(lambda p, o: p(o[None])[0])
     for _ in range(60):
         mine = build(
             np.asarray(state.beam_distances),
@@ -89,7 +90,7 @@ def test_the_numpy_observation_is_navjaxs(exported, space):
         )
         np.testing.assert_allclose(mine, np.asarray(obs), atol=2e-6)
         flying = observe(state, run_params)  # the policy sees the proposed state
-        action = policy(flying[None])[0]
+        action = act(policy, flying)
         v, w = fly.command(np.asarray(action), meta)
         assert v == pytest.approx(float(0.5 * params.max_speed * (action[0] + 1)), abs=1e-6)
         assert w == pytest.approx(float(params.max_yaw_rate * action[1]), abs=1e-6)

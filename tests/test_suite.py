@@ -52,7 +52,7 @@ def test_a_scene_file_is_a_scenario_that_starts_as_written(tmp_path):
         np.testing.assert_allclose(ob.size, [params.cylinder_radius, 0.3, 0.2])
         np.testing.assert_allclose(ob.angle, [0.0, 0.0, 0.4])
         assert np.asarray(ob.kind).tolist() == [0, 0, 1] and bool(np.all(ob.active))
-    _, moved, *_ = env.step(jax.random.key(0), state, jnp.zeros(2), params)
+    _, moved, *_ = jax.jit(env.step)(jax.random.key(0), state, jnp.zeros(2), params)
     np.testing.assert_allclose(moved.obstacles.center[2], [-1.0 + 0.1 * params.dt, 2.0])
     # Written back, it loads to the same float32 values.
     write_scene(tmp_path / "back.yaml", params.scene)
@@ -163,7 +163,7 @@ def test_an_episode_of_a_suite_is_a_scene_file(drawn, tmp_path):
     out = tmp_path / "e3.yaml"
     assert suite_lib.main(["show", str(path), "--episode", "3", "--yaml", str(out)]) == 0
     env, params = make_env(str(out))
-    _, state = env.reset(jax.random.key(0), params)
+    _, state = jax.jit(env.reset)(jax.random.key(0), params)
     ob = suite.scenes.obstacles
     active = np.asarray(ob.active[3])
     np.testing.assert_array_equal(np.asarray(state.obstacles.center), ob.center[3][active])

@@ -406,6 +406,7 @@ def ratios(rows: list[dict]) -> list[str]:
 
 def figure(rows: list[dict], path: Path) -> None:
     import matplotlib
+    from time_to_success import latest_known
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -416,14 +417,8 @@ def figure(rows: list[dict], path: Path) -> None:
         sel = [r for r in rows if r["setup"] == setup and r["heldout_curve"]]
         top = max(r["heldout_curve"][-1][0] for r in sel)
         grid = np.linspace(0, top, 300)
-        ys = []
-        for r in sel:
-            t = np.array([c[0] for c in r["heldout_curve"]])
-            rs = np.array([c[2] for c in r["heldout_curve"]])
-            idx = np.searchsorted(t, grid, side="right") - 1
-            # The latest figure known at each moment; after a run stopped, its last.
-            ys.append(np.where(idx >= 0, rs[np.clip(idx, 0, None)], np.nan))
-        ys = np.array(ys)
+        # The latest figure known at each moment; after a run stopped, its last.
+        ys = np.array([latest_known(r["heldout_curve"], grid, after_end=True) for r in sel])
         colour = f"C{i}"
         with warnings.catch_warnings():  # before every seed's first evaluation: NaN
             warnings.simplefilter("ignore", RuntimeWarning)

@@ -147,6 +147,19 @@ def table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def latest_known(curve, grid, after_end: bool = False):
+    """The latest held-out Rs known at each moment of ``grid`` of a curve of (seconds,
+    env steps, Rs): NaN before its first evaluation and, unless ``after_end``, after
+    its last (else the last figure holds)."""
+    import numpy as np
+
+    t = np.array([c[0] for c in curve])
+    rs = np.array([c[2] for c in curve])
+    idx = np.searchsorted(t, grid, side="right") - 1
+    y = np.where(idx >= 0, rs[np.clip(idx, 0, None)], np.nan)
+    return y if after_end else np.where(grid <= t[-1], y, np.nan)
+
+
 def figure(rows: list[dict], path: Path) -> None:
     import matplotlib
 
@@ -161,16 +174,7 @@ def figure(rows: list[dict], path: Path) -> None:
             continue
         top = max(r["heldout_curve"][-1][0] for r in sel)
         grid = np.linspace(0, top, 300)
-        ys = []
-        for r in sel:
-            t = np.array([c[0] for c in r["heldout_curve"]])
-            rs = np.array([c[2] for c in r["heldout_curve"]])
-            # The latest held-out figure known at each moment; NaN before the first and
-            # after the run ended.
-            idx = np.searchsorted(t, grid, side="right") - 1
-            y = np.where(idx >= 0, rs[np.clip(idx, 0, None)], np.nan)
-            ys.append(np.where(grid <= t[-1], y, np.nan))
-        ys = np.array(ys)
+        ys = np.array([latest_known(r["heldout_curve"], grid) for r in sel])
         known = np.isfinite(ys).any(0)
         mean = np.full(grid.shape, np.nan)
         lo, hi = mean.copy(), mean.copy()

@@ -65,7 +65,7 @@ def run_episodes(
     first = None
     for i, start in enumerate(range(0, episodes, batch)):
         n = min(batch, episodes - start)
-        keys = jax.random.split(jax.random.fold_in(key, i), batch)
+        keys = batch_keys(key, i, batch)
         res = jax.device_get(_call(run, policy, keys, params))
         scene = (res.pop("obstacles", None), res.pop("goal", None))
         if first is None:
@@ -76,6 +76,12 @@ def run_episodes(
     if trajectories:
         result["obstacles"], result["goal"] = first
     return result
+
+
+def batch_keys(key: jax.Array, i: int, batch: int) -> jax.Array:
+    """The episode keys of batch ``i`` of an evaluation from ``key`` (`run_episodes`
+    and the suites drawn from a seed both take them from here)."""
+    return jax.random.split(jax.random.fold_in(key, i), batch)
 
 
 def _program_arg(policy):
@@ -248,11 +254,16 @@ def run_scenes(
     each episode starting from its own layout exactly as given."""
     policy = _program_arg(policy)
     run = _batch_runner(env, int(params.max_steps), False, False, True)
+    return _in_batches(scenes, batch, lambda chunk: _call(run, policy, chunk, params))
+
+
+def _in_batches(scenes, batch: int, run_batch) -> dict[str, np.ndarray]:
+    """``run_batch`` on the batches of ``scenes`` (`scene_batches`), its per-episode
+    results joined, the padding dropped."""
     total = int(np.shape(scenes.heading)[0])
     out: dict[str, list] = {}
     for _, n, chunk in scene_batches(scenes, max(1, min(batch, total))):
-        res = jax.device_get(_call(run, policy, chunk, params))
-        for k, v in res.items():
+        for k, v in jax.device_get(run_batch(chunk)).items():
             out.setdefault(k, []).append(np.asarray(v)[:n])
     return {k: np.concatenate(v) for k, v in out.items()}
 
@@ -277,13 +288,13 @@ def run_scenes_host(
     """`run_scenes` for a policy outside JAX: ``predict`` maps a NumPy batch of
     observations (n, obs) float32 to actions (n, 2) in [-1, 1] (a PyTorch or ONNX
     policy, another library's agent). The environment steps stay compiled; the loop
-    and the policy run on the host. The same episodes give the same outcomes as
-    `run_scenes` for the same policy."""
+    and the policy run on the host. For the same policy it agrees with `run_scenes`
+    up to float rounding (computed outside the compiled loop, the policy may round
+    differently, enough to move a marginal flight)."""
     start, advance = _host_programs(env)
-    total = int(np.shape(scenes.heading)[0])
     max_steps = int(params.max_steps)
-    out: dict[str, list] = {}
-    for _, n, chunk in scene_batches(scenes, max(1, min(batch, total))):
+
+    def run_batch(chunk):
         c = start(chunk, params)
         for _ in range(max_steps):
             if bool(jnp.all(c["done"])):
@@ -296,10 +307,9 @@ def run_scenes_host(
                     f"observations; expected ({obs.shape[0]}, {env.num_actions})"
                 )
             c = advance(c, jnp.asarray(action), params)
-        res = jax.device_get(_results(c))
-        for k, v in res.items():
-            out.setdefault(k, []).append(np.asarray(v)[:n])
-    return {k: np.concatenate(v) for k, v in out.items()}
+        return _results(c)
+
+    return _in_batches(scenes, batch, run_batch)
 
 
 def wilson(successes: int, n: int) -> tuple[float, float]:

@@ -102,24 +102,17 @@ def _draw(env: NavEnv, params: EnvParams, key, episodes: int, batch: int, scenar
     if episodes < 1:
         raise SuiteError(f"episodes={episodes} must be >= 1")
     batch = max(1, min(batch, episodes))
+    from navjax.evaluate import batch_keys
+
     reset = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))
     parts = []
     for i, start in enumerate(range(0, episodes, batch)):
         n = min(batch, episodes - start)
-        keys = jax.random.split(jax.random.fold_in(key, i), batch)
-        _, state = reset(keys, params)
-        ob = state.obstacles
-        part = dict(
-            start=state.pos,
-            heading=state.yaw,
-            goal=state.goal,
-            center=ob.center,
-            size=ob.size,
-            angle=ob.angle,
-            velocity=ob.velocity,
-            active=ob.active,
+        _, state = reset(batch_keys(key, i, batch), params)
+        drawn = Scene(
+            start=state.pos, heading=state.yaw, goal=state.goal, obstacles=state.obstacles
         )
-        parts.append({k: np.asarray(v)[:n] for k, v in jax.device_get(part).items()})
+        parts.append({k: np.asarray(v)[:n] for k, v in _arrays(jax.device_get(drawn)).items()})
     arrays = {k: np.concatenate([p[k] for p in parts]) for k in ARRAYS}
     meta = {
         "format": FORMAT,
@@ -132,6 +125,21 @@ def _draw(env: NavEnv, params: EnvParams, key, episodes: int, batch: int, scenar
         "navjax": navjax.__version__,
     }
     return from_arrays(arrays, meta)
+
+
+def _arrays(scenes: Scene) -> dict:
+    """The stored arrays (`ARRAYS`) of a batched scene."""
+    ob = scenes.obstacles
+    return dict(
+        start=scenes.start,
+        heading=scenes.heading,
+        goal=scenes.goal,
+        center=ob.center,
+        size=ob.size,
+        angle=ob.angle,
+        velocity=ob.velocity,
+        active=ob.active,
+    )
 
 
 def from_arrays(arrays: dict[str, np.ndarray], meta: dict, where: str = "suite") -> Suite:
@@ -206,17 +214,7 @@ def save(suite: Suite, path: str | Path) -> Path:
     """Write ``suite`` to ``path`` (compressed; written whole, then moved into place)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    ob = suite.scenes.obstacles
-    arrays = dict(
-        start=suite.scenes.start,
-        heading=suite.scenes.heading,
-        goal=suite.scenes.goal,
-        center=ob.center,
-        size=ob.size,
-        angle=ob.angle,
-        velocity=ob.velocity,
-        active=ob.active,
-    )
+    arrays = _arrays(suite.scenes)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     try:
         with open(tmp, "wb") as f:

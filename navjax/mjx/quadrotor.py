@@ -151,6 +151,34 @@ def planar(data):
     return data.qpos[0], data.qpos[1], yaw, jnp.dot(data.qvel[:2], heading), data.qvel[5]
 
 
+@functools.lru_cache(maxsize=8)
+def _flight(periods: int, substeps: int):
+    """A compiled flight of ``periods`` control periods at a constant command, (data,
+    v, yaw rate) -> (the last data, every period's (qpos, qvel)): one program for
+    every command and start."""
+    model = load_model()
+
+    @jax.jit
+    def run(data, v, yaw_rate):
+        def period(d, _):
+            d = fly(model, d, v, yaw_rate, substeps)
+            return d, (d.qpos, d.qvel)
+
+        return jax.lax.scan(period, data, None, periods)
+
+    return run
+
+
+def _planar_np(qpos, qvel):
+    """`planar`'s forward speed and yaw rate of recorded (qpos, qvel), (n,) each."""
+    q = np.asarray(qpos, np.float64)
+    w, x, y, z = q[:, 3], q[:, 4], q[:, 5], q[:, 6]
+    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    qvel = np.asarray(qvel, np.float64)
+    speed = qvel[:, 0] * np.cos(yaw) + qvel[:, 1] * np.sin(yaw)
+    return speed, qvel[:, 5]
+
+
 def step_response(command: str, value: float, seconds: float = 2.0):
     """The response of forward speed (``command="v"``) or yaw rate (``"yaw_rate"``) to a
     step from hover to ``value``, sampled at every physics step: (times (n,) s,
@@ -158,16 +186,8 @@ def step_response(command: str, value: float, seconds: float = 2.0):
     model = load_model()
     v, w = (value, 0.0) if command == "v" else (0.0, value)
     n = int(round(seconds / float(model.opt.timestep)))
-
-    @jax.jit
-    def run(data):
-        def sub(d, _):
-            d = fly(model, d, v, w, 1)
-            return d, planar(d)[3 if command == "v" else 4]
-
-        return jax.lax.scan(sub, data, None, n)[1]
-
-    y = np.asarray(run(hover_data(model)))
+    _, (qpos, qvel) = _flight(n, 1)(hover_data(model), v, w)
+    y = _planar_np(qpos, qvel)[0 if command == "v" else 1]
     t = float(model.opt.timestep) * np.arange(1, n + 1)
     rise = _crossing(t, y, 0.9 * value) - _crossing(t, y, 0.1 * value)
     return t, y, rise, max(0.0, float(y.max() / value - 1.0))
@@ -188,18 +208,9 @@ def straight_flight(v: float = 0.5, seconds: float = 10.0, substeps: int = 20):
     ``seconds``, and the kinematic model's end point (the command executed exactly)."""
     model = load_model()
     periods = int(round(seconds / (substeps * float(model.opt.timestep))))
-
-    @jax.jit
-    def run(data):
-        def period(d, _):
-            return fly(model, d, v, 0.0, substeps), None
-
-        return jax.lax.scan(period, data, None, periods)[0]
-
-    end = run(hover_data(model))
-    return np.asarray(end.qpos[:3]), np.array(
-        [v * periods * substeps * float(model.opt.timestep), 0.0]
-    )
+    end, _ = _flight(periods, substeps)(hover_data(model), v, 0.0)
+    flown = v * periods * substeps * float(model.opt.timestep)
+    return np.asarray(end.qpos[:3]), np.array([flown, 0.0])
 
 
 def hover_from_upset(seconds: float = 10.0, substeps: int = 20):
@@ -212,16 +223,8 @@ def hover_from_upset(seconds: float = 10.0, substeps: int = 20):
         qpos=data.qpos.at[3:7].set(jnp.array([np.cos(roll / 2), np.sin(roll / 2), 0, 0]))
     )
     periods = int(round(seconds / (substeps * float(model.opt.timestep))))
-
-    @jax.jit
-    def run(d):
-        def period(d, _):
-            d = fly(model, d, 0.0, 0.0, substeps)
-            return d, d.qpos[2]
-
-        return jax.lax.scan(period, d, None, periods)[1]
-
-    return np.asarray(run(data))
+    _, (qpos, _) = _flight(periods, substeps)(data, 0.0, 0.0)
+    return np.asarray(qpos[:, 2])
 
 
 def main() -> int:

@@ -13,6 +13,7 @@ the policy and prints the largest difference.
 
 from __future__ import annotations
 
+import functools
 import logging
 import os
 import sys
@@ -90,15 +91,22 @@ def to_onnx_model(policy: Policy, scenario: str = "train"):
 def flight_observations(policy: Policy, n: int = 10_000, scenario: str = "train", seed: int = 0):
     """``n`` observations (n, obs) float32 from flights of ``policy`` on ``scenario``:
     100 environments (auto-reset) stepping with its deterministic actions."""
+    envs = min(100, n)
+    fly, params = _flight_program(scenario, policy.state_space, envs, -(-n // envs))
+    return np.asarray(fly(policy, params, jax.random.key(seed)), np.float32)[:n]
+
+
+@functools.lru_cache(maxsize=8)
+def _flight_program(scenario: str, state_space: str, envs: int, steps: int):
+    """The compiled flight of `flight_observations` (policy, params, key) -> every
+    observation, and the params it flies: compiled once per shape."""
     from navjax.env import VecEnv
 
-    env, params = navjax.make_env(scenario, state_space=policy.state_space)
-    envs = min(100, n)
-    steps = -(-n // envs)
+    env, params = navjax.make_env(scenario, state_space=state_space)
     venv = VecEnv(env, envs)
 
     @jax.jit
-    def fly(policy, key):
+    def fly(policy, params, key):
         obs, state = venv.reset(key, params)
 
         def body(carry, k):
@@ -109,7 +117,7 @@ def flight_observations(policy: Policy, n: int = 10_000, scenario: str = "train"
         _, seen = jax.lax.scan(body, (obs, state), jax.random.split(key, steps))
         return seen.reshape(-1, obs.shape[-1])
 
-    return np.asarray(fly(policy, jax.random.key(seed)), np.float32)[:n]
+    return fly, params
 
 
 def onnx_actions(path_or_model, obs: np.ndarray) -> np.ndarray:

@@ -22,6 +22,7 @@ A suite drawn with ``--seed S`` holds the same episodes as ``python -m navjax.ev
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import os
 import sys
@@ -98,13 +99,19 @@ def draw(scenario: str, seed: int, episodes: int, batch: int = 1000, **overrides
     return _draw(env, params, eval_key(seed), episodes, batch, scenario, seed)
 
 
+@functools.lru_cache(maxsize=4)
+def _reset_batch(env: NavEnv):
+    """The compiled batched reset (one per environment class: every draw shares it)."""
+    return jax.jit(jax.vmap(env.reset, in_axes=(0, None)))
+
+
 def _draw(env: NavEnv, params: EnvParams, key, episodes: int, batch: int, scenario, seed):
     if episodes < 1:
         raise SuiteError(f"episodes={episodes} must be >= 1")
     batch = max(1, min(batch, episodes))
     from navjax.evaluate import batch_keys
 
-    reset = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))
+    reset = _reset_batch(env)
     parts = []
     for i, start in enumerate(range(0, episodes, batch)):
         n = min(batch, episodes - start)

@@ -3,7 +3,7 @@
      each with the reaction torque about the body's z axis of a propeller spinning one
      way or the other. No contacts: the obstacles stay navjax's analytic scene. -->
 <mujoco model="navjax-quadrotor">
-  <option timestep="0.005" gravity="0 0 -9.81" integrator="Euler">
+  <option timestep="0.005" gravity="0 0 -9.81" integrator="Euler" jacobian="sparse">
     <flag contact="disable"/>
   </option>
   <worldbody>

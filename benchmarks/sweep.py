@@ -109,10 +109,14 @@ def evaluate_all(todo, args, grid_episodes):
     bar = tqdm(todo, unit="scene")
     for run, policy, (name, family, n_obs, speed, kw) in bar:
         model = model_name(run, policy)
+        if args.dynamics != "kinematic":
+            model = f"{model} ({args.dynamics})"
         bar.set_description(f"{model} {name}")
         kw = dict(kw)
         scenario = kw.pop("scenario")
-        env, params = navjax.make_env(scenario, state_space=policy.state_space, **kw)
+        env, params = navjax.make_env(
+            scenario, state_space=policy.state_space, dynamics=args.dynamics, **kw
+        )
         episodes = args.episodes if family in ("density", "dynamic") else grid_episodes
         res = run_episodes(policy, env, params, eval_key(args.seed), episodes)
         m = metrics(res["outcome"], res["length"], res["path_length"])
@@ -153,6 +157,12 @@ def main(argv=None) -> None:
     )
     ap.add_argument("--no-grid", action="store_true", help="only the paper's ten scenes")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--dynamics",
+        choices=("kinematic", "mjx"),
+        default="kinematic",
+        help="the UAV's dynamics (mjx: the rigid-body quadrotor; its models are marked so)",
+    )
     ap.add_argument("--out", default="results")
     ap.add_argument(
         "--from-csv",

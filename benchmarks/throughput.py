@@ -121,9 +121,17 @@ def main(argv=None) -> None:
         default=None,
         help="use at most this many devices (default: all, one per core)",
     )
+    ap.add_argument(
+        "--dynamics",
+        choices=("kinematic", "mjx"),
+        default="kinematic",
+        help="the UAV's dynamics (the NumPy loop is kinematic either way)",
+    )
     ap.add_argument("--out", default="results/throughput.json")
     args = ap.parse_args(argv)
     overrides = {} if args.box_angle_max is None else {"box_angle_max": args.box_angle_max}
+    if args.dynamics != "kinematic":
+        overrides["dynamics"] = args.dynamics
 
     info = machine()
     print(

@@ -14,6 +14,7 @@ env:
   state_space: proposed
   reward_schedule: dynamic
   episode_budget: 8000      # E_max, ours (paper 400)
+  dynamics: kinematic       # ours: or mjx, a rigid-body quadrotor (navjax.mjx)
   params: {}
 agent:
   algo: sac

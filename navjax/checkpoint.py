@@ -402,3 +402,78 @@ def restore(
         if on_skip is not None:
             on_skip(reason)
     raise CheckpointError(f"no usable checkpoint in {str(root)!r}: " + "; ".join(problems))
+
+
+def restore_part(
+    run_dir: str | Path,
+    part: dict[str, Any],
+    on_skip: Callable[[str], None] | None = None,
+) -> Restored:
+    """Restore only some fields of the newest usable checkpoint's training state.
+
+    ``part`` maps a field of the state (``"agent"``, ``"episode"``) to an abstract tree
+    of it; its leaves must match the checkpoint's in everything but their leading axis
+    (the seeds trained together), which is taken from the checkpoint. The files are
+    verified as by `restore`; ``Restored.state`` is a dict of the fields. Raises
+    CheckpointMismatch when a field does not fit, CheckpointError when there is no
+    usable checkpoint.
+    """
+    import orbax.checkpoint as ocp
+
+    root = checkpoint_dir(run_dir)
+    found = steps(run_dir)
+    if not found:
+        raise CheckpointError(f"no checkpoints in {str(root)!r}")
+    problems: list[str] = []
+    skipped: list[str] = []
+    for step in reversed(found):
+        folder = root / str(step)
+        try:
+            meta = read_manifest(run_dir, step)
+        except CheckpointError as err:
+            problem = str(err)
+        else:
+            check_identity(step, meta, None, repr(str(root)))
+            stored = meta.get("signature") or {}
+            leaves = {}
+            for name, tree in part.items():
+                for path, leaf in jax.tree_util.tree_leaves_with_path(tree):
+                    where = f".{name}{jax.tree_util.keystr(path)}"
+                    have = stored.get(where)
+                    want = [list(leaf.shape)[1:], str(np.dtype(leaf.dtype))]
+                    if have is None or [have[0][1:], have[1]] != want:
+                        raise CheckpointMismatch(
+                            f"checkpoint {step} in {str(root)!r} does not fit: {where} is "
+                            f"{have!r} there, [[seeds, *{want[0]}], {want[1]!r}] here"
+                        )
+                    leaves[where] = have
+            problem = _verify_files(folder / STATE, meta.get("files") or {})
+            if problem is None:
+                abstract = {
+                    name: jax.tree_util.tree_map_with_path(
+                        lambda p, x, n=name: jax.ShapeDtypeStruct(
+                            tuple(leaves[f".{n}{jax.tree_util.keystr(p)}"][0]), x.dtype
+                        ),
+                        tree,
+                    )
+                    for name, tree in part.items()
+                }
+                args = ocp.args.PyTreeRestore(
+                    item=abstract,
+                    restore_args=ocp.checkpoint_utils.construct_restore_args(abstract),
+                    partial_restore=True,
+                )
+                try:
+                    with _contained():
+                        ckpt = ocp.Checkpointer(ocp.PyTreeCheckpointHandler())
+                        state = ckpt.restore(folder / STATE, args=args)
+                except Exception as err:  # orbax and tensorstore raise many kinds
+                    problem = f"it cannot be read ({describe(err)})"
+                else:
+                    return Restored(step, jax.device_put(state), meta, skipped)
+        problems.append(f"{step} ({problem})")
+        reason = f"skipped checkpoint {step} in {str(root)!r}: {problem}"
+        skipped.append(reason)
+        if on_skip is not None:
+            on_skip(reason)
+    raise CheckpointError(f"no usable checkpoint in {str(root)!r}: " + "; ".join(problems))

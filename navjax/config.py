@@ -37,6 +37,9 @@ class EnvConfig:
     # E_max of the reward schedules, in episodes over all environments (ours for the
     # default run: about the number of episodes it completes; the paper used 400).
     episode_budget: float = 8000.0
+    # How the UAV executes its command (ours): "kinematic" (exactly, SPEC 2) or "mjx" (a
+    # rigid-body quadrotor in MuJoCo MJX under a velocity controller; navjax.mjx).
+    dynamics: str = "kinematic"
     # Any further EnvParams field, by name (e.g. {max_steps: 300}).
     params: dict[str, Any] = field(default_factory=dict)
     # ours: train on a mix of scene families instead of `scenario`, e.g.
@@ -193,7 +196,7 @@ def _require(ok: bool, message: str) -> None:
 def validate(cfg: Config) -> None:
     """Check values and relations; raise ConfigError naming the first bad key."""
     from navjax.env import SCENARIO_NAMES, make_mixed_params, make_params
-    from navjax.env.params import REWARD_SCHEDULES, STATE_SPACES
+    from navjax.env.params import DYNAMICS, REWARD_SCHEDULES, STATE_SPACES
     from navjax.env.scene_file import is_scene_file
 
     a, e, t = cfg.agent, cfg.env, cfg.train
@@ -209,6 +212,9 @@ def validate(cfg: Config) -> None:
         f"env.reward_schedule={e.reward_schedule!r} must be one of {REWARD_SCHEDULES}",
     )
     _require(e.episode_budget > 0, f"env.episode_budget={e.episode_budget} must be > 0")
+    _require(e.dynamics in DYNAMICS, f"env.dynamics={e.dynamics!r} must be one of {DYNAMICS}")
+    for key in _OWN_KEYS:
+        _require(key not in e.params, f"env.params.{key}: set env.{key} instead")
     _require(a.algo in ALGOS, f"agent.algo={a.algo!r} must be one of {ALGOS}")
     _require(
         len(a.hidden) >= 1 and all(h >= 1 for h in a.hidden),
@@ -367,6 +373,10 @@ def make_train_env(cfg: Config):
     return make_env(cfg.env.scenario, **env_overrides(cfg))
 
 
+# EnvParams fields that have a key of their own in EnvConfig.
+_OWN_KEYS = ("state_space", "reward_schedule", "episode_budget", "dynamics")
+
+
 def env_overrides(cfg: Config) -> dict[str, Any]:
     """The EnvParams overrides a config asks for (its scenario is separate)."""
     e = cfg.env
@@ -375,4 +385,5 @@ def env_overrides(cfg: Config) -> dict[str, Any]:
         "state_space": e.state_space,
         "reward_schedule": e.reward_schedule,
         "episode_budget": e.episode_budget,
+        "dynamics": e.dynamics,
     }

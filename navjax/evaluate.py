@@ -436,6 +436,12 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--episodes", type=int, default=1000, help="fresh episodes (not with --suite)")
     ap.add_argument("--seed", type=int, default=0, help="their eval_key seed")
+    ap.add_argument(
+        "--dynamics",
+        choices=("kinematic", "mjx"),
+        default="kinematic",
+        help="how the UAV executes its commands: exactly, or as an MJX quadrotor",
+    )
     ap.add_argument("--json", help="write the metrics here")
     ap.add_argument("--gif", help="write an animation of one episode here")
     ap.add_argument("--trajectories", help="write a trajectory figure (PNG) here")
@@ -453,19 +459,23 @@ def main(argv: list[str] | None = None) -> int:
 
             suite = suite_lib.load(args.suite)
         else:
-            env, params = navjax.make_env(args.scenario, state_space=policy.state_space)
+            env, params = navjax.make_env(
+                args.scenario, state_space=policy.state_space, dynamics=args.dynamics
+            )
     except (PolicyError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     if args.suite:
-        result = suite_lib.evaluate(policy, suite)
-        result.update(suite=str(args.suite), run=str(args.run))
+        result = suite_lib.evaluate(policy, suite, dynamics=args.dynamics)
+        result.update(suite=str(args.suite), run=str(args.run), dynamics=args.dynamics)
         result["scenario"] = f"{args.suite} ({suite.name}, seed {suite.meta.get('seed')})"
     else:
         key = eval_key(args.seed)
         res = run_episodes(policy, env, params, key, args.episodes)
         result = metrics(res["outcome"], res["length"], res["path_length"])
-        result.update(scenario=args.scenario, seed=args.seed, run=str(args.run))
+        result.update(
+            scenario=args.scenario, seed=args.seed, run=str(args.run), dynamics=args.dynamics
+        )
     print(_table(result))
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)

@@ -143,6 +143,59 @@ def read_seeds(run_dir: Path, cfg: config_lib.Config) -> list[int]:
     return seeds
 
 
+def read_init_from(run_dir: Path) -> str | None:
+    """The run folder a run's learner started from (``run.json``), or None."""
+    try:
+        value = json.loads((run_dir / RUN_FILE).read_text()).get("init_from")
+    except (OSError, ValueError, AttributeError):
+        return None
+    return value if isinstance(value, str) else None
+
+
+def learner_from(source: str | Path, rs: Any, n_seeds: int, say, warn) -> dict:
+    """The learner (networks, optimiser states, temperature) and the episode counter E
+    of the newest usable checkpoint of run folder ``source``, as ``{"agent", "episode"}``
+    fields of a training state like ``rs`` (which may be abstract): a run that goes on
+    from another's learner, with fresh environments and an empty replay buffer, and the
+    reward schedule where the other left it. A source that trained one seed starts every
+    seed; one of several seeds starts as many."""
+    src = Path(source)
+    where = f"--init-from {str(src)!r}"
+    if not src.is_dir():
+        raise BadInput(f"{where}: no such run folder")
+    if not checkpoint.steps(src):
+        raise BadInput(
+            f"{where}: it holds no checkpoints (a run folder that training wrote has them; "
+            "a policy folder holds only the actor)"
+        )
+    part = {
+        "agent": jax.eval_shape(lambda a: a, rs.agent),
+        "episode": jax.eval_shape(lambda e: e, rs.episode),
+    }
+    try:
+        restored = checkpoint.restore_part(src, part, on_skip=warn)
+    except checkpoint.CheckpointMismatch as err:
+        raise BadInput(f"{where}: its learner does not fit this config: {err}") from None
+    except checkpoint.CheckpointError as err:
+        raise BadInput(f"{where}: {err}") from None
+    agent, episode = restored.state["agent"], restored.state["episode"]
+    have = int(episode.shape[0])
+    if have not in (1, n_seeds):
+        raise BadInput(
+            f"{where}: it trained {have} seeds together, this run {n_seeds}: "
+            f"train 1 or {have} seeds"
+        )
+    if have != n_seeds:
+        agent, episode = jax.tree.map(
+            lambda x: jnp.broadcast_to(x, (n_seeds, *x.shape[1:])), (agent, episode)
+        )
+    say(
+        f"learner from {src} (checkpoint {restored.step}; reward schedule at episode "
+        f"{float(np.asarray(episode).max()):,.0f})"
+    )
+    return {"agent": agent, "episode": episode}
+
+
 class RunLock:
     """An exclusive lock on a run folder, held by one process at a time.
 
@@ -519,6 +572,7 @@ def train(
     progress: bool = True,
     say: Callable[[str], None] = _say,
     warn: Callable[[str], None] = _warn,
+    init_from: str | Path | None = None,
 ) -> RunResult:
     """Train ``cfg`` in a run folder, or continue the one at ``run_dir`` (``resume``).
 
@@ -528,6 +582,9 @@ def train(
       ... if taken). A new run needs a folder that does not exist or is empty.
     sinks: what receives the records (default `default_sinks`).
     say, warn: one-line messages (stdout and stderr by default).
+    init_from: a run folder whose learner (and reward-schedule episode counter) the run
+      starts from instead of a fresh one (`learner_from`); a resume before the first
+      checkpoint starts from it again.
 
     Raises `RunError` (one line; see its subclasses) and returns a `RunResult`.
     """
@@ -540,6 +597,13 @@ def train(
         seeds = [int(s) for s in seeds]
         if not seeds or len(set(seeds)) != len(seeds) or min(seeds) < 0:
             raise ValueError(f"seeds={seeds} must be distinct non-negative integers")
+    start = None
+    if init_from is not None and not resume:
+        # Before the run folder is made: a source that does not fit leaves nothing behind.
+        _, init, _ = programs(cfg)
+        n = 1 if seeds is None else len(seeds)
+        abstract = jax.eval_shape(init, jnp.asarray(seeds or [cfg.seed]))
+        start = learner_from(init_from, abstract, n, say, warn)
     if resume:
         if run_dir is None:
             raise ValueError("resume needs the run_dir to continue")
@@ -566,7 +630,7 @@ def train(
                 f"took over the lock of process {lock.took_over['pid']} on {str(run_dir)!r}, "
                 "which is no longer running"
             )
-        return _run(cfg, run_dir, seeds, resume, sinks, progress, say, warn)
+        return _run(cfg, run_dir, seeds, resume, sinks, progress, say, warn, init_from, start)
     except KeyboardInterrupt:  # outside the chunk loop: starting, exporting, evaluating
         latest = checkpoint.latest_step(run_dir)
         where = "no checkpoint was written yet" if latest is None else _last_good(run_dir, latest)
@@ -575,13 +639,17 @@ def train(
         lock.release()
 
 
-def _run(cfg, run_dir: Path, seeds, resume, sinks, progress, say, warn) -> RunResult:
+def _run(
+    cfg, run_dir: Path, seeds, resume, sinks, progress, say, warn, init_from, start
+) -> RunResult:
     if resume:
         seeds = read_seeds(run_dir, cfg)
+        init_from = read_init_from(run_dir)
     else:
         seeds = [cfg.seed] if seeds is None else seeds
         _write_text(run_dir / "config.yaml", config_lib.to_yaml(cfg))
-        _write_json(run_dir / RUN_FILE, {"seeds": seeds})
+        origin = {} if init_from is None else {"init_from": str(Path(init_from).absolute())}
+        _write_json(run_dir / RUN_FILE, {"seeds": seeds, **origin})
         if len(seeds) > 1:
             for i, s in enumerate(seeds):
                 seed_cfg = dataclasses.replace(cfg, seed=s)
@@ -622,6 +690,10 @@ def _run(cfg, run_dir: Path, seeds, resume, sinks, progress, say, warn) -> RunRe
         say(f"no checkpoint in {str(run_dir)!r} yet: starting from the beginning")
     if rs is None:
         rs = init(seeds_array)
+        if init_from is not None and start is None:  # a resume before its first checkpoint
+            start = learner_from(init_from, rs, len(seeds), say, warn)
+        if start is not None:
+            rs = rs.replace(**start)
     # One placement for a fresh and a restored state (orbax restores committed arrays,
     # a jitted init returns uncommitted ones): else the chunk compiles once for each.
     rs = jax.device_put(rs, _home(trainer))

@@ -42,7 +42,16 @@ FORMAT = "navjax-suite"
 VERSION = 1
 ARRAYS = ("start", "heading", "goal", "center", "size", "angle", "velocity", "active")
 # Fields that describe how a draw is made or how a policy sees it, not an episode.
-_NOT_STORED = ("mix", "scene", "state_space", "ablate", "episode", "placement_rounds")
+_NOT_STORED = (
+    "mix",
+    "scene",
+    "state_space",
+    "ablate",
+    "episode",
+    "placement_rounds",
+    "dynamics",
+    "substeps",
+)
 
 
 class SuiteError(ValueError):
@@ -71,8 +80,14 @@ class Suite:
             raise IndexError(f"episode {i} of a suite of {len(self)}")
         return jax.tree.map(lambda x: jnp.asarray(x[i]), self.scenes)
 
-    def params_for(self, state_space: str) -> EnvParams:
-        return self.params.replace(state_space=state_space)
+    def params_for(self, state_space: str, dynamics: str = "kinematic") -> EnvParams:
+        """The params a policy of ``state_space`` flies the episodes under, with the UAV's
+        ``dynamics`` ("kinematic" or "mjx")."""
+        from navjax.env.params import DYNAMICS
+
+        if dynamics not in DYNAMICS:
+            raise ValueError(f"dynamics={dynamics!r} must be one of {DYNAMICS}")
+        return self.params.replace(state_space=state_space, dynamics=dynamics)
 
 
 def stored_params(params: EnvParams) -> dict[str, Any]:
@@ -257,19 +272,23 @@ def load(path: str | Path) -> Suite:
     return from_arrays(arrays, meta, str(path))
 
 
-def run(policy, suite: Suite, batch: int = 1000) -> dict[str, np.ndarray]:
+def run(
+    policy, suite: Suite, batch: int = 1000, dynamics: str = "kinematic"
+) -> dict[str, np.ndarray]:
     """Per-episode results (`navjax.evaluate.run_episodes`'s) of a JAX policy with a
-    ``state_space`` attribute (a `navjax.Policy`) on the suite's episodes."""
+    ``state_space`` attribute (a `navjax.Policy`) on the suite's episodes, flown with
+    ``dynamics``."""
     from navjax.evaluate import run_scenes
 
-    return run_scenes(policy, NavEnv(), suite.params_for(policy.state_space), suite.scenes, batch)
+    params = suite.params_for(policy.state_space, dynamics)
+    return run_scenes(policy, NavEnv(), params, suite.scenes, batch)
 
 
-def evaluate(policy, suite: Suite, batch: int = 1000) -> dict:
+def evaluate(policy, suite: Suite, batch: int = 1000, dynamics: str = "kinematic") -> dict:
     """Metrics (`navjax.evaluate.metrics`) of ``policy`` on the suite."""
     from navjax.evaluate import metrics
 
-    res = run(policy, suite, batch)
+    res = run(policy, suite, batch, dynamics)
     out = metrics(res["outcome"], res["length"], res["path_length"])
     out["scenario"] = suite.name
     return out

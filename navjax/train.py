@@ -16,6 +16,7 @@ progress, logging and checkpoints.
     python -m navjax.train                               # the defaults (configs/fast.yaml)
     python -m navjax.train --config configs/td3.yaml seed=3 env.num_envs=64
     python -m navjax.train --resume runs/ours
+    python -m navjax.train --init-from runs/fast env.dynamics=mjx   # fine-tune a learner
 """
 
 from __future__ import annotations
@@ -357,6 +358,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--config", help="YAML config (default: configs/fast.yaml's values)")
     ap.add_argument("--resume", metavar="RUN_DIR", help="continue an interrupted run")
     ap.add_argument(
+        "--init-from",
+        metavar="RUN_DIR",
+        help="a new run starting from that run's learner (its config, unless --config, "
+        "with the overrides on top): e.g. fine-tune on env.dynamics=mjx",
+    )
+    ap.add_argument(
         "--seeds",
         type=int,
         default=1,
@@ -375,18 +382,31 @@ def main(argv: list[str] | None = None) -> int:
             saved = run_dir / "config.yaml"
             if not saved.is_file():
                 raise config_lib.ConfigError(f"--resume {args.resume!r}: no config.yaml in it")
-            if args.config or args.overrides or args.seeds != 1:
+            if args.config or args.overrides or args.seeds != 1 or args.init_from:
                 raise config_lib.ConfigError(
-                    "--resume takes the run's own config and seeds: no overrides"
+                    "--resume takes the run's own config, seeds and start: no overrides"
                 )
             cfg = config_lib.load(saved)
+        elif args.init_from:
+            source = Path(args.init_from) / "config.yaml"
+            if not args.config and not source.is_file():
+                raise config_lib.ConfigError(
+                    f"--init-from {args.init_from!r}: no config.yaml in it (a run folder?)"
+                )
+            cfg = config_lib.load(args.config or source, args.overrides)
         else:
             cfg = config_lib.load(args.config, args.overrides)
     except config_lib.ConfigError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     seeds = None if args.resume else list(range(cfg.seed, cfg.seed + args.seeds))
-    return run(cfg, run_dir if args.resume else None, progress=not args.no_progress, seeds=seeds)
+    return run(
+        cfg,
+        run_dir if args.resume else None,
+        progress=not args.no_progress,
+        seeds=seeds,
+        init_from=None if args.resume else args.init_from,
+    )
 
 
 def run(
@@ -394,6 +414,7 @@ def run(
     resume_dir: Path | None = None,
     progress: bool = True,
     seeds: list[int] | None = None,
+    init_from: str | None = None,
 ) -> int:
     """Train ``cfg`` (or continue ``resume_dir``) with `navjax.runner.train`; returns
     the command's exit status, with a failure reported in one line on stderr."""
@@ -406,6 +427,7 @@ def run(
             run_dir=resume_dir,
             resume=resume_dir is not None,
             progress=progress,
+            init_from=init_from,
         )
     except runner.RunError as err:
         print(

@@ -1,7 +1,9 @@
-"""UAV kinematics at fixed altitude (SPEC 2).
+"""UAV motion at fixed altitude (SPEC 2).
 
 The one place where a policy output becomes a velocity command is
-`action_to_velocity`; learners and evaluation never scale actions themselves.
+`action_to_velocity`; learners and evaluation never scale actions themselves. `move`
+executes the command with the params' dynamics: ``"kinematic"`` (the unicycle of SPEC 2,
+`integrate`) or ``"mjx"`` (a rigid-body quadrotor, `navjax.mjx.quadrotor`).
 """
 
 from __future__ import annotations
@@ -50,3 +52,26 @@ def accelerations(v_lin, v_yaw, prev_v_lin, prev_v_yaw, first_step, dt):
     a_lin = jnp.where(first_step, 0.0, (v_lin - prev_v_lin) / dt)
     a_yaw = jnp.where(first_step, 0.0, (v_yaw - prev_v_yaw) / dt)
     return a_lin, a_yaw
+
+
+def initial_body(pos, yaw, params: EnvParams):
+    """The rigid body at an episode's start (at rest, hovering at ``pos`` heading
+    ``yaw``), or None for the kinematic model."""
+    if params.dynamics == "kinematic":
+        return None
+    from navjax.mjx import quadrotor
+
+    return quadrotor.body_at(pos, yaw)
+
+
+def move(pos, yaw, body, v_lin, v_yaw, params: EnvParams):
+    """One control period of the command (v_lin, v_yaw): the new (pos, yaw, body) and
+    the distance flown."""
+    if params.dynamics == "kinematic":
+        new_pos, new_yaw = integrate(pos, yaw, v_lin, v_yaw, params.dt)
+        return new_pos, new_yaw, body, v_lin * params.dt
+    from navjax.mjx import quadrotor
+
+    body = quadrotor.body_step(body, v_lin, v_yaw, params.dt, params.substeps)
+    new_pos, new_yaw = quadrotor.body_pose(body)
+    return new_pos, wrap_angle(new_yaw), body, jnp.linalg.norm(new_pos - pos)

@@ -9,7 +9,8 @@ or TIMEOUT; ``done`` is success, collision or timeout, and ``info["truncated"]``
 the timeout, through which a learner should bootstrap.
 
 Order of one step (SPEC 2): sanitise the action and map it to (v_lin, v_yaw); turn,
-then move with the new heading; move the obstacles (reflecting at the field edges);
+then move with the new heading (or, with ``dynamics="mjx"``, fly the command as a
+rigid-body quadrotor for one period); move the obstacles (reflecting at the field edges);
 cast the LiDAR and measure the exact clearance at the new pose; decide the outcome
 (a collision, including leaving the field, beats reaching the goal on the same step;
 the timeout applies only when neither happened); compute the reward terms.
@@ -113,19 +114,24 @@ class NavEnv:
             yaw_delta=zero,
             path_length=zero,
             misplaced=misplaced,
+            body=dynamics.initial_body(pos, yaw, params),
         )
         return observation.observe(state, params), state
 
     def step(self, key: jax.Array, state: EnvState, action: jnp.ndarray, params: EnvParams):
         """Advance one control period dt. ``key`` is unused: the dynamics are
-        deterministic; it keeps the gymnax signature."""
+        deterministic; it keeps the gymnax signature. With ``params.dynamics="mjx"``
+        the command is flown by the quadrotor's controller, ``params.substeps`` MJX
+        steps, and the LiDAR and clearance are measured at the body's planar pose."""
         del key
         _one_env(state)
         v_lin, v_yaw = dynamics.action_to_velocity(action, params)
         a_lin, a_yaw = dynamics.accelerations(
             v_lin, v_yaw, state.v_lin, state.v_yaw, state.t == 0, params.dt
         )
-        pos, yaw = dynamics.integrate(state.pos, state.yaw, v_lin, v_yaw, params.dt)
+        pos, yaw, body, flown = dynamics.move(
+            state.pos, state.yaw, state.body, v_lin, v_yaw, params
+        )
         # Static scenes skip the motion update (a real branch unless params are batched).
         obstacles = jax.lax.cond(
             params.may_move,
@@ -168,7 +174,8 @@ class NavEnv:
             beam_distances=beams,
             beam_delta=beams - state.beam_distances,
             yaw_delta=dynamics.wrap_angle(yaw - state.yaw),
-            path_length=state.path_length + v_lin * params.dt,
+            path_length=state.path_length + flown,
+            body=body,
         )
         info = {
             "outcome": outcome,

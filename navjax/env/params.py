@@ -27,6 +27,7 @@ STATE_SPACES = ("baseline", "proposed")
 REWARD_SCHEDULES = ("dynamic", "model1", "model2", "fixed")
 OBSTACLE_DIRECTIONS = ("x", "any")
 ABLATIONS = ("beam_angles", "yaw", "deltas")
+DYNAMICS = ("kinematic", "mjx")
 
 _TRAIN_GOALS = ((0.0, 7.0), (0.0, -7.0), (7.0, 0.0), (-7.0, 0.0))
 
@@ -99,6 +100,10 @@ class EnvParams:
 
     UAV (SPEC 2)
       dt: control period (ours: 0.1 s); max_speed, max_yaw_rate: action limits.
+      dynamics (static): "kinematic", the command executed exactly (SPEC 2), or "mjx",
+        a rigid-body quadrotor in MuJoCo MJX flown by a controller that tracks the
+        command (`navjax.mjx.quadrotor`; ours); substeps (static): MJX physics steps
+        per control period (ours: 20, a 5 ms timestep at dt = 0.1 s).
       goal_radius: success distance; collision_clearance: collision threshold.
       max_steps: timeout (ours: 500).
 
@@ -180,6 +185,8 @@ class EnvParams:
     reward_schedule: str = struct.field(pytree_node=False, default="dynamic")
     obstacle_direction: str = struct.field(pytree_node=False, default="x")
     placement_rounds: int = struct.field(pytree_node=False, default=4)
+    dynamics: str = struct.field(pytree_node=False, default="kinematic")
+    substeps: int = struct.field(pytree_node=False, default=20)
 
     @property
     def may_move(self) -> jnp.ndarray:

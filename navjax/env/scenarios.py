@@ -23,6 +23,7 @@ import numpy as np
 from navjax.env.nav_env import NavEnv
 from navjax.env.params import (
     ABLATIONS,
+    DYNAMICS,
     MIX_FIELDS,
     OBSTACLE_DIRECTIONS,
     REWARD_SCHEDULES,
@@ -70,6 +71,7 @@ _CHOICES = {
     "state_space": STATE_SPACES,
     "reward_schedule": REWARD_SCHEDULES,
     "obstacle_direction": OBSTACLE_DIRECTIONS,
+    "dynamics": DYNAMICS,
 }
 _COUNTS = ("num_cylinders", "num_boxes", "max_cylinders", "max_boxes")
 _POSITIVE = (
@@ -87,6 +89,7 @@ _POSITIVE = (
     "num_beams",
     "max_steps",
     "placement_rounds",
+    "substeps",
 )
 _NON_NEGATIVE = (
     "box_angle_max",

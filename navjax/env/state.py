@@ -29,6 +29,7 @@ class _StateFields:
     yaw_delta: jnp.ndarray
     path_length: jnp.ndarray
     misplaced: jnp.ndarray
+    body: jnp.ndarray | None
 
 
 @struct.dataclass
@@ -40,7 +41,10 @@ class EnvState(_StateFields):
     the action just executed. beam_distances (num_beams,) the current LiDAR reading;
     beam_delta (num_beams,) and yaw_delta () its change and the heading change over the
     last step (0 at reset). path_length () metres flown. misplaced () obstacles that the
-    placement had to deactivate (int32).
+    placement had to deactivate (int32). body: None with ``dynamics="kinematic"``; with
+    ``"mjx"`` the quadrotor's rigid-body state (13,), MuJoCo's qpos (position, quaternion)
+    then qvel (world-frame velocity, body-frame rates), whose planar pose ``pos`` and
+    ``yaw`` repeat; v_lin and v_yaw are then the command, not the body's velocity.
     """
 
 
@@ -62,18 +66,17 @@ class VecEnvState(_StateFields):
 
     def env(self, i) -> EnvState:
         """Environment ``i``'s `EnvState` (``i`` may be traced)."""
-        return jax.tree.map(
-            lambda x, ax: jnp.take(x, i, axis=ax), as_env_state(self), vmap_axes(self.obstacles)
-        )
+        axes = vmap_axes(self.obstacles, self.body is not None)
+        return jax.tree.map(lambda x, ax: jnp.take(x, i, axis=ax), as_env_state(self), axes)
 
 
-def vmap_axes(obstacles: Obstacles) -> EnvState:
+def vmap_axes(obstacles: Obstacles, body: bool = False) -> EnvState:
     """``jax.vmap`` axes of a batched state in `VecEnvState`'s layout, as an `EnvState`
-    tree: 1 for the obstacle arrays (slot-major), 0 for the rest."""
-    return EnvState(
-        **{f.name: 0 for f in dataclasses.fields(EnvState) if f.name != "obstacles"},
-        obstacles=jax.tree.map(lambda _: 1, obstacles),
-    )
+    tree: 1 for the obstacle arrays (slot-major), 0 for the rest; ``body``: whether the
+    state carries a rigid body (``dynamics="mjx"``)."""
+    axes = {f.name: 0 for f in dataclasses.fields(EnvState)}
+    axes.update(body=0 if body else None, obstacles=jax.tree.map(lambda _: 1, obstacles))
+    return EnvState(**axes)
 
 
 def as_env_state(state: VecEnvState) -> EnvState:

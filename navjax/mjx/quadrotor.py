@@ -27,6 +27,7 @@ from flax import struct
 
 MODEL_PATH = Path(__file__).with_name("quadrotor.xml")
 GRAVITY = 9.81
+ALTITUDE = 1.0  # m: the altitude the controller holds in navjax's environment (ours)
 
 
 @struct.dataclass
@@ -58,7 +59,9 @@ def _mjx():
 def load_model(path: str | None = None):
     """The MJX model of the quadrotor (a ``mujoco.mjx.Model``)."""
     mujoco, mjx = _mjx()
-    return mjx.put_model(mujoco.MjModel.from_xml_path(str(path or MODEL_PATH)))
+    # Concrete arrays even when first asked for inside a trace: the model is cached.
+    with jax.ensure_compile_time_eval():
+        return mjx.put_model(mujoco.MjModel.from_xml_path(str(path or MODEL_PATH)))
 
 
 @functools.lru_cache(maxsize=4)
@@ -130,7 +133,9 @@ def controller(qpos, qvel, v, yaw_rate, z_ref, frame: dict, gains: Gains | None 
     return jnp.clip(frame["mix_inv"] @ u, 0.0, frame["thrust_max"])
 
 
-def fly(model, data, v, yaw_rate, substeps: int, z_ref: float = 1.0, gains: Gains | None = None):
+def fly(
+    model, data, v, yaw_rate, substeps: int, z_ref: float = ALTITUDE, gains: Gains | None = None
+):
     """One control period: ``substeps`` MJX steps under the controller."""
     _, mjx = _mjx()
     frame = {k: jnp.asarray(x) for k, x in airframe().items()}
@@ -141,6 +146,35 @@ def fly(model, data, v, yaw_rate, substeps: int, z_ref: float = 1.0, gains: Gain
 
     data, _ = jax.lax.scan(sub, data, None, substeps)
     return data
+
+
+# The environment's rigid body: MuJoCo's qpos (7,) and qvel (6,) in one (13,) array.
+
+
+def body_at(pos, yaw):
+    """The body (13,) at rest at planar ``pos`` (2,) and heading ``yaw``, at `ALTITUDE`."""
+    yaw = jnp.asarray(yaw, jnp.float32)
+    half = 0.5 * yaw
+    zero = jnp.zeros((), jnp.float32)
+    quat = jnp.stack([jnp.cos(half), zero, zero, jnp.sin(half)])
+    xyz = jnp.concatenate([jnp.asarray(pos, jnp.float32), jnp.full((1,), ALTITUDE)])
+    return jnp.concatenate([xyz, quat, jnp.zeros(6, jnp.float32)])
+
+
+def body_step(body, v, yaw_rate, dt, substeps: int, gains: Gains | None = None):
+    """One control period ``dt`` (may be traced) of the command, as ``substeps`` MJX
+    steps of dt / substeps each: the body (13,) after it."""
+    _, mjx = _mjx()
+    model = load_model()
+    model = model.replace(opt=model.opt.replace(timestep=jnp.asarray(dt) / substeps))
+    data = mjx.make_data(model).replace(qpos=body[:7], qvel=body[7:])
+    data = fly(model, data, v, yaw_rate, substeps, gains=gains)
+    return jnp.concatenate([data.qpos, data.qvel])
+
+
+def body_pose(body):
+    """The body's planar position (2,) and heading () in (-pi, pi]."""
+    return body[:2], yaw_of(body[3:7])
 
 
 def planar(data):

@@ -449,15 +449,7 @@ def restore_part(
                     leaves[where] = have
             problem = _verify_files(folder / STATE, meta.get("files") or {})
             if problem is None:
-                abstract = {
-                    name: jax.tree_util.tree_map_with_path(
-                        lambda p, x, n=name: jax.ShapeDtypeStruct(
-                            tuple(leaves[f".{n}{jax.tree_util.keystr(p)}"][0]), x.dtype
-                        ),
-                        tree,
-                    )
-                    for name, tree in part.items()
-                }
+                abstract = {name: _as_stored(name, tree, leaves) for name, tree in part.items()}
                 args = ocp.args.PyTreeRestore(
                     item=abstract,
                     restore_args=ocp.checkpoint_utils.construct_restore_args(abstract),
@@ -477,3 +469,13 @@ def restore_part(
         if on_skip is not None:
             on_skip(reason)
     raise CheckpointError(f"no usable checkpoint in {str(root)!r}: " + "; ".join(problems))
+
+
+def _as_stored(name: str, tree: Any, stored: dict[str, list]) -> Any:
+    """``tree`` (field ``name`` of a state) with the shapes of the ``stored`` signature."""
+
+    def leaf(path, x):
+        shape = stored[f".{name}{jax.tree_util.keystr(path)}"][0]
+        return jax.ShapeDtypeStruct(tuple(shape), x.dtype)
+
+    return jax.tree_util.tree_map_with_path(leaf, tree)

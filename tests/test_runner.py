@@ -579,3 +579,54 @@ def test_resume_errors(tmp_path, capsys):
     assert train_lib.main(["--resume", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert err.count("error: ") == 2 and "Traceback" not in err
+
+
+def test_init_from_starts_from_another_runs_learner_on_the_mjx_quadrotor(reference, tmp_path):
+    """A run that starts from the reference's learner, on the rigid-body backend; with
+    no updates its learner and its reward schedule's episode counter are the reference's
+    (fresh environments and buffer), and a resume before its first checkpoint starts
+    from that learner again."""
+    cfg = smoke(
+        tmp_path,
+        "env.dynamics=mjx",
+        "train.updates_per_iter=0",
+        "train.eval_episodes=0",
+        chunks=1,
+    )
+    said = []
+    result = runner.train(cfg, init_from=reference.run_dir, progress=False, say=said.append)
+    source = final_state(reference.run_dir)
+    leaves_equal(result.state.agent, source.agent)
+    e0 = float(np.asarray(source.episode)[0])
+    assert float(np.asarray(result.state.episode)[0]) >= e0 > 0
+    assert result.records[0][-1]["env_steps"] == 400  # its own steps, counted from 0
+    assert result.state.env_state.body.shape[-1] == 13
+    run = json.loads((result.run_dir / "run.json").read_text())
+    assert run == {"seeds": [0], "init_from": str(reference.run_dir.absolute())}
+    assert any(m.startswith(f"learner from {reference.run_dir}") for m in said)
+    policy = navjax.load_policy(result.run_dir)
+    leaves_equal(policy.params, navjax.load_policy(reference.run_dir).params)
+    # Interrupted before its first checkpoint: the resume starts from that learner again.
+    again = tmp_path / "again"
+    again.mkdir()
+    for name in ("config.yaml", "run.json"):
+        shutil.copy(result.run_dir / name, again / name)
+    said.clear()
+    resumed = runner.train(cfg, run_dir=again, resume=True, progress=False, say=said.append)
+    leaves_equal(resumed.state.agent, source.agent)
+    assert any(m.startswith("learner from") for m in said)
+
+
+def test_init_from_a_learner_that_does_not_fit_writes_nothing(reference, tmp_path, capsys):
+    src = str(reference.run_dir)
+    base = ["--config", str(CONFIGS / "smoke.yaml"), f"run_dir={tmp_path}"]
+    assert train_lib.main(["--init-from", src, *base, "agent.hidden=[16,16]"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "its learner does not fit this config" in err and "\n" not in err
+    assert train_lib.main(["--init-from", src + "/policy", *base]) == 2
+    assert "holds no checkpoints" in capsys.readouterr().err
+    assert train_lib.main(["--init-from", str(tmp_path / "nothing")]) == 2
+    assert "no config.yaml in it" in capsys.readouterr().err
+    assert train_lib.main(["--init-from", src, "--resume", src]) == 2
+    assert "--resume takes the run's own config" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []

@@ -4,8 +4,11 @@ Every policy flies the stored episodes of the ten paper scenes (``suites/*.npz``
 episodes each, seed 0) twice: with ``dynamics="kinematic"``, the command executed
 exactly, and with ``dynamics="mjx"``, the rigid-body quadrotor of `navjax.mjx` under its
 velocity controller; the same episodes, obstacles and LiDAR both times. The gap in Rs
-per scene goes to a Markdown table and a JSON file, with each backend's evaluation
-env-steps/s (the first policy on the first scene flown again, its program compiled).
+per scene goes to a Markdown table and a JSON file, with each backend's evaluation speed:
+the episode steps flown per second by the first policy on the first scene flown again,
+its program compiled (a batch of 1,000 episodes runs until its longest one ends, so a
+single timeout halves the figure; `benchmarks/throughput.py --dynamics` times the
+environment itself).
 
     python benchmarks/sim2sim.py                      # ours and sac, seed 0: the README
     python benchmarks/sim2sim.py --policy ours-mjx=runs/ours-mjx --merge
@@ -93,8 +96,8 @@ def evaluate_cells(policies, scenes, episodes: int, backends, suites: Path, say)
 
 
 def rates(policies, scene: str, episodes: int, backends, suites: Path) -> dict[str, float]:
-    """Evaluation env-steps/s of each backend: the first policy on ``scene`` once more,
-    its program compiled by the first flight."""
+    """Episode steps flown per second with each backend: the first policy on ``scene``
+    once more, its program compiled by the first flight."""
     rows = evaluate_cells(
         dict(list(policies.items())[:1]), [scene], episodes, backends, suites, lambda _: None
     )
@@ -168,7 +171,7 @@ def main(argv=None) -> int:
     total = time.perf_counter() - t0
     per_backend = rates(policies, args.scenes[0], args.episodes, args.dynamics, Path(args.suites))
     for backend, rate in per_backend.items():
-        print(f"evaluation env-steps/s, {backend}: {rate:,.0f} ({args.scenes[0]}, compiled)")
+        print(f"episode steps flown per second, {backend}: {rate:,.0f} ({args.scenes[0]})")
     rows = old + rows
     text = table(rows)
     print(text)
@@ -192,8 +195,9 @@ def main(argv=None) -> int:
         f"GFLOP/s), {total:.0f} s. Rs (%) of each policy on the stored episodes of "
         "`suites/` (1,000 per scene unless fewer were asked), flown with each backend; "
         "gap = mjx - kinematic (points).\n\n"
-        f"{text}\n\nEvaluation env-steps/s ({next(iter(policies))} on {args.scenes[0]} "
-        f"flown again, compilation excluded): {rate_text}.\n"
+        f"{text}\n\nEpisode steps flown per second ({next(iter(policies))} on "
+        f"{args.scenes[0]} flown again, compilation excluded; a batch runs until its "
+        f"longest episode ends): {rate_text}.\n"
     )
     for e in earlier:
         md += (

@@ -25,11 +25,13 @@ ADDED_OFF = {
     ("train", "target_success"): 0,
     ("train", "time_budget_s"): 0,
     ("train", "devices"): 1,
+    ("env", "dynamics"): "kinematic",
 }
 
 
 @pytest.mark.parametrize(
-    "name", ["ours", "sac", "td3", "ddpg", "model1", "model2", "paper", "smoke", "fast"]
+    "name",
+    ["ours", "sac", "td3", "ddpg", "model1", "model2", "paper", "smoke", "fast", "fast-mjx"],
 )
 def test_shipped_configs_load(name):
     cfg = config.load(CONFIGS / f"{name}.yaml")

@@ -55,13 +55,7 @@ def evaluate_cells(policies, scenes, episodes: int, backends, suites: Path, say)
     compiled: set = set()
     for scene in scenes:
         path = suites / f"{scene}.npz"
-        suite = suite_lib.load(path)
-        if episodes < len(suite):
-            suite = suite_lib.from_arrays(
-                {k: v[:episodes] for k, v in suite_lib._arrays(suite.scenes).items()},
-                suite.meta,
-                str(path),
-            )
+        suite = suite_lib.load(path).first(episodes)
         for name, policy in policies.items():
             for backend in backends:
                 t0 = time.perf_counter()

@@ -364,44 +364,22 @@ def restore(
     layout or newer format, and CheckpointError when there is none or none is usable.
     """
     root = checkpoint_dir(run_dir)
-    found = steps(run_dir)
-    if not found:
-        raise CheckpointError(f"no checkpoints in {str(root)!r}")
     want = signature(template)
     abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), template)
-    skipped: list[str] = []
-    problems: list[str] = []
-    for step in reversed(found):
-        folder = root / str(step)
-        try:
-            meta = read_manifest(run_dir, step)
-        except CheckpointError as err:
-            problem = str(err)
-        else:
-            check_identity(step, meta, identity, repr(str(root)))
-            if meta.get("signature") != want:
-                diff = _first_difference(want, meta.get("signature") or {})
-                raise CheckpointMismatch(
-                    f"checkpoint {step} in {str(root)!r} holds a training state of another "
-                    f"layout: {diff}"
-                )
-            problem = _verify_files(folder / STATE, meta.get("files") or {})
-            if problem is None:
-                try:
-                    with _contained():
-                        state = _checkpointer().restore(folder / STATE, abstract)
-                except Exception as err:  # orbax and tensorstore raise many kinds
-                    problem = f"it cannot be read ({describe(err)})"
-                else:
-                    # Device arrays, as the initial state: numpy arrays would make the
-                    # compiled chunk compile again for their other placement.
-                    return Restored(step, jax.device_put(state), meta, skipped)
-        problems.append(f"{step} ({problem})")
-        reason = f"skipped checkpoint {step} in {str(root)!r}: {problem}"
-        skipped.append(reason)
-        if on_skip is not None:
-            on_skip(reason)
-    raise CheckpointError(f"no usable checkpoint in {str(root)!r}: " + "; ".join(problems))
+
+    def fit(step: int, meta: dict) -> Any:
+        check_identity(step, meta, identity, repr(str(root)))
+        if meta.get("signature") != want:
+            diff = _first_difference(want, meta.get("signature") or {})
+            raise CheckpointMismatch(
+                f"checkpoint {step} in {str(root)!r} holds a training state of another "
+                f"layout: {diff}"
+            )
+        return abstract
+
+    return _newest_usable(
+        run_dir, fit, lambda folder, item: _checkpointer().restore(folder, item), on_skip
+    )
 
 
 def restore_part(
@@ -421,11 +399,44 @@ def restore_part(
     import orbax.checkpoint as ocp
 
     root = checkpoint_dir(run_dir)
+
+    def fit(step: int, meta: dict) -> dict:
+        check_identity(step, meta, None, repr(str(root)))
+        stored = meta.get("signature") or {}
+        for name, tree in part.items():
+            for path, leaf in jax.tree_util.tree_leaves_with_path(tree):
+                where = f".{name}{jax.tree_util.keystr(path)}"
+                have = stored.get(where)
+                want = [list(leaf.shape)[1:], str(np.dtype(leaf.dtype))]
+                if have is None or [have[0][1:], have[1]] != want:
+                    raise CheckpointMismatch(
+                        f"checkpoint {step} in {str(root)!r} does not fit: {where} is "
+                        f"{have!r} there, [[seeds, *{want[0]}], {want[1]!r}] here"
+                    )
+        return {name: _as_stored(name, tree, stored) for name, tree in part.items()}
+
+    def read(folder: Path, item: dict) -> dict:
+        args = ocp.args.PyTreeRestore(
+            item=item,
+            restore_args=ocp.checkpoint_utils.construct_restore_args(item),
+            partial_restore=True,
+        )
+        return ocp.Checkpointer(ocp.PyTreeCheckpointHandler()).restore(folder, args=args)
+
+    return _newest_usable(run_dir, fit, read, on_skip)
+
+
+def _newest_usable(run_dir, fit, read, on_skip) -> Restored:
+    """The newest checkpoint whose manifest ``fit(step, meta)`` accepts (returning what
+    ``read(state_folder, it)`` restores, or raising CheckpointMismatch) and whose files
+    match the manifest; torn or corrupt ones are skipped, each with a line to
+    ``on_skip``."""
+    root = checkpoint_dir(run_dir)
     found = steps(run_dir)
     if not found:
         raise CheckpointError(f"no checkpoints in {str(root)!r}")
-    problems: list[str] = []
     skipped: list[str] = []
+    problems: list[str] = []
     for step in reversed(found):
         folder = root / str(step)
         try:
@@ -433,35 +444,17 @@ def restore_part(
         except CheckpointError as err:
             problem = str(err)
         else:
-            check_identity(step, meta, None, repr(str(root)))
-            stored = meta.get("signature") or {}
-            leaves = {}
-            for name, tree in part.items():
-                for path, leaf in jax.tree_util.tree_leaves_with_path(tree):
-                    where = f".{name}{jax.tree_util.keystr(path)}"
-                    have = stored.get(where)
-                    want = [list(leaf.shape)[1:], str(np.dtype(leaf.dtype))]
-                    if have is None or [have[0][1:], have[1]] != want:
-                        raise CheckpointMismatch(
-                            f"checkpoint {step} in {str(root)!r} does not fit: {where} is "
-                            f"{have!r} there, [[seeds, *{want[0]}], {want[1]!r}] here"
-                        )
-                    leaves[where] = have
+            item = fit(step, meta)
             problem = _verify_files(folder / STATE, meta.get("files") or {})
             if problem is None:
-                abstract = {name: _as_stored(name, tree, leaves) for name, tree in part.items()}
-                args = ocp.args.PyTreeRestore(
-                    item=abstract,
-                    restore_args=ocp.checkpoint_utils.construct_restore_args(abstract),
-                    partial_restore=True,
-                )
                 try:
                     with _contained():
-                        ckpt = ocp.Checkpointer(ocp.PyTreeCheckpointHandler())
-                        state = ckpt.restore(folder / STATE, args=args)
+                        state = read(folder / STATE, item)
                 except Exception as err:  # orbax and tensorstore raise many kinds
                     problem = f"it cannot be read ({describe(err)})"
                 else:
+                    # Device arrays, as the initial state: numpy arrays would make the
+                    # compiled chunk compile again for their other placement.
                     return Restored(step, jax.device_put(state), meta, skipped)
         problems.append(f"{step} ({problem})")
         reason = f"skipped checkpoint {step} in {str(root)!r}: {problem}"

@@ -80,6 +80,12 @@ class Suite:
             raise IndexError(f"episode {i} of a suite of {len(self)}")
         return jax.tree.map(lambda x: jnp.asarray(x[i]), self.scenes)
 
+    def first(self, n: int) -> Suite:
+        """The suite of its first ``n`` episodes (all of them if it holds fewer)."""
+        n = max(0, min(int(n), len(self)))
+        scenes = jax.tree.map(lambda x: x[:n], self.scenes)
+        return Suite(scenes=scenes, params=self.params, meta={**self.meta, "episodes": n})
+
     def params_for(self, state_space: str, dynamics: str = "kinematic") -> EnvParams:
         """The params a policy of ``state_space`` flies the episodes under, with the UAV's
         ``dynamics`` ("kinematic" or "mjx")."""

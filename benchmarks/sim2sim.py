@@ -99,21 +99,43 @@ def rates(policies, scene: str, episodes: int, backends, suites: Path) -> dict[s
 
 
 def table(rows) -> str:
-    """Markdown: per policy and scene, Rs of each backend and the gap."""
+    """Markdown: per policy (in the order first seen) and scene, Rs of each backend
+    and the gap."""
     by = {(r["policy"], r["scene"], r["dynamics"]): r for r in rows}
     names = list(dict.fromkeys(r["policy"] for r in rows))
-    scenes = [s for s in PAPER_SCENES if any(r["scene"] == s for r in rows)]
-    head = "| scene | " + " | ".join(f"{n} kinematic | {n} mjx | {n} gap" for n in names) + " |"
-    lines = [head, "|---|" + "---:|" * (3 * len(names))]
-    for scene in scenes:
-        cells = []
-        for n in names:
+    lines = ["| policy | scene | kinematic | mjx | gap |", "|---|---|---:|---:|---:|"]
+    for n in names:
+        for scene in PAPER_SCENES:
             k, j = by.get((n, scene, "kinematic")), by.get((n, scene, "mjx"))
-            cells.append(f"{k['Rs']:.1f}" if k else "")
-            cells.append(f"{j['Rs']:.1f}" if j else "")
-            cells.append(f"{j['Rs'] - k['Rs']:+.1f}" if k and j else "")
-        lines.append(f"| {scene} | " + " | ".join(cells) + " |")
+            if not (k or j):
+                continue
+            gap = f"{j['Rs'] - k['Rs']:+.1f}" if k and j else ""
+            kin = f"{k['Rs']:.1f}" if k else ""
+            mjx = f"{j['Rs']:.1f}" if j else ""
+            lines.append(f"| {n} | {scene} | {kin} | {mjx} | {gap} |")
     return "\n".join(lines)
+
+
+def markdown(report: dict) -> str:
+    """The report of a run (``OUT.json``) as Markdown."""
+    m = report["machine"]
+    rates = ", ".join(f"{b} {r:,.0f}" for b, r in report["env_steps_per_s"].items())
+    md = (
+        "# Sim-to-sim: kinematic UAV against the MJX quadrotor\n\n"
+        f"`{report['command']}` on {m['cpu']} ({m['cores']} cores, f32 matmul "
+        f"{m['matmul_gflops']:.0f} GFLOP/s), {report['seconds']:.0f} s. Rs (%) of each "
+        "policy on the stored episodes of `suites/` (1,000 per scene unless fewer were "
+        "asked), flown with each backend; gap = mjx - kinematic (points).\n\n"
+        f"{table(report['rows'])}\n\nEpisode steps flown per second "
+        f"({report['rates_of']} flown again, compilation excluded; a batch runs until its "
+        f"longest episode ends): {rates}.\n"
+    )
+    for e in report["earlier"]:
+        md += (
+            f"\nRows of other policies kept from `{e['command']}` ({e['machine']['cpu']}, "
+            f"f32 matmul {e['machine']['matmul_gflops']:.0f} GFLOP/s).\n"
+        )
+    return md
 
 
 def main(argv=None) -> int:
@@ -152,7 +174,7 @@ def main(argv=None) -> int:
         before = json.loads(src.read_text())
         old = [r for r in before["rows"] if r["policy"] not in policies]
         earlier = before.get("earlier", []) + [
-            {k: before[k] for k in ("command", "machine", "env_steps_per_s")}
+            {k: before.get(k) for k in ("command", "machine", "env_steps_per_s", "rates_of")}
         ]
 
     gflops = matmul_gflops()
@@ -167,8 +189,7 @@ def main(argv=None) -> int:
     for backend, rate in per_backend.items():
         print(f"episode steps flown per second, {backend}: {rate:,.0f} ({args.scenes[0]})")
     rows = old + rows
-    text = table(rows)
-    print(text)
+    print(table(rows))
     command = " ".join(["python", "benchmarks/sim2sim.py", *(argv or sys.argv[1:])])
     out.parent.mkdir(parents=True, exist_ok=True)
     report = {
@@ -176,29 +197,14 @@ def main(argv=None) -> int:
         "machine": {**info, "matmul_gflops": gflops},
         "seconds": total,
         "env_steps_per_s": per_backend,
+        "rates_of": f"{next(iter(policies))} on {args.scenes[0]}",
         "earlier": earlier,
         "rows": rows,
     }
     tmp = out.with_suffix(".json.tmp")
     tmp.write_text(json.dumps(report, indent=2))
     tmp.replace(out.with_suffix(".json"))
-    rate_text = ", ".join(f"{b} {r:,.0f}" for b, r in per_backend.items())
-    md = (
-        "# Sim-to-sim: kinematic UAV against the MJX quadrotor\n\n"
-        f"`{command}` on {info['cpu']} ({info['cores']} cores, f32 matmul {gflops:.0f} "
-        f"GFLOP/s), {total:.0f} s. Rs (%) of each policy on the stored episodes of "
-        "`suites/` (1,000 per scene unless fewer were asked), flown with each backend; "
-        "gap = mjx - kinematic (points).\n\n"
-        f"{text}\n\nEpisode steps flown per second ({next(iter(policies))} on "
-        f"{args.scenes[0]} flown again, compilation excluded; a batch runs until its "
-        f"longest episode ends): {rate_text}.\n"
-    )
-    for e in earlier:
-        md += (
-            f"\nRows of other policies kept from `{e['command']}` ({e['machine']['cpu']}, "
-            f"f32 matmul {e['machine']['matmul_gflops']:.0f} GFLOP/s).\n"
-        )
-    out.with_suffix(".md").write_text(md)
+    out.with_suffix(".md").write_text(markdown(report))
     print(f"wrote {out.with_suffix('.md')} and {out.with_suffix('.json')}")
     return 0
 

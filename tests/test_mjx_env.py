@@ -158,6 +158,6 @@ def test_sim2sim_flies_a_policy_with_both_backends_and_merges(load_benchmark, tm
     assert set(report["env_steps_per_s"]) == {"kinematic", "mjx"}
     assert report["earlier"][0]["command"].endswith(f"a={policy}")
     md = out.with_suffix(".md").read_text()
-    assert "| dynamic-2 |" in md and "a gap" in md and "b gap" in md
+    assert "| a | dynamic-2 |" in md and "| b | dynamic-2 |" in md
     with pytest.raises(SystemExit, match="expected NAME=PATH"):
         sim2sim.main([*args, "--policy", str(policy)])

@@ -52,7 +52,6 @@ def parse_policy(text: str) -> tuple[str, str]:
 def evaluate_cells(policies, scenes, episodes: int, backends, suites: Path, say) -> list[dict]:
     """One row per (policy, scene, backend): metrics, counts and timing."""
     rows = []
-    compiled: set = set()
     for scene in scenes:
         path = suites / f"{scene}.npz"
         suite = suite_lib.load(path).first(episodes)
@@ -61,9 +60,6 @@ def evaluate_cells(policies, scenes, episodes: int, backends, suites: Path, say)
                 t0 = time.perf_counter()
                 res = suite_lib.run(policy, suite, dynamics=backend)
                 seconds = time.perf_counter() - t0
-                shape = (scene, backend, policy.state_space)
-                warm = shape in compiled
-                compiled.add(shape)
                 m = metrics(res["outcome"], res["length"], res["path_length"])
                 steps = int(np.sum(res["length"]))
                 row = {
@@ -75,7 +71,6 @@ def evaluate_cells(policies, scenes, episodes: int, backends, suites: Path, say)
                     "collisions": int(np.sum(res["outcome"] == COLLISION)),
                     "env_steps": steps,
                     "seconds": seconds,
-                    "compiled_before": warm,
                 }
                 for k in ("Rs", "Rc", "Rl", "L_dis", "N_step"):
                     row[k] = m[k]["value"]
@@ -84,7 +79,7 @@ def evaluate_cells(policies, scenes, episodes: int, backends, suites: Path, say)
                 say(
                     f"{name:>10} {scene:>10} {backend:>9}: Rs {row['Rs']:5.1f}%  "
                     f"Rc {row['Rc']:5.1f}%  N_step {row['N_step']:6.1f}  "
-                    f"{seconds:6.1f} s{'' if warm else ' (compiling)'}"
+                    f"{seconds:6.1f} s (compilation included)"
                 )
     return rows
 

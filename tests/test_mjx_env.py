@@ -107,10 +107,14 @@ def test_evaluation_flies_the_quadrotor(envs):
 
     res = run_episodes(straight, env, params, eval_key(0), 4)
     kin = run_episodes(straight, *envs["kinematic"][:2], eval_key(0), 4)
-    assert res["outcome"].shape == (4,)
-    # The same episodes; a lagging quadrotor has flown less by the same step.
-    done_both = (res["length"] == 60) & (kin["length"] == 60)
-    assert np.all(res["path_length"][done_both] < kin["path_length"][done_both])
+    assert res["outcome"].shape == kin["outcome"].shape == (4,)
+    # The command is 0.5 m/s throughout: the kinematic UAV flies exactly that, the
+    # quadrotor, which starts at rest and tilts to accelerate, less on average.
+    dt = float(params.dt)
+    speed_kin = kin["path_length"] / (kin["length"] * dt)
+    speed_mjx = res["path_length"] / (res["length"] * dt)
+    np.testing.assert_allclose(speed_kin, 0.5, rtol=1e-4)
+    assert np.all(speed_mjx < 0.5) and np.all(speed_mjx > 0.3)
 
 
 @pytest.mark.parametrize(

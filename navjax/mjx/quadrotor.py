@@ -86,10 +86,8 @@ def airframe(path: str | None = None) -> dict:
 def hover_data(model, z: float = 1.0, x: float = 0.0, y: float = 0.0, yaw: float = 0.0):
     """MJX data of the quadrotor at rest at (x, y, z) with heading ``yaw``."""
     _, mjx = _mjx()
-    data = mjx.make_data(model)
-    quat = jnp.array([jnp.cos(yaw / 2), 0.0, 0.0, jnp.sin(yaw / 2)])
-    qpos = jnp.concatenate([jnp.array([x, y, z]), quat])
-    return data.replace(qpos=qpos, qvel=jnp.zeros(6))
+    body = body_at(jnp.array([x, y]), yaw, z)
+    return mjx.make_data(model).replace(qpos=body[:7], qvel=body[7:])
 
 
 def rotation(quat):
@@ -151,13 +149,13 @@ def fly(
 # The environment's rigid body: MuJoCo's qpos (7,) and qvel (6,) in one (13,) array.
 
 
-def body_at(pos, yaw):
-    """The body (13,) at rest at planar ``pos`` (2,) and heading ``yaw``, at `ALTITUDE`."""
+def body_at(pos, yaw, z: float = ALTITUDE):
+    """The body (13,) at rest at planar ``pos`` (2,), heading ``yaw``, altitude ``z``."""
     yaw = jnp.asarray(yaw, jnp.float32)
     half = 0.5 * yaw
     zero = jnp.zeros((), jnp.float32)
     quat = jnp.stack([jnp.cos(half), zero, zero, jnp.sin(half)])
-    xyz = jnp.concatenate([jnp.asarray(pos, jnp.float32), jnp.full((1,), ALTITUDE)])
+    xyz = jnp.concatenate([jnp.asarray(pos, jnp.float32), jnp.full((1,), z, jnp.float32)])
     return jnp.concatenate([xyz, quat, jnp.zeros(6, jnp.float32)])
 
 

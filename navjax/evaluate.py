@@ -25,6 +25,10 @@ from navjax.xla import counted
 Z95 = 1.959963984540054
 
 
+# Episodes are drawn this many at a time (`batch_keys`): an evaluation of n episodes
+# flies the same episodes whatever the width of the program that flies them.
+BATCH = 1000
+
 # Evaluation keys come from their own stream: jax.random.key(seed) folded with this
 # constant, never a key that training derives from the same seed.
 EVAL_STREAM = 0x5EED_E7A1
@@ -40,16 +44,20 @@ def run_episodes(
     params: EnvParams,
     key: jax.Array,
     episodes: int,
-    batch: int = 1000,
+    batch: int = BATCH,
     trajectories: bool = False,
     same_scene: bool = False,
+    width: int | None = None,
 ) -> dict[str, np.ndarray]:
     """Run ``episodes`` fresh episodes of ``policy`` (obs (n, obs) -> actions (n, 2)).
 
-    Episodes run ``batch`` at a time (fewer if fewer are asked for), vmapped in one
-    compiled loop that stops when every episode of the batch has ended. A
-    `navjax.Policy` (or any pytree callable) is an argument of the compiled loop, so
-    policies of one architecture share a program.
+    The episodes' keys are drawn ``batch`` at a time (fewer if fewer are asked for), and
+    the episodes fly ``width`` at a time (default: as they are drawn), vmapped in one
+    compiled loop that stops when every episode of the call has ended. The width
+    changes how many programs a process compiles, not the episodes nor their results:
+    an episode's flight does not depend on the others in its call. A `navjax.Policy`
+    (or any pytree callable) is an argument of the compiled loop, so policies of one
+    architecture share a program.
 
     Returns per-episode ``outcome`` (1 success, 2 collision, 3 timeout), ``length``
     (steps), ``path_length`` (m) and ``return``; with ``trajectories`` also ``path``,
@@ -61,17 +69,21 @@ def run_episodes(
     policy = _program_arg(policy)
     run = _batch_runner(env, int(params.max_steps), trajectories, same_scene)
     batch = max(1, min(batch, episodes))
+    width = batch if width is None else max(1, min(width, batch))
     out: dict[str, list] = {}
     first = None
     for i, start in enumerate(range(0, episodes, batch)):
         n = min(batch, episodes - start)
-        keys = batch_keys(key, i, batch)
-        res = jax.device_get(_call(run, policy, keys, params))
-        scene = (res.pop("obstacles", None), res.pop("goal", None))
-        if first is None:
-            first = scene
-        for k, v in res.items():
-            out.setdefault(k, []).append(np.asarray(v)[:n])
+        keys = batch_keys(key, i, batch)[:n]
+        for j in range(0, n, width):
+            # The last call of a batch is padded to the width by repeating its last key.
+            part = keys if width == n else keys[np.minimum(np.arange(j, j + width), n - 1)]
+            res = jax.device_get(_call(run, policy, part, params))
+            scene = (res.pop("obstacles", None), res.pop("goal", None))
+            if first is None:
+                first = scene
+            for k, v in res.items():
+                out.setdefault(k, []).append(np.asarray(v)[: min(width, n - j)])
     result = {k: np.concatenate(v) for k, v in out.items()}
     if trajectories:
         result["obstacles"], result["goal"] = first
@@ -117,15 +129,22 @@ def _call(run, *args):
     return run(*args)
 
 
-def precompile(policy, scenario: str, episodes: int, batch: int = 1000, **overrides):
-    """Reserve the program that ``evaluate(policy, scenario, key, episodes, **overrides)``
-    runs and return a function that compiles it without running it (for a thread that
-    prepares an evaluation to come). From now on that evaluation waits for this
-    compilation instead of starting its own; a compilation that fails is left to it."""
+def evaluation_program(policy, scenario: str, width: int, **overrides):
+    """The jitted program that flies ``width`` episodes of ``scenario`` with ``policy``
+    (whose parameters may be `jax.ShapeDtypeStruct`s), and example arguments for it."""
     env, params = navjax.make_env(scenario, **overrides)
-    policy = _program_arg(policy)
     run = _batch_runner(env, int(params.max_steps), False, False)
-    keys = jax.random.split(jax.random.key(0), max(1, min(batch, episodes)))
+    keys = jax.random.split(jax.random.key(0), max(1, width))
+    return run, (_program_arg(policy), keys, params)
+
+
+def precompile(policy, scenario: str, width: int, **overrides):
+    """Reserve the program that ``evaluate(policy, scenario, key, episodes, width=width,
+    **overrides)`` runs and return a function that compiles it without running it (for a
+    thread that prepares an evaluation to come). From now on that evaluation waits for
+    this compilation instead of starting its own; a compilation that fails is left to
+    it."""
+    run, (policy, keys, params) = evaluation_program(policy, scenario, width, **overrides)
     sig = _signature(run, policy, keys, params)
     with _AHEAD_LOCK:
         if sig in _AHEAD:
@@ -359,11 +378,13 @@ def evaluate(
     scenario: str,
     key: jax.Array,
     episodes: int = 1000,
+    width: int | None = None,
     **overrides,
 ) -> dict:
-    """Metrics of ``policy`` over ``episodes`` fresh episodes of ``scenario``."""
+    """Metrics of ``policy`` over ``episodes`` fresh episodes of ``scenario``, flown
+    ``width`` at a time (`run_episodes`)."""
     env, params = navjax.make_env(scenario, **overrides)
-    res = run_episodes(policy, env, params, key, episodes)
+    res = run_episodes(policy, env, params, key, episodes, width=width)
     out = metrics(res["outcome"], res["length"], res["path_length"])
     out["scenario"] = scenario
     return out

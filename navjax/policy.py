@@ -20,7 +20,6 @@ from typing import Any
 
 import jax
 import numpy as np
-import orbax.checkpoint as ocp
 from flax import struct
 
 from navjax import config as config_lib
@@ -66,6 +65,8 @@ def save_policy(directory: str | Path, cfg: config_lib.Config, actor_params: Any
         raise PolicyError(f"the actor holds NaN or infinite values (in {bad}); not exported")
     directory = Path(directory).absolute()
     directory.mkdir(parents=True, exist_ok=True)
+    import orbax.checkpoint as ocp  # here, not at import: 0.2 s that loading a package need not pay
+
     try:
         with _contained():
             ckpt = ocp.Checkpointer(ocp.StandardCheckpointHandler())
@@ -119,6 +120,8 @@ def load_policy(run_dir: str | Path) -> Policy:
         raise PolicyError(
             f"partial checkpoint: {str(actor_dir)!r} lacks {missing[0]} (an interrupted save?)"
         )
+    import orbax.checkpoint as ocp
+
     from navjax.checkpoint import _contained
 
     ckpt = ocp.Checkpointer(ocp.StandardCheckpointHandler())

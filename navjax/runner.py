@@ -29,12 +29,12 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+import functools
 import json
 import math
 import os
 import socket
 import sys
-import threading
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
@@ -45,6 +45,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from navjax import ahead as ahead_lib
 from navjax import checkpoint
 from navjax import config as config_lib
 from navjax.train import COUNTS, Trainer, make_train
@@ -352,8 +353,7 @@ class TensorBoardSink(Sink):
 
     @staticmethod
     def _write(writer, record: dict) -> None:
-        from tensorboardX.proto.event_pb2 import Event
-        from tensorboardX.summary import scalar
+        Event, scalar = _tensorboardx().Event, _tensorboardx().scalar
 
         for name, value in record.items():
             if isinstance(value, (int, float)) and name != "chunk":
@@ -366,7 +366,7 @@ class TensorBoardSink(Sink):
                 )
 
     def open(self, run: RunInfo) -> None:
-        from tensorboardX.event_file_writer import EventsWriter
+        EventsWriter = _tensorboardx().EventsWriter
 
         for i, recs in enumerate(run.records):
             folder = run.seed_dir(i) / "tb"
@@ -392,6 +392,26 @@ class TensorBoardSink(Sink):
             except OSError:
                 pass
         self._writers = []
+
+
+@functools.cache
+def _tensorboardx():
+    """The parts of tensorboardX the TensorBoard sink uses. tensorboardX imports PyTorch
+    where it is installed, for functions this sink never calls (2-5 s on a 2-core CPU):
+    the import is kept from it unless PyTorch is loaded already."""
+    import types
+
+    blocked = "torch" not in sys.modules
+    if blocked:
+        sys.modules["torch"] = None  # "import torch" raises ImportError meanwhile
+    try:
+        from tensorboardX.event_file_writer import EventsWriter
+        from tensorboardX.proto.event_pb2 import Event
+        from tensorboardX.summary import scalar
+    finally:
+        if blocked:
+            del sys.modules["torch"]
+    return types.SimpleNamespace(EventsWriter=EventsWriter, Event=Event, scalar=scalar)
 
 
 class ProgressBar(Sink):
@@ -501,10 +521,18 @@ def first_nonfinite(first: dict, iters: int, num_envs: int, end_env_steps: int):
 
 _PROGRAMS: collections.OrderedDict = collections.OrderedDict()
 _MAX_PROGRAMS = 8
+# Each program's compilations ahead (`navjax.ahead`), by argument signature.
+_AHEAD: dict[int, dict] = {}
+
+# The init runs once per run: XLA's optimisation level 1 compiles it in about two
+# thirds of the time of the default level 3 and gives the same state bit for bit
+# (tests/test_runner.py checks it); the chunk keeps level 3, which it needs to run fast
+# and which decides its floats.
+INIT_COMPILER_OPTIONS = {"xla_backend_optimization_level": 1}
 
 
 def programs(cfg: config_lib.Config) -> tuple[Trainer, Callable, Callable]:
-    """The trainer and the compiled (vmapped-over-seeds) ``init`` and ``chunk`` of a
+    """The trainer and the jitted (vmapped-over-seeds) ``init`` and ``chunk`` of a
     config. Configs with the same `navjax.config.program_identity` share them, so a
     process compiles a program once however many runs it makes of it."""
     key = json.dumps(config_lib.program_identity(cfg), sort_keys=True)
@@ -512,12 +540,41 @@ def programs(cfg: config_lib.Config) -> tuple[Trainer, Callable, Callable]:
         _PROGRAMS.move_to_end(key)
         return _PROGRAMS[key]
     trainer = make_train(cfg)
-    init = jax.jit(counted("train.init")(jax.vmap(lambda s: trainer.init(jax.random.key(s)))))
-    chunk = jax.jit(counted("train.chunk")(jax.vmap(trainer.chunk)), donate_argnums=0)
+    init = jax.jit(
+        counted("train.init")(over_seeds(lambda s: trainer.init(jax.random.key(s)))),
+        compiler_options=INIT_COMPILER_OPTIONS,
+    )
+    chunk = jax.jit(counted("train.chunk")(over_seeds(trainer.chunk)), donate_argnums=0)
     _PROGRAMS[key] = (trainer, init, chunk)
     while len(_PROGRAMS) > _MAX_PROGRAMS:
-        _PROGRAMS.popitem(last=False)
+        _, (_, *jitted) = _PROGRAMS.popitem(last=False)
+        for f in jitted:
+            _AHEAD.pop(id(f), None)
     return _PROGRAMS[key]
+
+
+def over_seeds(fn: Callable) -> Callable:
+    """``fn`` over a leading axis of seeds: vmapped, or for a single seed called on its
+    slice (the vmap of one seed takes twice as long to trace and compiles a larger
+    program; its floats differ in the last bits, as they do with the number of seeds)."""
+    batched = jax.vmap(fn)
+
+    def run(x):
+        if jax.tree.leaves(x)[0].shape[0] > 1:
+            return batched(x)
+        return jax.tree.map(lambda y: y[None], fn(jax.tree.map(lambda y: y[0], x)))
+
+    return run
+
+
+def compiled_ahead(jitted, *args) -> ahead_lib.Ahead:
+    """``jitted`` (one of `programs`' functions) compiling for ``args`` in a thread, or
+    compiled already: once per process for each argument signature."""
+    known = _AHEAD.setdefault(id(jitted), {})
+    sig = ahead_lib.signature(*args)
+    if sig not in known:
+        known[sig] = ahead_lib.compile_ahead(jitted, *args)
+    return known[sig]
 
 
 def _home(trainer: Trainer | None = None) -> jax.sharding.Sharding:
@@ -675,11 +732,20 @@ def _run(
     done = 0
     records: list[list[dict]] = [[] for _ in seeds]
     rs = None
-    if resume and checkpoint.steps(run_dir):
+    home = _home(trainer)
+    shapes = jax.eval_shape(init, seeds_array)
+    stored = resume and bool(checkpoint.steps(run_dir))
+    # Compilation starts here, in threads (navjax.ahead): the init of a fresh run and the
+    # chunk side by side, while this thread restores a checkpoint or opens the sinks.
+    first_state = None if stored else compiled_ahead(init, seeds_array)
+    run_chunk = (
+        compiled_ahead(chunk, ahead_lib.abstract(shapes, home))
+        if not stored or _goes_on(cfg, run_dir, total)
+        else chunk
+    )
+    if stored:
         try:
-            restored = checkpoint.restore(
-                run_dir, jax.eval_shape(init, seeds_array), identity, on_skip=warn
-            )
+            restored = checkpoint.restore(run_dir, shapes, identity, on_skip=warn)
         except checkpoint.CheckpointError as err:
             raise BadInput(str(err)) from None
         rs, done = restored.state, restored.step
@@ -689,21 +755,21 @@ def _run(
     elif resume:
         say(f"no checkpoint in {str(run_dir)!r} yet: starting from the beginning")
     if rs is None:
-        rs = init(seeds_array)
+        rs = first_state(seeds_array)
         if init_from is not None and start is None:  # a resume before its first checkpoint
             start = learner_from(init_from, rs, len(seeds), say, warn)
         if start is not None:
             rs = rs.replace(**start)
     # One placement for a fresh and a restored state (orbax restores committed arrays,
     # a jitted init returns uncommitted ones): else the chunk compiles once for each.
-    rs = jax.device_put(rs, _home(trainer))
+    rs = jax.device_put(rs, home)
     # The evaluation programs compile in a thread once the first chunk has compiled
     # (started earlier, that thread slows the first chunk's compilation as much as it
     # saves later); the thread needs an actor of the right shapes, taken now, before
     # the state is donated to the chunk.
     going = stop_reason(cfg, records, done, total) is None
     actor0 = seed_actors(trainer, rs)[0] if going else None
-    ahead = None
+    ahead: list = []
 
     def elapsed() -> float:
         return prior + time.perf_counter() - t_start
@@ -749,7 +815,7 @@ def _run(
             opened.append(sink)
         while not finished():
             t0 = time.perf_counter()
-            rs, raw = chunk(rs)
+            rs, raw = run_chunk(rs)
             if actor0 is not None:
                 ahead, actor0 = compile_ahead(cfg, trainer, actor0), None
             raw = jax.device_get(raw)
@@ -817,8 +883,7 @@ def _run(
         # Also when the run fails: a process that exits while the thread is inside
         # XLA's compiler aborts ("terminate called ..." and SIGABRT) instead of
         # reporting its error and exit status.
-        if ahead is not None:
-            ahead.join()
+        ahead_lib.wait(ahead)
 
     summaries = _finish(cfg, trainer, run_dir, seeds, rs, records, elapsed, say, confirmed)
     why = {
@@ -829,6 +894,17 @@ def _run(
     }.get(summaries[0]["stopped_by"], summaries[0]["stopped_by"])
     say(f"done in {summaries[0]['total_seconds']:.0f} s ({why}); wrote {run_dir}")
     return RunResult(run_dir, seeds, rs, records, summaries)
+
+
+def _goes_on(cfg: config_lib.Config, run_dir: Path, total: int) -> bool:
+    """Whether a resume of ``run_dir`` will train, by its newest checkpoint's records
+    (True where they cannot be read: the restore then decides)."""
+    step = checkpoint.latest_step(run_dir)
+    try:
+        records = checkpoint.read_manifest(run_dir, step)["records"]
+        return stop_reason(cfg, [list(r) for r in records], step, total) is None
+    except (checkpoint.CheckpointError, KeyError, TypeError):
+        return True
 
 
 def stop_reason(cfg: config_lib.Config, records: list[list[dict]], done: int, total: int):
@@ -854,36 +930,36 @@ def stop_reason(cfg: config_lib.Config, records: list[list[dict]], done: int, to
     return None
 
 
-def compile_ahead(cfg: config_lib.Config, trainer: Trainer, actor) -> threading.Thread | None:
-    """Compile the evaluation programs the run will need (held-out, confirmation and
-    final) in a thread while it trains, so that none waits for its compilation then.
-    ``actor``: one seed's actor parameters (any values; their shapes matter)."""
+def compile_ahead(cfg: config_lib.Config, trainer: Trainer, actor) -> list:
+    """Compile the evaluation program the run will need (held-out, confirmation and
+    final evaluations share one: `eval_width`) in a compile thread while it trains, so
+    that no evaluation waits for its compilation then. ``actor``: one seed's actor
+    parameters (any values; their shapes matter). Returns the futures of the work."""
     from navjax.evaluate import precompile
     from navjax.policy import Policy
 
     t = cfg.train
-    sizes = list(dict.fromkeys([t.heldout_episodes] * bool(t.heldout_every) + [t.eval_episodes]))
-    sizes = [n for n in sizes if n > 0]
-    if not sizes:
-        return None
+    if not (t.eval_episodes or t.heldout_every):
+        return []
     policy = Policy(jax.device_put(actor), trainer.agent, cfg.env.state_space, cfg.name)
-    jobs = []
-    for episodes in sizes:  # reserved here, so that no evaluation compiles them twice
-        try:
-            jobs.append(
-                precompile(policy, t.eval_scenario, episodes, **config_lib.env_overrides(cfg))
-            )
-        except Exception:  # the evaluation itself compiles then, and reports failures
-            break
+    try:  # reserved here, so that no evaluation compiles it a second time
+        job = precompile(policy, t.eval_scenario, eval_width(cfg), **config_lib.env_overrides(cfg))
+    except Exception:  # the evaluation itself compiles then, and reports failures
+        return []
+    return [ahead_lib.submit(job)]
 
-    def work():
-        for job in jobs:
-            job()
 
-    # Not a daemon: the interpreter waits for it at exit rather than killing it mid-compile.
-    thread = threading.Thread(target=work, name="navjax-compile-ahead")
-    thread.start()
-    return thread
+def eval_width(cfg: config_lib.Config) -> int:
+    """Episodes flown per call of a run's evaluation program: the held-out evaluation's
+    count where it is on, so that the held-out evaluation, the confirmation and the
+    final evaluation share one compiled program (the episodes stay those of
+    `navjax.evaluate.evaluate`; only how many fly at once differs)."""
+    from navjax.evaluate import BATCH
+
+    t = cfg.train
+    if t.heldout_every:
+        return t.heldout_episodes
+    return max(1, min(t.eval_episodes, BATCH))
 
 
 def seed_actors(trainer: Trainer, rs) -> list:
@@ -916,7 +992,12 @@ def heldout(cfg: config_lib.Config, trainer: Trainer, rs, confirm: bool = False)
         policy = Policy(jax.device_put(actor), trainer.agent, cfg.env.state_space, cfg.name)
         t0 = time.perf_counter()
         result = evaluate(
-            policy, t.eval_scenario, eval_key(seed), episodes, **config_lib.env_overrides(cfg)
+            policy,
+            t.eval_scenario,
+            eval_key(seed),
+            episodes,
+            width=eval_width(cfg),
+            **config_lib.env_overrides(cfg),
         )
         out.append(
             {
@@ -1020,6 +1101,7 @@ def _finish(cfg, trainer, run_dir, seeds, rs, records, elapsed, say, confirmed=N
                     cfg.train.eval_scenario,
                     eval_key(cfg.train.eval_seed),
                     cfg.train.eval_episodes,
+                    width=eval_width(cfg),
                     **config_lib.env_overrides(cfg),
                 )
             result["eval_seed"] = cfg.train.eval_seed

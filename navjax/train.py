@@ -306,10 +306,14 @@ class Trainer:
         eps = reward_coefficients(rs.episode, self.params)
         summary.update(eps1=eps[0], eps2=eps[1], eps3=eps[2])
         summary.update(env_steps=rs.env_steps, episode=rs.episode)
+        # Each check below is one reduction over many arrays stacked together: a
+        # reduction per metric and per leaf of the state cost a compiled kernel each.
+        names = list(per_iter)
         first = {}
-        for k, v in per_iter.items():
-            bad = updated & ~jnp.isfinite(v)
-            first[k] = jnp.where(bad.any(), jnp.argmax(bad), -1).astype(jnp.int32)
+        if names:
+            bad = updated & ~jnp.isfinite(jnp.stack([per_iter[k] for k in names]))
+            at = jnp.where(bad.any(axis=1), jnp.argmax(bad, axis=1), -1).astype(jnp.int32)
+            first.update({k: at[i] for i, k in enumerate(names)})
         for name, part in _state_parts(rs.agent).items():
             first[name] = jnp.where(_all_finite(part), -1, iters - 1).astype(jnp.int32)
         summary["first_nonfinite"] = first
@@ -335,8 +339,10 @@ def _state_parts(agent_state) -> dict[str, Any]:
 
 
 def _all_finite(tree) -> jnp.ndarray:
-    leaves = [x for x in jax.tree.leaves(tree) if jnp.issubdtype(x.dtype, jnp.floating)]
-    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
+    """Whether every floating-point value in ``tree`` is finite, (): one check over all
+    its leaves laid end to end."""
+    leaves = [x.ravel() for x in jax.tree.leaves(tree) if jnp.issubdtype(x.dtype, jnp.floating)]
+    return jnp.isfinite(jnp.concatenate(leaves)).all()
 
 
 def make_train(cfg: config_lib.Config) -> Trainer:

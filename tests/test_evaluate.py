@@ -99,6 +99,18 @@ def test_same_seed_same_numbers_and_own_stream():
     )
 
 
+def test_the_width_flies_the_same_episodes():
+    # The episodes are the batches' keys; flying them a few at a time (the last call
+    # padded) changes neither which episodes fly nor how each ends.
+    env, params = navjax.make_env("density-2")
+    whole = ev.run_episodes(aim_at_goal, env, params, ev.eval_key(5), 40, batch=16)
+    for width in (16, 5, 7):
+        part = ev.run_episodes(aim_at_goal, env, params, ev.eval_key(5), 40, batch=16, width=width)
+        for k in whole:
+            np.testing.assert_array_equal(part[k], whole[k])
+    assert len(set(whole["outcome"].tolist())) > 1  # not one outcome for all
+
+
 def test_trajectories_on_one_scene():
     env, params = navjax.make_env("dynamic-3")
     res = ev.run_episodes(

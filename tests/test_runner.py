@@ -10,6 +10,8 @@ import json
 import os
 import pickle
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import jax
@@ -176,7 +178,7 @@ def test_runs_and_resumes_of_one_program_compile_it_once(reference, tmp_path):
     assert LOWERINGS == before[2], LOWERINGS - before[2]
 
 
-def test_evaluation_programs_are_compiled_ahead_once(tmp_path):
+def test_evaluations_share_one_program_compiled_ahead_once(tmp_path):
     from navjax import evaluate
     from navjax.xla import LOWERINGS, watch_lowerings
 
@@ -187,17 +189,56 @@ def test_evaluation_programs_are_compiled_ahead_once(tmp_path):
     before = LOWERINGS["jit(run)"]
     result = runner.train(cfg, **quiet())
     assert [r["heldout_Rs"] is not None for r in result.records[0]] == [True, True]
-    # The held-out and the final evaluation: one lowering each, made by the thread that
-    # compiled them ahead (the plain call would have lowered them a second time).
-    assert LOWERINGS["jit(run)"] - before == 2
+    # The held-out and the final evaluation fly 7 episodes a call, in one program
+    # lowered once, by the thread that compiled it ahead (a plain call would have
+    # lowered it a second time).
+    assert LOWERINGS["jit(run)"] - before == 1
     ahead = {
         shape[0]: future
         for (_, _, leaves), future in evaluate._AHEAD.items()
         for shape, dtype in leaves
         if jax.dtypes.issubdtype(dtype, jax.dtypes.prng_key)
     }
-    for n in (7, 11):
-        assert ahead[n].done() and ahead[n].exception() is None
+    assert 11 not in ahead and ahead[7].done() and ahead[7].exception() is None
+    # The final evaluation flew the 11 episodes of eval_key(eval_seed), 7 at a time:
+    # the same episodes, with the same results, as 11 at once.
+    from navjax.evaluate import eval_key
+    from navjax.evaluate import evaluate as evaluate_policy
+
+    policy = navjax.load_policy(result.run_dir / "policy")
+    overrides = config.env_overrides(cfg)
+    whole = evaluate_policy(policy, "train", eval_key(cfg.train.eval_seed), 11, **overrides)
+    summary = json.loads((result.run_dir / "summary.json").read_text())
+    same = {**whole, "eval_seed": cfg.train.eval_seed}
+    assert json.dumps(summary["eval"], sort_keys=True) == json.dumps(same, sort_keys=True)
+
+
+def test_the_init_compiled_faster_is_the_same_state(tmp_path):
+    # INIT_COMPILER_OPTIONS: the init, at XLA's optimisation level 1, against the default.
+    _, init, _ = runner.programs(smoke(tmp_path))
+    for seeds in (jax.numpy.asarray([3]), jax.numpy.asarray([3, 4])):
+        lowered = init.lower(seeds)
+        # Options given to compile() come after the jit's own and win.
+        default = lowered.compile(compiler_options={"xla_backend_optimization_level": 3})
+        leaves_equal(lowered.compile()(seeds), default(seeds))
+
+
+def test_the_tensorboard_sink_does_not_import_torch(tmp_path):
+    # tensorboardX imports PyTorch where it is installed; a stand-in that records its
+    # import shows whether the sink's import of tensorboardX took it in.
+    fake = tmp_path / "torch"
+    fake.mkdir()
+    marker = tmp_path / "imported"
+    (fake / "__init__.py").write_text(f"open({str(marker)!r}, 'w').close()\n")
+    code = (
+        "import sys; from navjax import runner; runner._tensorboardx(); "
+        "assert 'torch' not in sys.modules; import torch"
+    )
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), *sys.path])}
+    proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    # Blocked while tensorboardX loaded, importable again afterwards.
+    assert marker.exists()
 
 
 def test_data_parallel_run_keeps_one_learner_and_resumes(tmp_path):

@@ -218,11 +218,16 @@ def sample_obstacles(
             surface_distance(goal, obs) >= params.goal_clearance
         )
 
-    ok = valid(candidates[0])
-    center = candidates[0]
-    for r in range(1, params.placement_rounds):
+    def another_round(r, placed):
+        center, ok = placed
         center = jnp.where(ok[:, None], center, candidates[r])
-        ok = valid(center)
+        return center, valid(center)
+
+    # A loop over the rounds, not a copy of the round per round: compiling the scene's
+    # draw took a second longer that way, in every program that resets an episode.
+    center, ok = jax.lax.fori_loop(
+        1, params.placement_rounds, another_round, (candidates[0], valid(candidates[0]))
+    )
     misplaced = jnp.sum(active & ~ok).astype(jnp.int32)
 
     if params.obstacle_direction == "x":

@@ -16,7 +16,9 @@ seconds with the band between the lowest and highest seed.
         --variant "envs128: env.num_envs=128 train.updates_per_iter=1"
 
 A ``--variant "LABEL: OVERRIDES"`` is the first ``--configs`` file with those overrides
-(after ``--set``'s), shown as LABEL; variants replace the list of configs. The held-out
+(after ``--set``'s), shown as LABEL; variants replace the list of configs.
+``--merge LABEL=FILE ...`` trains nothing and joins earlier records into one table and
+figure (e.g. the same command run in two checkouts in turn, seed by seed). The held-out
 evaluation runs every ``--heldout-every`` chunks, or as the config says (the default
 config: every 4; the paper's models' configs have it off, so they need the option).
 """
@@ -192,6 +194,44 @@ def figure(rows: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
+def merge(specs: list[str], out: Path, fig: Path, argv=None) -> int:
+    """One table, record and figure of the runs of earlier records, relabelled: e.g. the
+    same command run in two checkouts, seed by seed in turn."""
+    import glob
+
+    rows, sources = [], []
+    for spec in specs:
+        label, sep, pattern = spec.partition("=")
+        files = sorted(glob.glob(pattern)) if sep and label else []
+        if not files:
+            raise SystemExit(f"error: --merge {spec!r}: expected LABEL=FILE matching a file")
+        for name in files:
+            try:
+                record = json.loads(Path(name).read_text())
+            except (OSError, ValueError) as err:
+                raise SystemExit(f"error: --merge: cannot read {name!r}: {err}") from None
+            rows += [{**r, "label": label} for r in record["rows"]]
+            sources.append(
+                {
+                    "label": label,
+                    "file": name,
+                    "command": record["command"],
+                    "machine": record["machine"],
+                }
+            )
+    md = table(rows)
+    print(md)
+    given = sys.argv[1:] if argv is None else argv
+    command = " ".join(["python benchmarks/time_to_success.py", *given])
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(
+        json.dumps({"command": command, "sources": sources, "rows": rows, "table": md}, indent=2)
+    )
+    figure(rows, fig)
+    print(f"wrote {out} and {fig}")
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--configs", nargs="+", default=[str(ROOT / "configs" / "fast.yaml")])
@@ -209,6 +249,13 @@ def main(argv=None) -> int:
         help="'LABEL: key=value ...': the first config with these overrides (repeatable)",
     )
     ap.add_argument("--warm-cache", action="store_true", help="load cached compiled programs")
+    ap.add_argument(
+        "--merge",
+        nargs="+",
+        metavar="LABEL=FILE",
+        help="train nothing: join the runs of earlier JSON records (shell patterns allowed), "
+        "each file's runs shown as LABEL, into one table, record and figure",
+    )
     ap.add_argument("--work", help="run folders here (default: a temporary folder)")
     ap.add_argument("--out", default=str(ROOT / "results" / "speed" / "time_to_success.json"))
     ap.add_argument("--figure", default=str(ROOT / "results" / "figures" / "time_to_success.png"))
@@ -227,6 +274,9 @@ def main(argv=None) -> int:
     runs = [(args.configs[0], label, extra) for label, extra in variants] or [
         (config, None, ()) for config in args.configs
     ]
+
+    if args.merge:
+        return merge(args.merge, Path(args.out), Path(args.figure), argv)
 
     from navjax.xla import configure_cpu, machine
 

@@ -763,10 +763,10 @@ def _run(
     # One placement for a fresh and a restored state (orbax restores committed arrays,
     # a jitted init returns uncommitted ones): else the chunk compiles once for each.
     rs = jax.device_put(rs, home)
-    # The evaluation programs compile in a thread once the first chunk has compiled
-    # (started earlier, that thread slows the first chunk's compilation as much as it
-    # saves later); the thread needs an actor of the right shapes, taken now, before
-    # the state is donated to the chunk.
+    # The evaluation program compiles in a thread once the first chunk runs (started
+    # earlier, it would slow the chunk's compilation as much as it saves later); it
+    # needs an actor of the right shapes, taken now, before the state is donated to the
+    # chunk.
     going = stop_reason(cfg, records, done, total) is None
     actor0 = seed_actors(trainer, rs)[0] if going else None
     ahead: list = []

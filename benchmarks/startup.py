@@ -9,12 +9,13 @@ compiles helps the next:
    own start.
 2. programs: each program a run compiles (the init, the chunk, the evaluation) traced,
    lowered and compiled one after the other, with the size of its StableHLO and the
-   number of kernels XLA made of it; once with an empty compilation cache and once more
-   with the cache the first process filled (where the compile time becomes a load).
+   numbers of kernels and of loops XLA made of it; once with an empty compilation cache
+   and once more with the cache the first process filled (where the compile time
+   becomes a load).
 3. the command: ``python -m navjax.train --config C`` for ``--chunks`` chunks (no stop
-   at a target), empty and warm cache: the seconds before the runner starts (imports,
-   config), the first chunk (compilation included) and the median of the last half of
-   the chunks (each less the evaluations after it).
+   at a target), empty and warm cache, ``--repeats`` times: the seconds before the
+   runner starts (imports, config), the first chunk (compilation included) and the
+   median of the last half of the chunks (each less the evaluations after it).
 
     python benchmarks/startup.py                           # configs/fast.yaml
     python benchmarks/startup.py --config configs/ours.yaml --repeats 5 --chunks 6
@@ -42,6 +43,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 HEAVY = (
+    "ml_dtypes",
     "jax",
     "flax",
     "optax",
@@ -111,14 +113,20 @@ def measure_imports(repeats: int) -> dict:
     rows = []
     for name in HEAVY:
         # On top of JAX (which most of them import): what the module itself adds.
-        first = "" if name in ("jax", "torch") else "import jax; "
+        first = "" if name in ("ml_dtypes", "jax", "torch") else "import jax; "
         try:
             alone = importtime(f"{first}import {name}").get(name)
         except SystemExit:  # not installed
             alone = None
         rows.append({"module": name, "in_navjax_train_s": inside.get(name), "alone_s": alone})
+    # The TensorBoard sink's own import of tensorboardX (navjax keeps PyTorch out of it).
+    try:
+        sink = importtime("from navjax import runner; runner._tensorboardx()").get("tensorboardX")
+    except SystemExit:  # a navjax whose runner has no such function
+        sink = None
     interpreter = wall("pass")
     return {
+        "tensorboardx_in_sink_s": sink,
         "navjax_train_s": wall("import navjax.train") - interpreter,
         "navjax_s": wall("import navjax") - interpreter,
         "importtime_navjax_train_s": inside.get("navjax.train"),
@@ -202,6 +210,7 @@ def programs_here(config: str) -> list[dict]:
                 "stablehlo_kb": len(text.encode()) / 1024,
                 "stablehlo_ops": sum(1 for line in text.splitlines() if " = " in line),
                 "kernels": (compiled.as_text() or "").count(" fusion("),
+                "loops": (compiled.as_text() or "").count(" while("),
             }
         )
     return rows
@@ -220,50 +229,68 @@ def measure_programs(config: str) -> dict:
 # 3. The command -------------------------------------------------------------------------
 
 
-def measure_command(config: str, chunks: int) -> dict:
+def command_once(config: str, steps: int, work: Path, cache: str, name: str) -> dict:
+    """One run of the command, and its start-up figures."""
+    cmd = [
+        sys.executable,
+        "-m",
+        "navjax.train",
+        "--config",
+        config,
+        "--no-progress",
+        f"name={name}",
+        f"run_dir={work}",
+        f"train.total_env_steps={steps}",
+        "train.target_success=0",
+    ]
+    t0 = time.perf_counter()
+    _run(cmd, _env(cache))
+    wall = time.perf_counter() - t0
+    run = work / name
+    summary = json.loads((run / "summary.json").read_text())
+    records = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
+    # A chunk's own seconds: its clock less the evaluations that followed it.
+    ends = [r["time_s"] for r in records]
+    evals = [r.get("heldout_time_s", 0.0) + r.get("confirm_time_s", 0.0) for r in records]
+    own = [e - s - ev for s, e, ev in zip([0.0, *ends[:-1]], ends, [0.0, *evals[:-1]], strict=True)]
+    # The last half of the chunks: by then the evaluation program, which compiles while
+    # the first chunks run, is compiled.
+    later = statistics.median(own[len(own) // 2 :])
+    return {
+        "wall_s": wall,
+        "before_runner_s": wall - summary["total_seconds"],
+        "first_chunk_s": own[0],
+        "later_chunks_s": own[1:],
+        "later_chunk_median_s": later,
+        "first_less_later_s": own[0] - later,
+    }
+
+
+def measure_command(config: str, chunks: int, repeats: int) -> dict:
+    """``repeats`` times: the command with an empty compilation cache, then again with the
+    cache it filled."""
     from navjax import config as config_lib
 
     cfg = config_lib.load(config)
     steps = chunks * cfg.env.num_envs * cfg.train.iters_per_chunk
+    runs: dict[str, list] = {"empty": [], "warm": []}
+    for i in range(repeats):
+        with tempfile.TemporaryDirectory(prefix="navjax-startup-") as work:
+            cache = str(Path(work) / "cache")
+            for label, got in runs.items():
+                got.append(command_once(config, steps, Path(work), cache, f"{label}-{i}"))
+    fields = ("wall_s", "before_runner_s", "first_chunk_s", "later_chunk_median_s")
     out = {}
-    with tempfile.TemporaryDirectory(prefix="navjax-startup-") as work:
-        cache = str(Path(work) / "cache")
-        for label in ("empty", "warm"):
-            name = f"startup-{label}"
-            cmd = [
-                sys.executable,
-                "-m",
-                "navjax.train",
-                "--config",
-                config,
-                "--no-progress",
-                f"name={name}",
-                f"run_dir={work}",
-                f"train.total_env_steps={steps}",
-                "train.target_success=0",
-            ]
-            t0 = time.perf_counter()
-            _run(cmd, _env(cache))
-            wall = time.perf_counter() - t0
-            run = Path(work) / name
-            summary = json.loads((run / "summary.json").read_text())
-            records = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
-            # A chunk's own seconds: its clock less the evaluations that followed it.
-            ends = [r["time_s"] for r in records]
-            evals = [r.get("heldout_time_s", 0.0) + r.get("confirm_time_s", 0.0) for r in records]
-            own = [
-                e - s - ev
-                for s, e, ev in zip([0.0, *ends[:-1]], ends, [0.0, *evals[:-1]], strict=True)
-            ]
-            out[label] = {
-                "wall_s": wall,
-                "before_runner_s": wall - summary["total_seconds"],
-                "first_chunk_s": own[0],
-                "later_chunks_s": own[1:],
-                # The last half of the chunks: by then the evaluation program, which
-                # compiles while the first chunks run, is compiled.
-                "later_chunk_median_s": statistics.median(own[len(own) // 2 :]),
+    for label, got in runs.items():
+        out[label] = {
+            f: {
+                "median": statistics.median(r[f] for r in got),
+                "min": min(r[f] for r in got),
+                "max": max(r[f] for r in got),
             }
+            for f in (*fields, "first_less_later_s")
+        }
+        out[label]["runs"] = got
     return out
 
 
@@ -291,20 +318,25 @@ def tables(record: dict) -> str:
                 lines.append(
                     f"| {row['module']} | {_s(row['in_navjax_train_s'])} | {_s(row['alone_s'])} |"
                 )
+        if imp.get("tensorboardx_in_sink_s") is not None:
+            lines.append(
+                f"| tensorboardX, as the TensorBoard sink imports it | - | "
+                f"{imp['tensorboardx_in_sink_s']:.2f} |"
+            )
         lines.append("")
     progs = record.get("programs")
     if progs:
         lines += [
             "| program | cache | trace (s) | lower (s) | compile (s) | StableHLO (KB) | ops | "
-            "kernels |",
-            "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |",
+            "kernels | loops |",
+            "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
         ]
         for label, rows in progs.items():
             for r in rows:
                 lines.append(
                     f"| {r['program']} | {label} | {r['trace_s']:.2f} | {r['lower_s']:.2f} | "
                     f"{r['compile_s']:.2f} | {r['stablehlo_kb']:.0f} | {r['stablehlo_ops']} | "
-                    f"{r['kernels']} |"
+                    f"{r['kernels']} | {r.get('loops', '-')} |"
                 )
         lines.append("")
     cmd = record.get("command")
@@ -315,21 +347,26 @@ def tables(record: dict) -> str:
             "wall (s) |",
             "| --- | --- | ---: | ---: | ---: | ---: | ---: |",
         ]
+
+        def spread(v):
+            return f"{v['median']:.2f} [{v['min']:.2f}, {v['max']:.2f}]"
+
         for label, r in cmd.items():
-            later = r["later_chunk_median_s"]
             lines.append(
-                f"| {record['chunks']} chunks | {label} | {r['before_runner_s']:.2f} | "
-                f"{r['first_chunk_s']:.2f} | {_s(later)} | "
-                f"{_s(None if later is None else r['first_chunk_s'] - later)} | "
-                f"{r['wall_s']:.1f} |"
+                f"| {record['chunks']} chunks | {label} | {spread(r['before_runner_s'])} | "
+                f"{spread(r['first_chunk_s'])} | {spread(r['later_chunk_median_s'])} | "
+                f"{spread(r['first_less_later_s'])} | {spread(r['wall_s'])} |"
             )
+        lines.append(f"\n(median [min, max] of {record['repeats']} runs of the command)")
     return "\n".join(lines)
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--config", default="configs/fast.yaml")
-    ap.add_argument("--repeats", type=int, default=3, help="runs of each import timing")
+    ap.add_argument(
+        "--repeats", type=int, default=3, help="runs of each import timing and of the command"
+    )
     ap.add_argument("--chunks", type=int, default=8, help="chunks the command trains")
     ap.add_argument("--skip", nargs="*", default=[], choices=PARTS, help="parts to leave out")
     ap.add_argument("--out", default="results/speed/startup.json")
@@ -355,7 +392,7 @@ def main(argv=None) -> int:
     if "programs" not in args.skip:
         record["programs"] = measure_programs(args.config)
     if "command" not in args.skip:
-        record["command"] = measure_command(args.config, args.chunks)
+        record["command"] = measure_command(args.config, args.chunks, args.repeats)
     from navjax.xla import configure_cpu
 
     configure_cpu()

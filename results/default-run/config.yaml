@@ -7,6 +7,7 @@ env:
   state_space: proposed
   reward_schedule: dynamic
   episode_budget: 8000.0
+  dynamics: kinematic
   params: {}
   mix: []
 agent:
@@ -30,6 +31,10 @@ agent:
   reward_scale: 1.0
   critic_layer_norm: false
   n_step: 5
+  crossq: false
+  critic_bins: 0
+  value_min: -500.0
+  value_max: 1500.0
 train:
   total_env_steps: 2000000
   max_episodes: 0

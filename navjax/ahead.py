@@ -99,11 +99,6 @@ def compile_ahead(jitted, *args: Any) -> Ahead:
     return Ahead(jitted, args)
 
 
-def submit(work) -> concurrent.futures.Future:
-    """Run ``work()`` (a compilation) in a compile thread."""
-    return _executor().submit(work)
-
-
 def wait(futures) -> None:
     """Wait for ``futures`` to end, whatever their outcome: a process must not exit
     while a thread of its is inside XLA's compiler ("terminate called ...", SIGABRT)."""

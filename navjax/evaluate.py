@@ -7,7 +7,6 @@ successful episodes, with Student-t 95% intervals.
 
 from __future__ import annotations
 
-import concurrent.futures
 import functools
 import math
 import threading
@@ -18,6 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import navjax
+from navjax import ahead as ahead_lib
 from navjax.env import COLLISION, SUCCESS, TIMEOUT, EnvParams, NavEnv
 from navjax.policy import Policy
 from navjax.xla import counted
@@ -105,28 +105,18 @@ def _program_arg(policy):
 
 
 # Programs compiled ahead of their first use (`precompile`), by runner and argument
-# signature: a Future of the compiled program, so that a call waits for a compilation
-# under way instead of starting a second one.
-_AHEAD: dict[tuple, concurrent.futures.Future] = {}
+# signature: a call waits for a compilation under way instead of starting a second one.
+_AHEAD: dict[tuple, ahead_lib.Ahead] = {}
 _AHEAD_LOCK = threading.Lock()
-
-
-def _signature(run, *args) -> tuple:
-    leaves, tree = jax.tree_util.tree_flatten(args)
-    return (run, tree, tuple((jnp.shape(x), jnp.result_type(x)) for x in leaves))
 
 
 def _call(run, *args):
     """``run(*args)``, through the program compiled ahead for these args if there is one
-    (waiting for it while it compiles)."""
+    (waiting for it while it compiles; where it failed, the plain call compiles and
+    reports what is wrong)."""
     with _AHEAD_LOCK:
-        ahead = _AHEAD.get(_signature(run, *args))
-    if ahead is not None:
-        try:
-            return ahead.result()(*args)
-        except Exception:  # compiling ahead failed, or for other placements: the plain
-            pass  # call compiles, and reports what is wrong if it fails too
-    return run(*args)
+        program = _AHEAD.get((run, ahead_lib.signature(*args)))
+    return run(*args) if program is None else program(*args)
 
 
 def evaluation_program(policy, scenario: str, width: int, **overrides):
@@ -138,26 +128,17 @@ def evaluation_program(policy, scenario: str, width: int, **overrides):
     return run, (_program_arg(policy), keys, params)
 
 
-def precompile(policy, scenario: str, width: int, **overrides):
-    """Reserve the program that ``evaluate(policy, scenario, key, episodes, width=width,
-    **overrides)`` runs and return a function that compiles it without running it (for a
-    thread that prepares an evaluation to come). From now on that evaluation waits for
-    this compilation instead of starting its own; a compilation that fails is left to
-    it."""
-    run, (policy, keys, params) = evaluation_program(policy, scenario, width, **overrides)
-    sig = _signature(run, policy, keys, params)
+def precompile(policy, scenario: str, width: int, **overrides) -> ahead_lib.Ahead:
+    """Start compiling, in a compile thread (`navjax.ahead`), the program that
+    ``evaluate(policy, scenario, key, episodes, width=width, **overrides)`` runs, without
+    running it (for an evaluation to come). From now on that evaluation waits for this
+    compilation instead of starting its own."""
+    run, args = evaluation_program(policy, scenario, width, **overrides)
+    key = (run, ahead_lib.signature(*args))
     with _AHEAD_LOCK:
-        if sig in _AHEAD:
-            return lambda: None
-        future = _AHEAD[sig] = concurrent.futures.Future()
-
-    def compile_now() -> None:
-        try:
-            future.set_result(run.lower(policy, keys, params).compile())
-        except BaseException as err:  # the waiting call then compiles for itself
-            future.set_exception(err)
-
-    return compile_now
+        if key not in _AHEAD:
+            _AHEAD[key] = ahead_lib.compile_ahead(run, *args)
+        return _AHEAD[key]
 
 
 def _start(env: NavEnv, source, params: EnvParams, from_scenes: bool, same_scene: bool):

@@ -353,15 +353,15 @@ class TensorBoardSink(Sink):
 
     @staticmethod
     def _write(writer, record: dict) -> None:
-        Event, scalar = _tensorboardx().Event, _tensorboardx().scalar
+        tb = _tensorboardx()
 
         for name, value in record.items():
             if isinstance(value, (int, float)) and name != "chunk":
                 writer.write_event(
-                    Event(
+                    tb.Event(
                         wall_time=time.time(),
                         step=int(record["env_steps"]),
-                        summary=scalar(name, float(value)),
+                        summary=tb.scalar(name, float(value)),
                     )
                 )
 
@@ -943,10 +943,12 @@ def compile_ahead(cfg: config_lib.Config, trainer: Trainer, actor) -> list:
         return []
     policy = Policy(jax.device_put(actor), trainer.agent, cfg.env.state_space, cfg.name)
     try:  # reserved here, so that no evaluation compiles it a second time
-        job = precompile(policy, t.eval_scenario, eval_width(cfg), **config_lib.env_overrides(cfg))
+        program = precompile(
+            policy, t.eval_scenario, eval_width(cfg), **config_lib.env_overrides(cfg)
+        )
     except Exception:  # the evaluation itself compiles then, and reports failures
         return []
-    return [ahead_lib.submit(job)]
+    return [program.future]
 
 
 def eval_width(cfg: config_lib.Config) -> int:

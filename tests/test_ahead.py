@@ -52,6 +52,9 @@ def test_a_failed_compilation_is_reported_by_the_call():
 
 
 def test_wait_returns_after_every_future():
-    futures = [ahead.submit(lambda i=i: i) for i in range(3)]
-    ahead.wait(futures)
-    assert [f.result() for f in futures] == [0, 1, 2]
+    f = jax.jit(lambda x, k: x * k)
+    programs = [
+        ahead.compile_ahead(f, jax.ShapeDtypeStruct((n,), jnp.float32), 2.0) for n in (1, 2, 3)
+    ]
+    ahead.wait(p.future for p in programs)
+    assert all(p.done() for p in programs)

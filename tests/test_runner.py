@@ -194,9 +194,9 @@ def test_evaluations_share_one_program_compiled_ahead_once(tmp_path):
     # lowered it a second time).
     assert LOWERINGS["jit(run)"] - before == 1
     ahead = {
-        shape[0]: future
-        for (_, _, leaves), future in evaluate._AHEAD.items()
-        for shape, dtype in leaves
+        shape[0]: program.future
+        for (_, (_, leaves)), program in evaluate._AHEAD.items()
+        for shape, dtype, _ in leaves
         if jax.dtypes.issubdtype(dtype, jax.dtypes.prng_key)
     }
     assert 11 not in ahead and ahead[7].done() and ahead[7].exception() is None

@@ -128,15 +128,38 @@ def _one_line(err: Exception) -> str:
     return f"{key}: {head}" if key and key not in head else head
 
 
+def _yaml(path: Path):
+    """A config file's YAML as OmegaConf reads it; ConfigError, one line, for a file
+    that cannot be read, is not YAML (or uses a tag such as ``!!python/object``) or does
+    not hold a mapping."""
+    import yaml
+
+    where = f"config file {str(path)!r}"
+    try:
+        data = OmegaConf.load(path)
+    except (OSError, UnicodeDecodeError) as err:
+        raise ConfigError(f"{where} cannot be read ({type(err).__name__}: {err})") from None
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(err, "problem", None) or type(err).__name__
+        raise ConfigError(f"{where} is not valid YAML{at}: {problem}") from None
+    if not isinstance(data, DictConfig):
+        raise ConfigError(f"{where} must hold a mapping of keys (such as train: ...)")
+    return data
+
+
 def _read(path: Path, seen: tuple[Path, ...] = ()):
     """A YAML file's values over those of the file its ``base`` key names (a path
     relative to it), recursively."""
+    if path.is_dir():
+        raise ConfigError(f"config file {str(path)!r} is a directory")
     if not path.is_file():
         raise ConfigError(f"config file {str(path)!r} does not exist")
     if path.resolve() in seen:
         raise ConfigError(f"config file {str(path)!r}: its base files form a cycle")
-    data = OmegaConf.load(path)
-    base = data.pop("base", None) if isinstance(data, DictConfig) else None
+    data = _yaml(path)
+    base = data.pop("base", None)
     if base is None:
         return data
     if not isinstance(base, str):

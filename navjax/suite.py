@@ -36,7 +36,7 @@ import numpy as np
 
 import navjax
 from navjax.env import EnvParams, NavEnv, make_params
-from navjax.env.scene import Obstacles, Scene
+from navjax.env.geometry import Obstacles, Scene
 
 FORMAT = "navjax-suite"
 VERSION = 1

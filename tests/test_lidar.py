@@ -11,8 +11,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 import navjax
+from navjax.env.geometry import Obstacles, clearance
 from navjax.env.lidar import beam_angles, lidar, sense
-from navjax.env.scene import Obstacles, clearance
 
 P = navjax.make_env("train", num_cylinders=1, num_boxes=1)[1]
 BEAMS = np.asarray(beam_angles(P))

@@ -13,8 +13,8 @@ from numpy_twin import NumpyNavEnv, NumpyState
 
 import navjax
 from navjax.env import COLLISION, RUNNING, SUCCESS, TIMEOUT
+from navjax.env.geometry import Obstacles
 from navjax.env.observation import observation_scales
-from navjax.env.scene import Obstacles
 
 FORWARD = jnp.array([1.0, 0.0])  # full speed, no turn
 

@@ -10,7 +10,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 import navjax
-from navjax.env import scene
+from navjax.env import geometry, scene
 from navjax.env.params import required_placement_rounds
 
 
@@ -40,7 +40,7 @@ def test_layout_and_counts(train_scenes):
 
 def test_placement_respects_clearances(train_scenes):
     params, states = train_scenes
-    dist = jax.vmap(scene.surface_distance)
+    dist = jax.vmap(geometry.surface_distance)
     start = dist(jnp.zeros((512, 2)), states.obstacles)
     goal = dist(states.goal, states.obstacles)
     assert float(start.min()) >= 1.0 - 1e-6
@@ -82,23 +82,23 @@ def test_a_tight_scene_counts_misplaced_obstacles():
     _, s = jax.jit(env.reset)(jax.random.key(0), params)
     active = np.asarray(s.obstacles.active)
     assert int(s.misplaced) == int((~active).sum()) > 0
-    d = np.asarray(scene.surface_distance(jnp.zeros(2), s.obstacles))
+    d = np.asarray(geometry.surface_distance(jnp.zeros(2), s.obstacles))
     assert d[active].min() >= 6.0 - 1e-5
 
 
 def test_surface_distance_exact():
-    o = scene.Obstacles.create(
+    o = geometry.Obstacles.create(
         jnp.array([[0.0, 0.0], [3.0, 0.0]]), [0, 1], [0.5, 0.5], [0.0, math.pi / 4]
     )
-    d = scene.surface_distance(jnp.array([1.0, 0.0]), o)
+    d = geometry.surface_distance(jnp.array([1.0, 0.0]), o)
     assert float(d[0]) == pytest.approx(0.5)
     assert float(d[1]) == pytest.approx(2.0 - 0.5 * math.sqrt(2), abs=1e-6)  # to a corner
-    d_in = scene.surface_distance(jnp.array([3.1, 0.0]), o)
+    d_in = geometry.surface_distance(jnp.array([3.1, 0.0]), o)
     assert float(d_in[1]) < 0  # inside the box
 
 
 def test_derived_fields_cannot_fall_out_of_step():
-    o = scene.Obstacles.create(jnp.zeros((3, 2)), [0, 1, 1], [0.1, 0.2, 0.2], [0.0, 0.3, 0.6])
+    o = geometry.Obstacles.create(jnp.zeros((3, 2)), [0, 1, 1], [0.1, 0.2, 0.2], [0.0, 0.3, 0.6])
     np.testing.assert_array_equal(o.kind, [0, 1, 1])
     turned = o.replace(angle=jnp.array([0.0, 1.0, 2.0]))
     np.testing.assert_allclose(turned.axis[:, 0], np.cos([0.0, 1.0, 2.0]), rtol=1e-6)
@@ -108,8 +108,8 @@ def test_derived_fields_cannot_fall_out_of_step():
     with pytest.raises(TypeError, match="slot layout"):
         o.replace(cylinder_slots=2)
     with pytest.raises(ValueError, match="0 \\(cylinder\\) then 1 \\(box\\)"):
-        scene.Obstacles.create(jnp.zeros((3, 2)), [1, 0, 1], [0.1] * 3, [0.0] * 3)
-    assert scene.Obstacles.create(jnp.zeros((3, 2)), 2, [0.1] * 3, [0.0] * 3).box_slots == 1
+        geometry.Obstacles.create(jnp.zeros((3, 2)), [1, 0, 1], [0.1] * 3, [0.0] * 3)
+    assert geometry.Obstacles.create(jnp.zeros((3, 2)), 2, [0.1] * 3, [0.0] * 3).box_slots == 1
 
 
 def test_dynamic_scene_motion():
@@ -125,7 +125,7 @@ def test_dynamic_scene_motion():
 
 
 def test_reflection_at_edges():
-    o = scene.Obstacles.create(
+    o = geometry.Obstacles.create(
         jnp.array([[9.99, 0.0], [-9.98, 9.99]]),
         [0, 0],
         [0.15, 0.15],
@@ -148,7 +148,7 @@ ADVANCE = jax.jit(lambda o, n: jax.lax.fori_loop(0, n, lambda _, o: scene.advanc
 def test_obstacles_never_leave_the_field(speed, steps, seed):
     rng = np.random.default_rng(seed)
     heading = rng.uniform(-math.pi, math.pi, 32)
-    o = scene.Obstacles.create(
+    o = geometry.Obstacles.create(
         jnp.asarray(rng.uniform(-10, 10, (32, 2)), jnp.float32),
         np.zeros(32, int),
         np.full(32, 0.15),

@@ -1,5 +1,6 @@
 """The pure-JAX 2-D LiDAR navigation environment."""
 
+from navjax.env.geometry import Obstacles, Scene
 from navjax.env.nav_env import COLLISION, OUTCOMES, RUNNING, SUCCESS, TIMEOUT, NavEnv
 from navjax.env.params import EnvParams, EpisodeMix, observation_size
 from navjax.env.scenarios import (
@@ -11,9 +12,9 @@ from navjax.env.scenarios import (
     make_mixed_env,
     make_mixed_params,
     make_params,
+    scene_params,
 )
-from navjax.env.scene import Obstacles, Scene
-from navjax.env.scene_file import SceneError, read_scene, scene_params, write_scene
+from navjax.env.scene_file import SceneError, read_scene, write_scene
 from navjax.env.state import EnvState, VecEnvState
 from navjax.env.wrappers import VecEnv
 

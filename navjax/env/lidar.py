@@ -25,8 +25,8 @@ import functools
 import jax
 import jax.numpy as jnp
 
+from navjax.env.geometry import Obstacles, square_distance, to_box_frame
 from navjax.env.params import EnvParams
-from navjax.env.scene import Obstacles, square_distance, to_box_frame
 
 
 def beam_angles(params: EnvParams) -> jnp.ndarray:

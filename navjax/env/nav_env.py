@@ -21,7 +21,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from navjax.env import dynamics, observation, reward, scene
+from navjax.env import dynamics, geometry, observation, reward, scene
 from navjax.env.lidar import lidar, sense
 from navjax.env.params import MIX_FIELDS, EnvParams
 from navjax.env.state import EnvState
@@ -81,10 +81,10 @@ class NavEnv:
         )
         yaw = dynamics.wrap_angle(heading)
         obstacles, misplaced = scene.sample_obstacles(k_scene, params, goal)
-        start = scene.Scene(jnp.asarray(params.start, yaw.dtype), yaw, goal, obstacles)
+        start = geometry.Scene(jnp.asarray(params.start, yaw.dtype), yaw, goal, obstacles)
         return self._start(start, misplaced, params)
 
-    def reset_to(self, start: scene.Scene, params: EnvParams) -> tuple[jnp.ndarray, EnvState]:
+    def reset_to(self, start: geometry.Scene, params: EnvParams) -> tuple[jnp.ndarray, EnvState]:
         """Start an episode from a given `Scene` (a scene file's, a suite's episode)."""
         heading = jnp.asarray(start.heading, jnp.float32)
         # A heading already in [-pi, pi) stays bit for bit (wrapping it again would move
@@ -93,7 +93,7 @@ class NavEnv:
         yaw = jnp.where(inside, heading, dynamics.wrap_angle(heading))
         return self._start(start.replace(heading=yaw), jnp.zeros((), jnp.int32), params)
 
-    def _start(self, start: scene.Scene, misplaced, params: EnvParams):
+    def _start(self, start: geometry.Scene, misplaced, params: EnvParams):
         yaw = start.heading
         pos = jnp.asarray(start.start, yaw.dtype)
         obstacles = start.obstacles

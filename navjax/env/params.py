@@ -21,7 +21,7 @@ import numpy as np
 from flax import struct
 
 if TYPE_CHECKING:
-    from navjax.env.scene import Scene
+    from navjax.env.geometry import Scene
 
 STATE_SPACES = ("baseline", "proposed")
 REWARD_SCHEDULES = ("dynamic", "model1", "model2", "fixed")
@@ -95,7 +95,7 @@ class EnvParams:
       mix: None, or an `EpisodeMix`: each episode then draws one of several scene
         families and takes the fields of `MIX_FIELDS` from it (ours, for training
         one policy on several kinds of scene; built by `navjax.env.make_mixed_env`).
-      scene: None, or a `navjax.env.scene.Scene`: every episode then starts from that
+      scene: None, or a `navjax.env.geometry.Scene`: every episode then starts from that
         fixed layout instead of drawing one (a scene file, `navjax.env.load_scene`).
 
     UAV (SPEC 2)

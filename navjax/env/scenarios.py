@@ -14,12 +14,14 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from navjax.env.geometry import Obstacles, Scene, clearance
 from navjax.env.nav_env import NavEnv
 from navjax.env.params import (
     ABLATIONS,
@@ -32,7 +34,7 @@ from navjax.env.params import (
     EpisodeMix,
     required_placement_rounds,
 )
-from navjax.env.scene_file import is_scene_file, scene_params
+from navjax.env.scene_file import FIXED_FIELDS, KINDS, SceneError, is_scene_file, read_scene
 
 # The paper's test scenes (SPEC 1), defined here once.
 DENSITY_OBSTACLES = (90, 120, 150, 180, 210)
@@ -316,3 +318,74 @@ def make_mixed_env(
     """``env, params = make_mixed_env([{"scenario": "density-5", "weight": 1},
     {"scenario": "dynamic-5", "weight": 1}])``: see `make_mixed_params`."""
     return NavEnv(), make_mixed_params(families, **common)
+
+
+# Scene files ---------------------------------------------------------------------
+def scene_params(path: str | Path, **overrides: Any):
+    """The `EnvParams` of a scene file: its base scenario with the file's ``params``
+    and then ``overrides``, every episode starting from the file's layout."""
+    spec = read_scene(path)
+    fixed = sorted(set(overrides) & set(FIXED_FIELDS))
+    if fixed:
+        raise SceneError(f"{path}: {fixed[0]} is set by the scene file and cannot be overridden")
+    if is_scene_file(spec["base"]):
+        raise SceneError(f"{path}: base: must be a scenario name, not another scene file")
+    rows = sorted(spec["obstacles"], key=lambda r: KINDS[r["kind"]])  # cylinders first
+    nc = sum(r["kind"] == "cylinder" for r in rows)
+    speed = max((math.hypot(*r["velocity"]) for r in rows), default=0.0)
+    try:
+        params = make_params(
+            spec["base"],
+            **{
+                **spec["params"],
+                **overrides,
+                "num_cylinders": nc,
+                "num_boxes": len(rows) - nc,
+                "start": spec["start"],
+                "goals": [spec["goal"]],
+                "start_heading": spec["heading"],
+                "start_heading_spread": 0.0,
+                "obstacle_speed": speed,
+                "obstacle_speed_max": 0.0,
+                "min_active_fraction": 1.0,
+            },
+        )
+    except ValueError as err:
+        raise SceneError(f"{path}: {err}") from None
+    return _with_scene(path, spec, rows, params)
+
+
+def _with_scene(path, spec: dict, rows: list[dict], params: EnvParams) -> EnvParams:
+    """``params`` with the scene file's layout as every episode's start; SceneError for
+    an obstacle outside the field or a start within the collision clearance."""
+    nc = sum(r["kind"] == "cylinder" for r in rows)
+    default_size = (float(params.cylinder_radius), float(params.box_half_size))
+    sizes = [r.get("size", default_size[KINDS[r["kind"]]]) for r in rows]
+    h = float(params.field_half_size)
+    for r in rows:
+        if max(abs(c) for c in r["center"]) > h:
+            i = spec["obstacles"].index(r)
+            raise SceneError(
+                f"{path}: obstacles[{i}].center={r['center']} lies outside the field [-{h}, {h}]^2"
+            )
+    n = len(rows)
+    obstacles = Obstacles.create(
+        jnp.asarray(np.array([r["center"] for r in rows], np.float32).reshape(n, 2)),
+        nc,
+        jnp.asarray(np.array(sizes, np.float32)),
+        jnp.asarray(np.array([r["angle"] for r in rows], np.float32)),
+        jnp.asarray(np.array([r["velocity"] for r in rows], np.float32).reshape(n, 2)),
+    )
+    scene = Scene(
+        start=jnp.asarray(spec["start"], jnp.float32),
+        heading=jnp.asarray(spec["heading"], jnp.float32),
+        goal=jnp.asarray(spec["goal"], jnp.float32),
+        obstacles=obstacles,
+    )
+    gap = float(clearance(scene.start, obstacles))
+    if gap < float(params.collision_clearance):
+        raise SceneError(
+            f"{path}: start={spec['start']} is {gap:.3f} m from an obstacle, within the "
+            f"collision clearance of {float(params.collision_clearance)} m"
+        )
+    return params.replace(scene=scene)

@@ -25,17 +25,16 @@ import math
 from pathlib import Path
 from typing import Any
 
-import jax.numpy as jnp
 import numpy as np
 
-from navjax.env.scene import BOX, CYLINDER, Obstacles, Scene
+from navjax.env.geometry import BOX, CYLINDER, Scene
 
 SCENE_SUFFIXES = (".yaml", ".yml")
 KINDS = {"cylinder": CYLINDER, "box": BOX}
 _TOP = ("base", "params", "start", "heading", "goal", "obstacles")
 _OBSTACLE = ("kind", "center", "size", "angle", "velocity")
 # What a scene fixes itself; a file's params may not set these.
-_FIXED = (
+FIXED_FIELDS = (
     "start",
     "goals",
     "start_heading",
@@ -108,7 +107,7 @@ def read_scene(path: str | Path) -> dict:
         raise SceneError(f"{path}: base: expected a scenario name, got {out['base']!r}")
     if not isinstance(out["params"], dict):
         raise SceneError(f"{path}: params: expected a mapping, got {out['params']!r}")
-    fixed = sorted(set(out["params"]) & set(_FIXED))
+    fixed = sorted(set(out["params"]) & set(FIXED_FIELDS))
     if fixed:
         raise SceneError(f"{path}: params.{fixed[0]}: the scene itself sets this")
     obstacles = raw.get("obstacles") or []
@@ -138,73 +137,6 @@ def read_scene(path: str | Path) -> dict:
         rows.append(row)
     out["obstacles"] = rows
     return out
-
-
-def scene_params(path: str | Path, **overrides: Any):
-    """The `EnvParams` of a scene file: its base scenario with the file's ``params``
-    and then ``overrides``, every episode starting from the file's layout."""
-    from navjax.env.scenarios import make_params
-
-    spec = read_scene(path)
-    fixed = sorted(set(overrides) & set(_FIXED))
-    if fixed:
-        raise SceneError(f"{path}: {fixed[0]} is set by the scene file and cannot be overridden")
-    if is_scene_file(spec["base"]):
-        raise SceneError(f"{path}: base: must be a scenario name, not another scene file")
-    rows = sorted(spec["obstacles"], key=lambda r: KINDS[r["kind"]])  # cylinders first
-    nc = sum(r["kind"] == "cylinder" for r in rows)
-    speed = max((math.hypot(*r["velocity"]) for r in rows), default=0.0)
-    try:
-        params = make_params(
-            spec["base"],
-            **{
-                **spec["params"],
-                **overrides,
-                "num_cylinders": nc,
-                "num_boxes": len(rows) - nc,
-                "start": spec["start"],
-                "goals": [spec["goal"]],
-                "start_heading": spec["heading"],
-                "start_heading_spread": 0.0,
-                "obstacle_speed": speed,
-                "obstacle_speed_max": 0.0,
-                "min_active_fraction": 1.0,
-            },
-        )
-    except ValueError as err:
-        raise SceneError(f"{path}: {err}") from None
-    default_size = (float(params.cylinder_radius), float(params.box_half_size))
-    sizes = [r.get("size", default_size[KINDS[r["kind"]]]) for r in rows]
-    h = float(params.field_half_size)
-    for r in rows:
-        if max(abs(c) for c in r["center"]) > h:
-            i = spec["obstacles"].index(r)
-            raise SceneError(
-                f"{path}: obstacles[{i}].center={r['center']} lies outside the field [-{h}, {h}]^2"
-            )
-    n = len(rows)
-    obstacles = Obstacles.create(
-        jnp.asarray(np.array([r["center"] for r in rows], np.float32).reshape(n, 2)),
-        nc,
-        jnp.asarray(np.array(sizes, np.float32)),
-        jnp.asarray(np.array([r["angle"] for r in rows], np.float32)),
-        jnp.asarray(np.array([r["velocity"] for r in rows], np.float32).reshape(n, 2)),
-    )
-    scene = Scene(
-        start=jnp.asarray(spec["start"], jnp.float32),
-        heading=jnp.asarray(spec["heading"], jnp.float32),
-        goal=jnp.asarray(spec["goal"], jnp.float32),
-        obstacles=obstacles,
-    )
-    from navjax.env.scene import clearance
-
-    gap = float(clearance(scene.start, obstacles))
-    if gap < float(params.collision_clearance):
-        raise SceneError(
-            f"{path}: start={spec['start']} is {gap:.3f} m from an obstacle, within the "
-            f"collision clearance of {float(params.collision_clearance)} m"
-        )
-    return params.replace(scene=scene)
 
 
 def _f(x) -> float:

@@ -8,7 +8,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from navjax.env.scene import Obstacles
+from navjax.env.geometry import Obstacles
 
 
 @dataclasses.dataclass(frozen=True)

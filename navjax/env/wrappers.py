@@ -25,9 +25,9 @@ import math
 import jax
 import jax.numpy as jnp
 
+from navjax.env.geometry import Obstacles
 from navjax.env.nav_env import NavEnv
 from navjax.env.params import EnvParams
-from navjax.env.scene import Obstacles
 from navjax.env.state import EnvState, VecEnvState, as_env_state, as_vec_env_state, vmap_axes
 
 

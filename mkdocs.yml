@@ -72,7 +72,9 @@ nav:
       - Architecture: architecture.md
   - API reference:
       - api/index.md
+      - Base: api/base.md
       - Environment: api/env.md
-      - Training: api/training.md
+      - Learners: api/agents.md
       - Evaluation: api/evaluation.md
+      - Training: api/training.md
       - Interop: api/interop.md

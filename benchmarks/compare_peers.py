@@ -139,16 +139,16 @@ def worker(args) -> int:
     t0 = float(os.environ.get(T0_VAR, time.time()))
     import navjax
     from navjax import config as config_lib
-    from navjax import suite as suite_lib
     from navjax.env import NavEnv
     from navjax.evaluate import eval_key, metrics, run_scenes_host
+    from navjax.evaluation import suites
 
     lib, num_envs, grad_steps = SETUPS[args.worker]
     cfg = config_lib.load(None)
     overrides = config_lib.env_overrides(cfg)
     t = cfg.train
     _, params = navjax.make_env(t.eval_scenario, **overrides)
-    heldout = suite_lib._draw(
+    heldout = suites._draw(
         NavEnv(), params, eval_key(t.heldout_seed), t.heldout_episodes, 1000, "heldout", 0
     )
     eval_params = heldout.params_for(params.state_space)

@@ -30,7 +30,7 @@ from navjax.xla import configure_cpu
 configure_cpu()
 
 from navjax import config as config_lib  # noqa: E402
-from navjax import runner  # noqa: E402
+from navjax import training  # noqa: E402
 from navjax.xla import machine  # noqa: E402
 
 MODELS = ("ours", "sac", "td3", "ddpg", "model1", "model2", "navjax")
@@ -49,10 +49,10 @@ def _same_run(run_dir: Path, cfg, seeds: list[int]) -> bool:
     """Whether ``run_dir`` is a run folder of ``cfg``'s program and these seeds."""
     try:
         there = config_lib.load(run_dir / "config.yaml")
-        return runner.read_seeds(run_dir, there) == list(seeds) and (
+        return training.read_seeds(run_dir, there) == list(seeds) and (
             config_lib.program_identity(there) == config_lib.program_identity(cfg)
         )
-    except (config_lib.ConfigError, runner.RunError, OSError):
+    except (config_lib.ConfigError, training.RunError, OSError):
         return False
 
 
@@ -70,7 +70,7 @@ def train_seeds(
     The run folder is ``work/<model>`` (a temporary folder without ``work``): it is
     checkpointed every ``checkpoint_every`` chunks, a later call with the same seeds
     and config continues it bit for bit, and it is deleted once the policies are
-    written. ``sinks`` are added to the runner's. Raises `navjax.runner.RunError`.
+    written. ``sinks`` are added to the runner's. Raises `navjax.training.RunError`.
     """
     cfg = config_lib.load(
         CONFIGS / f"{model}.yaml", [*overrides, f"train.checkpoint_every={checkpoint_every}"]
@@ -86,21 +86,21 @@ def train_seeds(
         else:
             print(f"{model}: {run_dir} holds other seeds or another config; starting again")
             shutil.rmtree(run_dir)
-    result = runner.train(
+    result = training.train(
         cfg,
         seeds=seeds,
         run_dir=run_dir,
         resume=resume,
         sinks=[
-            runner.JsonlSink(),
-            runner.TensorBoardSink(),
-            runner.ProgressBar(desc=f"{model} x{len(seeds)} seeds"),
+            training.JsonlSink(),
+            training.TensorBoardSink(),
+            training.ProgressBar(desc=f"{model} x{len(seeds)} seeds"),
             *(sinks or []),
         ],
     )
     train_s = result.records[0][-1]["time_s"]
     for i, seed in enumerate(seeds):
-        src, pdir = runner.seed_dir(run_dir, seeds, i), policy_dir(out, model, seed)
+        src, pdir = training.seed_dir(run_dir, seeds, i), policy_dir(out, model, seed)
         if pdir.exists():
             shutil.rmtree(pdir)
         pdir.parent.mkdir(parents=True, exist_ok=True)
@@ -161,7 +161,7 @@ def main(argv=None) -> int:
             seconds = train_seeds(
                 model, todo, out, args.overrides, Path(args.work_dir), args.checkpoint_every
             )
-        except runner.RunError as err:
+        except training.RunError as err:
             print(f"error: {model}: {err}", file=sys.stderr, flush=True)
             return err.exit_code
         except config_lib.ConfigError as err:

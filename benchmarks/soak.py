@@ -37,7 +37,8 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 import navjax  # noqa: E402
-from navjax import checkpoint, config, runner  # noqa: E402
+from navjax import config, training  # noqa: E402
+from navjax.training import checkpoint  # noqa: E402
 from navjax.xla import machine  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -87,7 +88,7 @@ def phase(run_dir: Path, out: str, total: int, resume: bool, pid: int, start: in
 
 def state_groups(run_dir: Path) -> dict:
     cfg = config.load(run_dir / "config.yaml")
-    _, init, _ = runner.programs(cfg)
+    _, init, _ = training.programs(cfg)
     state = checkpoint.restore(run_dir, jax.eval_shape(init, np.asarray([cfg.seed]))).state
     agent = {f"agent.{f.name}": getattr(state.agent, f.name) for f in fields(state.agent)}
     rest = {f.name: getattr(state, f.name) for f in fields(state) if f.name != "agent"}

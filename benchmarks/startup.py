@@ -121,7 +121,11 @@ def measure_imports(repeats: int) -> dict:
         rows.append({"module": name, "in_navjax_train_s": inside.get(name), "alone_s": alone})
     # The TensorBoard sink's own import of tensorboardX (navjax keeps PyTorch out of it).
     try:
-        sink = importtime("from navjax import runner; runner._tensorboardx()").get("tensorboardX")
+        sink = importtime(
+            "try:\n from navjax.training.sinks import _tensorboardx\n"
+            "except ImportError:\n from navjax.runner import _tensorboardx\n"
+            "_tensorboardx()"
+        ).get("tensorboardX")
     except SystemExit:  # a navjax whose runner has no such function
         sink = None
     interpreter = wall("pass")
@@ -149,12 +153,20 @@ def run_programs(cfg) -> list[tuple]:
 
     import navjax
     from navjax import config as config_lib
-    from navjax import evaluate, runner
     from navjax.policy import Policy
 
+    try:  # this layout, or an older checkout's (navjax.runner, navjax.evaluate)
+        from navjax import training as runner
+        from navjax.evaluation import rollouts as evaluate
+
+        home_of = runner.compiled.home
+    except ImportError:
+        from navjax import evaluate, runner
+
+        home_of = runner._home
     trainer, init, chunk = runner.programs(cfg)
     seeds = jnp.asarray([cfg.seed])
-    home = runner._home(trainer)
+    home = home_of(trainer)
 
     def state():  # after the init's own trace, which it reuses
         shapes = jax.eval_shape(init, seeds)

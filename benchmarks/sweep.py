@@ -30,7 +30,6 @@ import numpy as np  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 import navjax  # noqa: E402
-from navjax import plots, tables  # noqa: E402
 from navjax.env import COLLISION, SUCCESS, TIMEOUT  # noqa: E402
 from navjax.env.scenarios import (  # noqa: E402
     DENSITY_OBSTACLES,
@@ -40,6 +39,7 @@ from navjax.env.scenarios import (  # noqa: E402
     DYNAMIC_SPEEDS,
 )
 from navjax.evaluate import eval_key, metrics, run_episodes  # noqa: E402
+from navjax.evaluation import plots, tables  # noqa: E402
 
 DENSITY_GRID = tuple(range(30, 301, 30))
 SPEED_GRID = tuple(round(0.05 * k, 2) for k in range(9))

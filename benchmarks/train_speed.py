@@ -24,7 +24,7 @@ configure_cpu()
 
 import jax  # noqa: E402
 
-from navjax import config, runner  # noqa: E402
+from navjax import config, training  # noqa: E402
 from navjax.train import make_train  # noqa: E402
 from navjax.xla import machine  # noqa: E402
 
@@ -51,9 +51,9 @@ def programs(cfg, kind: str):
     """(init state, compiled chunk) of a config: ``runner`` is the program the runner
     trains with (vmapped over one seed), ``plain`` the chunk on its own."""
     if kind == "runner":
-        trainer, init, chunk = runner.programs(cfg)
+        trainer, init, chunk = training.programs(cfg)
         # Placed as the runner places it: one device, or split over the devices.
-        return jax.device_put(init(jax.numpy.asarray([0])), runner._home(trainer)), chunk
+        return jax.device_put(init(jax.numpy.asarray([0])), training.compiled.home(trainer)), chunk
     trainer = make_train(cfg)
     return jax.jit(trainer.init)(jax.random.key(0)), jax.jit(trainer.chunk, donate_argnums=0)
 

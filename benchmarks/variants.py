@@ -17,7 +17,7 @@ import csv
 import sys
 from pathlib import Path
 
-from navjax import tables
+from navjax.evaluation import tables
 
 
 def read_entry(entry: str) -> tuple[str, list[dict]]:

@@ -24,6 +24,7 @@ from flax import struct
 
 from navjax import config as config_lib
 from navjax.agents import make_agent
+from navjax.storage import contained, describe
 
 
 class PolicyError(RuntimeError):
@@ -57,7 +58,6 @@ def save_policy(directory: str | Path, cfg: config_lib.Config, actor_params: Any
     Raises PolicyError, writing nothing, if a parameter is NaN or infinite; OSError if
     the directory cannot be written (orbax's own failures included).
     """
-    from navjax.checkpoint import _contained, describe
 
     params = jax.device_get(actor_params)
     bad = nonfinite_leaf(params)
@@ -68,7 +68,7 @@ def save_policy(directory: str | Path, cfg: config_lib.Config, actor_params: Any
     import orbax.checkpoint as ocp  # here, not at import: 0.2 s that loading a package need not pay
 
     try:
-        with _contained():
+        with contained():
             ckpt = ocp.Checkpointer(ocp.StandardCheckpointHandler())
             ckpt.save(directory / "actor", params, force=True)
     except OSError:
@@ -122,11 +122,9 @@ def load_policy(run_dir: str | Path) -> Policy:
         )
     import orbax.checkpoint as ocp
 
-    from navjax.checkpoint import _contained
-
     ckpt = ocp.Checkpointer(ocp.StandardCheckpointHandler())
     try:
-        with _contained():
+        with contained():
             stored = ckpt.metadata(actor_dir.absolute())
     except (FileNotFoundError, ValueError, OSError) as err:
         raise PolicyError(
@@ -144,11 +142,9 @@ def load_policy(run_dir: str | Path) -> Policy:
             f"state_space={cfg.env.state_space}): first differences {diff}"
         )
     try:
-        with _contained():
+        with contained():
             params = ckpt.restore(actor_dir.absolute(), template)
     except Exception as err:  # orbax and tensorstore raise many kinds
-        from navjax.checkpoint import describe
-
         first = describe(err)
         kind = (
             "partial"

@@ -1,303 +1,57 @@
-"""Evaluation suites: fixed episodes, drawn once and saved, evaluated exactly as stored.
-
-A suite file (``.npz``, NumPy's zip of arrays) holds E episodes of N obstacle slots:
-
-    start (E, 2), heading (E,), goal (E, 2)        float32, m and rad
-    center (E, N, 2), size (E, N), angle (E, N)     float32; slots [0, C) cylinders
-    velocity (E, N, 2) float32 m/s, active (E, N) bool
-    meta    a JSON string: format, version, cylinder_slots C, scenario, seed, the
-            episodes' parameters (dt, limits, LiDAR, clearances, timeout, reward), and
-            the navjax version that drew them
-
-Because the episodes are stored rather than re-drawn, a suite's results compare
-across navjax versions and with other projects (read the arrays with NumPy alone).
-A suite drawn with ``--seed S`` holds the same episodes as ``python -m navjax.evaluate
---scenario NAME --seed S``, so both give the same figures today.
+"""``python -m navjax.suite``: draw an evaluation suite (fixed episodes, saved as .npz)
+or describe one and write one of its episodes as a scene file.
 
     python -m navjax.suite make density-3 --episodes 1000 --seed 0 -o my-suite.npz
     python -m navjax.suite show suites/density-3.npz --episode 0 --yaml first.yaml
     python -m navjax.evaluate --run runs/fast --suite suites/density-3.npz
+
+Suites themselves are `navjax.evaluation.suites` (the file format, `draw`, `save`,
+`load`, `run`, `evaluate`), importable from here too.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import functools
-import json
-import os
+import argparse
 import sys
-import zipfile
-from pathlib import Path
-from typing import Any
 
-import jax
-import jax.numpy as jnp
 import numpy as np
+import yaml
 
-import navjax
-from navjax.env import EnvParams, NavEnv, make_params
-from navjax.env.geometry import Obstacles, Scene
-
-FORMAT = "navjax-suite"
-VERSION = 1
-ARRAYS = ("start", "heading", "goal", "center", "size", "angle", "velocity", "active")
-# Fields that describe how a draw is made or how a policy sees it, not an episode.
-_NOT_STORED = (
-    "mix",
-    "scene",
-    "state_space",
-    "ablate",
-    "episode",
-    "placement_rounds",
-    "dynamics",
-    "substeps",
+from navjax.env.scene_file import write_scene
+from navjax.evaluation.suites import (
+    ARRAYS,
+    FORMAT,
+    VERSION,
+    Suite,
+    SuiteError,
+    draw,
+    evaluate,
+    from_arrays,
+    load,
+    run,
+    save,
+    stored_params,
 )
 
+__all__ = [
+    "ARRAYS",
+    "FORMAT",
+    "VERSION",
+    "Suite",
+    "SuiteError",
+    "draw",
+    "evaluate",
+    "from_arrays",
+    "load",
+    "main",
+    "run",
+    "save",
+    "stored_params",
+]
 
-class SuiteError(ValueError):
-    """A suite file that is missing, torn or not a suite; one line says why."""
-
-
-@dataclasses.dataclass(frozen=True)
-class Suite:
-    """Fixed episodes: ``scenes``, a batched `Scene` of NumPy arrays, and ``params``,
-    the `EnvParams` they run under (obstacle slots sized for them)."""
-
-    scenes: Scene
-    params: EnvParams
-    meta: dict
-
-    def __len__(self) -> int:
-        return int(np.shape(self.scenes.heading)[0])
-
-    @property
-    def name(self) -> str:
-        return str(self.meta.get("scenario", "suite"))
-
-    def scene(self, i: int) -> Scene:
-        """Episode ``i``'s scene."""
-        if not -len(self) <= i < len(self):
-            raise IndexError(f"episode {i} of a suite of {len(self)}")
-        return jax.tree.map(lambda x: jnp.asarray(x[i]), self.scenes)
-
-    def first(self, n: int) -> Suite:
-        """The suite of its first ``n`` episodes (all of them if it holds fewer)."""
-        n = max(0, min(int(n), len(self)))
-        scenes = jax.tree.map(lambda x: x[:n], self.scenes)
-        return Suite(scenes=scenes, params=self.params, meta={**self.meta, "episodes": n})
-
-    def params_for(self, state_space: str, dynamics: str = "kinematic") -> EnvParams:
-        """The params a policy of ``state_space`` flies the episodes under, with the UAV's
-        ``dynamics`` ("kinematic" or "mjx")."""
-        from navjax.env.params import DYNAMICS
-
-        if dynamics not in DYNAMICS:
-            raise ValueError(f"dynamics={dynamics!r} must be one of {DYNAMICS}")
-        return self.params.replace(state_space=state_space, dynamics=dynamics)
-
-
-def stored_params(params: EnvParams) -> dict[str, Any]:
-    """The fields of ``params`` that a suite keeps, as JSON values."""
-    out = {}
-    for f in dataclasses.fields(EnvParams):
-        if f.name in _NOT_STORED:
-            continue
-        v = getattr(params, f.name)
-        out[f.name] = np.asarray(v).tolist() if hasattr(v, "shape") else v
-    return out
-
-
-def draw(scenario: str, seed: int, episodes: int, batch: int = 1000, **overrides) -> Suite:
-    """The ``episodes`` episodes that `navjax.evaluate.run_episodes` draws from
-    ``eval_key(seed)`` on ``scenario`` (same batch size, same keys), as a suite."""
-    from navjax.evaluate import eval_key
-
-    env, params = navjax.make_env(scenario, **overrides)
-    if params.scene is not None:
-        raise SuiteError(
-            f"{scenario}: a scene file is one episode already; draw suites from a scenario"
-        )
-    return _draw(env, params, eval_key(seed), episodes, batch, scenario, seed)
-
-
-@functools.lru_cache(maxsize=4)
-def _reset_batch(env: NavEnv):
-    """The compiled batched reset (one per environment class: every draw shares it)."""
-    return jax.jit(jax.vmap(env.reset, in_axes=(0, None)))
-
-
-def _draw(env: NavEnv, params: EnvParams, key, episodes: int, batch: int, scenario, seed):
-    if episodes < 1:
-        raise SuiteError(f"episodes={episodes} must be >= 1")
-    batch = max(1, min(batch, episodes))
-    from navjax.evaluate import batch_keys
-
-    reset = _reset_batch(env)
-    parts = []
-    for i, start in enumerate(range(0, episodes, batch)):
-        n = min(batch, episodes - start)
-        _, state = reset(batch_keys(key, i, batch), params)
-        drawn = Scene(
-            start=state.pos, heading=state.yaw, goal=state.goal, obstacles=state.obstacles
-        )
-        parts.append({k: np.asarray(v)[:n] for k, v in _arrays(jax.device_get(drawn)).items()})
-    arrays = {k: np.concatenate([p[k] for p in parts]) for k in ARRAYS}
-    meta = {
-        "format": FORMAT,
-        "version": VERSION,
-        "scenario": str(scenario),
-        "seed": seed,
-        "episodes": episodes,
-        "cylinder_slots": int(params.max_cylinders),
-        "params": stored_params(params),
-        "navjax": navjax.__version__,
-    }
-    return from_arrays(arrays, meta)
-
-
-def _arrays(scenes: Scene) -> dict:
-    """The stored arrays (`ARRAYS`) of a batched scene."""
-    ob = scenes.obstacles
-    return dict(
-        start=scenes.start,
-        heading=scenes.heading,
-        goal=scenes.goal,
-        center=ob.center,
-        size=ob.size,
-        angle=ob.angle,
-        velocity=ob.velocity,
-        active=ob.active,
-    )
-
-
-def from_arrays(arrays: dict[str, np.ndarray], meta: dict, where: str = "suite") -> Suite:
-    """A `Suite` from its arrays and meta, checked (SuiteError names what is wrong)."""
-    if meta.get("format") != FORMAT:
-        raise SuiteError(f"{where}: not a navjax suite (meta.format={meta.get('format')!r})")
-    if meta.get("version") != VERSION:
-        raise SuiteError(
-            f"{where}: suite format version {meta.get('version')!r}; this navjax reads {VERSION}"
-        )
-    missing = [k for k in ARRAYS if k not in arrays]
-    if missing:
-        raise SuiteError(f"{where}: missing array {missing[0]!r}")
-    e = arrays["heading"].shape[0] if arrays["heading"].ndim == 1 else -1
-    n = arrays["size"].shape[-1] if arrays["size"].ndim == 2 else -1
-    shapes = {
-        "start": (e, 2),
-        "heading": (e,),
-        "goal": (e, 2),
-        "center": (e, n, 2),
-        "size": (e, n),
-        "angle": (e, n),
-        "velocity": (e, n, 2),
-        "active": (e, n),
-    }
-    for k, want in shapes.items():
-        if arrays[k].shape != want or e < 1:
-            raise SuiteError(f"{where}: array {k!r} has shape {arrays[k].shape}, expected {want}")
-        kind = np.bool_ if k == "active" else np.float32
-        if arrays[k].dtype != kind:
-            raise SuiteError(
-                f"{where}: array {k!r} is {arrays[k].dtype}, expected {np.dtype(kind)}"
-            )
-        if kind is np.float32 and not np.all(np.isfinite(arrays[k])):
-            raise SuiteError(f"{where}: array {k!r} holds NaN or infinite values")
-    c = meta.get("cylinder_slots")
-    if not isinstance(c, int) or not 0 <= c <= n:
-        raise SuiteError(f"{where}: meta.cylinder_slots={c!r} must be an integer in [0, {n}]")
-    stored = meta.get("params")
-    if not isinstance(stored, dict):
-        raise SuiteError(f"{where}: meta.params is missing")
-    values = {
-        **stored,
-        "num_cylinders": c,
-        "max_cylinders": c,
-        "num_boxes": n - c,
-        "max_boxes": n - c,
-        "min_active_fraction": 1.0,
-    }
-    try:
-        params = make_params("train", **values)
-    except ValueError as err:
-        raise SuiteError(f"{where}: meta.params: {err}") from None
-    # The box axes from XLA's cos and sin, as a draw computes them (NumPy's differ in
-    # the last bit, enough to change a marginal flight).
-    ob = Obstacles.create(
-        jnp.asarray(arrays["center"]),
-        c,
-        jnp.asarray(arrays["size"]),
-        jnp.asarray(arrays["angle"]),
-        jnp.asarray(arrays["velocity"]),
-        jnp.asarray(arrays["active"]),
-    )
-    obstacles = jax.tree.map(np.asarray, ob)
-    scenes = Scene(
-        start=arrays["start"], heading=arrays["heading"], goal=arrays["goal"], obstacles=obstacles
-    )
-    return Suite(scenes=scenes, params=params, meta=dict(meta))
-
-
-def save(suite: Suite, path: str | Path) -> Path:
-    """Write ``suite`` to ``path`` (compressed; written whole, then moved into place)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    arrays = _arrays(suite.scenes)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        with open(tmp, "wb") as f:
-            np.savez_compressed(
-                f,
-                meta=np.array(json.dumps(suite.meta)),
-                **{k: np.asarray(v) for k, v in arrays.items()},
-            )
-        tmp.replace(path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return path
-
-
-def load(path: str | Path) -> Suite:
-    """The suite stored at ``path``; SuiteError for a missing, torn or foreign file."""
-    path = Path(path)
-    if not path.is_file():
-        raise SuiteError(f"{path}: no such suite file")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            arrays = {k: data[k] for k in data.files}
-    except (zipfile.BadZipFile, EOFError, ValueError, OSError) as err:
-        raise SuiteError(f"{path}: not a readable suite file ({type(err).__name__})") from None
-    if "meta" not in arrays:
-        raise SuiteError(f"{path}: not a navjax suite (no meta)")
-    try:
-        meta = json.loads(str(arrays.pop("meta")))
-    except ValueError:
-        raise SuiteError(f"{path}: its meta is not JSON") from None
-    if not isinstance(meta, dict):
-        raise SuiteError(f"{path}: its meta is not a JSON object")
-    return from_arrays(arrays, meta, str(path))
-
-
-def run(
-    policy, suite: Suite, batch: int = 1000, dynamics: str = "kinematic"
-) -> dict[str, np.ndarray]:
-    """Per-episode results (`navjax.evaluate.run_episodes`'s) of a JAX policy with a
-    ``state_space`` attribute (a `navjax.Policy`) on the suite's episodes, flown with
-    ``dynamics``."""
-    from navjax.evaluate import run_scenes
-
-    params = suite.params_for(policy.state_space, dynamics)
-    return run_scenes(policy, NavEnv(), params, suite.scenes, batch)
-
-
-def evaluate(policy, suite: Suite, batch: int = 1000, dynamics: str = "kinematic") -> dict:
-    """Metrics (`navjax.evaluate.metrics`) of ``policy`` on the suite."""
-    from navjax.evaluate import metrics
-
-    res = run(policy, suite, batch, dynamics)
-    out = metrics(res["outcome"], res["length"], res["path_length"])
-    out["scenario"] = suite.name
-    return out
+_DESCRIPTION = (
+    "Evaluation suites: fixed episodes, drawn once and saved, evaluated exactly as stored."
+)
 
 
 def _describe(suite: Suite, path) -> str:
@@ -319,9 +73,7 @@ def _describe(suite: Suite, path) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    import argparse
-
-    ap = argparse.ArgumentParser(prog="python -m navjax.suite", description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m navjax.suite", description=_DESCRIPTION)
     sub = ap.add_subparsers(dest="cmd", required=True)
     mk = sub.add_parser("make", help="draw a suite from a scenario and save it")
     mk.add_argument("scenario", help="a scenario name (train, density-3, dynamic-5, ...)")
@@ -343,8 +95,6 @@ def main(argv: list[str] | None = None) -> int:
                 k, sep, v = item.partition("=")
                 if not sep:
                     raise SuiteError(f"--set {item!r}: expected FIELD=VALUE")
-                import yaml
-
                 overrides[k] = yaml.safe_load(v)
             suite = draw(args.scenario, args.seed, args.episodes, **overrides)
             save(suite, args.out)
@@ -353,8 +103,6 @@ def main(argv: list[str] | None = None) -> int:
             suite = load(args.file)
             print(_describe(suite, args.file))
             if args.yaml:
-                from navjax.env.scene_file import write_scene
-
                 scene = suite.scene(args.episode)
                 base = {k: v for k, v in suite.meta["params"].items() if k in _SCENE_PARAMS}
                 write_scene(args.yaml, scene, "train", base)

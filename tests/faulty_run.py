@@ -23,7 +23,8 @@ from pathlib import Path
 
 
 def kill_at(where: str, n: int) -> None:
-    from navjax import checkpoint, runner
+    from navjax import storage, training
+    from navjax.training import checkpoint
 
     count = {"k": 0}
 
@@ -41,7 +42,7 @@ def kill_at(where: str, n: int) -> None:
 
         checkpoint._file_table = file_table
     elif where == "manifest-half":
-        real_json = checkpoint._write_json
+        real_json = storage.write_json_atomic
 
         def write_json(path, obj):
             if path.name == checkpoint.MANIFEST:
@@ -56,7 +57,7 @@ def kill_at(where: str, n: int) -> None:
                     os.kill(os.getpid(), signal.SIGKILL)
             return real_json(path, obj)
 
-        checkpoint._write_json = write_json
+        storage.write_json_atomic = write_json
     elif where == "renamed":
         real_steps = checkpoint.steps
 
@@ -68,7 +69,7 @@ def kill_at(where: str, n: int) -> None:
 
         checkpoint.steps = steps
     elif where == "metrics-rewrite":
-        real_write = runner._write_text
+        real_write = training.sinks.write_text
 
         def write_text(path, text):
             if path.name == "metrics.jsonl":
@@ -78,7 +79,7 @@ def kill_at(where: str, n: int) -> None:
                     os.kill(os.getpid(), signal.SIGKILL)
             return real_write(path, text)
 
-        runner._write_text = write_text
+        training.sinks.write_text = write_text  # as the metrics sink calls it
     else:
         raise SystemExit(f"unknown kill point {where!r}")
 
@@ -90,7 +91,7 @@ def main() -> int:
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
         resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
     elif fault.startswith("hold-lock="):
-        from navjax.runner import RunLock
+        from navjax.training import RunLock
 
         with RunLock(Path(args[0])):
             print("holding", flush=True)

@@ -12,10 +12,11 @@ import pytest
 from scipy import stats
 
 import navjax
-from navjax import config, tables
+from navjax import config
 from navjax import evaluate as ev
 from navjax import train as train_lib
 from navjax.env import COLLISION, SUCCESS, TIMEOUT
+from navjax.evaluation import tables
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 

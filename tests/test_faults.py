@@ -21,7 +21,8 @@ import jax
 import numpy as np
 import pytest
 
-from navjax import checkpoint, config, runner
+from navjax import config, training
+from navjax.training import checkpoint
 
 pytestmark = pytest.mark.slow
 ROOT = Path(__file__).resolve().parents[1]
@@ -66,7 +67,7 @@ def one_error_line(err):
 
 def final_state(run_dir):
     cfg = config.load(Path(run_dir) / "config.yaml")
-    _, init, _ = runner.programs(cfg)
+    _, init, _ = training.programs(cfg)
     return checkpoint.restore(run_dir, jax.eval_shape(init, np.asarray([cfg.seed]))).state
 
 
@@ -168,7 +169,7 @@ def test_a_full_disk_is_one_line_and_the_run_resumes(reference, tmp_path):
     for name in ("summary.json", "policy"):
         shutil.rmtree(run_dir / name) if name == "policy" else (run_dir / name).unlink()
     rc, out, err = run(f"fsize={limit}", "--resume", str(run_dir), "--no-progress")
-    assert rc == runner.WriteFailed.exit_code, err
+    assert rc == training.WriteFailed.exit_code, err
     no_traceback(err)
     line = one_error_line(err)
     assert line.startswith(f"error: cannot write checkpoint {CHUNKS} in ")
@@ -208,7 +209,7 @@ def test_an_unwritable_run_folder_is_one_line(tmp_path):
     blocker = tmp_path / "a-file"
     blocker.write_text("")
     rc, out, err = run("none", *TRAIN, f"run_dir={blocker / 'runs'}")
-    assert rc == runner.WriteFailed.exit_code
+    assert rc == training.WriteFailed.exit_code
     no_traceback(err)
     assert "cannot create" in one_error_line(err)
     assert os.path.getsize(blocker) == 0

@@ -7,7 +7,7 @@ import jax
 import numpy as np
 
 import navjax
-from navjax import plots
+from navjax.evaluation import plots
 
 
 def fake_run(path, seed):

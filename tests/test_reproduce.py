@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 import navjax
-from navjax import checkpoint, runner
+from navjax import training
+from navjax.training import checkpoint
 
 pytestmark = pytest.mark.slow
 TINY = [
@@ -68,7 +69,7 @@ def test_policies_written_and_loadable(straight):
     assert any(not np.array_equal(x, y) for x, y in zip(a, b, strict=True))
 
 
-class StopAfter(runner.Sink):
+class StopAfter(training.Sink):
     """Ctrl-C after chunk n."""
 
     def __init__(self, n):
@@ -81,7 +82,7 @@ class StopAfter(runner.Sink):
 
 def test_interrupted_model_continues_to_the_same_policies(reproduce, straight, tmp_path):
     out, work = tmp_path / "results", tmp_path / "work"
-    with pytest.raises(runner.Interrupted):
+    with pytest.raises(training.Interrupted):
         reproduce.train_seeds("ours", [0, 1], out, TINY, work, 100, sinks=[StopAfter(2)])
     assert not (out / "policies").exists()
     assert checkpoint.steps(work / "ours") == [2]

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from navjax import config, runner
+from navjax import config, training
 from navjax.env import PAPER_SCENES
 from navjax.xla import TRACES
 
@@ -23,7 +23,7 @@ def two_policies(tmp_path_factory):
         cfg = config.load(
             CONFIGS / "smoke.yaml", [f"run_dir={tmp}", f"seed={seed}", "train.eval_episodes=0"]
         )
-        runs.append(runner.train(cfg, progress=False, say=lambda m: None).run_dir)
+        runs.append(training.train(cfg, progress=False, say=lambda m: None).run_dir)
     return runs
 
 

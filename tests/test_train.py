@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from navjax import config, runner
+from navjax import config, training
 from navjax import train as train_lib
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
@@ -23,12 +23,12 @@ def smoke(**over):
 def trainer():
     """The smoke config's compiled programs (vmapped over seeds), as the runner has them:
     shared with every other test of the session that trains the smoke config."""
-    return runner.programs(smoke())
+    return training.programs(smoke())
 
 
 def test_schedule_inside_the_compiled_program(trainer):
     t, init, _ = trainer
-    rs = runner.seed_state(init(jnp.asarray([0])), 0)
+    rs = training.seed_state(init(jnp.asarray([0])), 0)
     e_max = t.params.episode_budget
 
     @jax.jit
@@ -52,7 +52,7 @@ def test_schedule_inside_the_compiled_program(trainer):
 def test_chunk_summary_reports_the_schedule_and_counts(trainer):
     t, init, chunk = trainer
     rs, m = chunk(init(jnp.asarray([0])))
-    m = runner.seed_state(jax.device_get(m), 0)
+    m = training.seed_state(jax.device_get(m), 0)
     # Nothing was NaN or infinite: every quantity checked reports -1.
     first = m.pop("first_nonfinite")
     assert {"critic_loss", "actor_loss", "alpha", "actor", "critic", "log_alpha"} <= set(first)

@@ -6,7 +6,7 @@ import csv
 
 import pytest
 
-from navjax import tables
+from navjax.evaluation import tables
 
 FIELDS = ["run", "model", "scene", "episodes", "successes", "collisions", "timeouts"]
 

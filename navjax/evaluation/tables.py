@@ -13,7 +13,7 @@ from collections.abc import Iterable, Mapping
 import numpy as np
 
 from navjax.env.scenarios import DENSITY_SCENES, DYNAMIC_SCENES
-from navjax.evaluate import wilson
+from navjax.evaluation.metrics import wilson
 
 # Models that are not the paper's method: marked in every table.
 OWN_DESIGN = {"navjax"}

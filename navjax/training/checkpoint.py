@@ -22,16 +22,10 @@ naming the difference, never restored into the wrong shapes.
 
 from __future__ import annotations
 
-import contextlib
-import gc
 import hashlib
 import json
-import logging
 import os
-import re
 import shutil
-import sys
-import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -40,12 +34,19 @@ from typing import Any
 import jax
 import numpy as np
 
+from navjax import storage
+
 CHECKPOINT_DIR = "checkpoints"
+
+
 MANIFEST = "navjax.json"
+
+
 STATE = "state"
+
+
 # Version of the checkpoint layout and manifest; a newer one is refused.
 FORMAT = 1
-_TMP_PREFIX = ".tmp-"
 
 
 class CheckpointError(RuntimeError):
@@ -66,126 +67,6 @@ class Restored:
     state: Any
     meta: dict
     skipped: list[str] = field(default_factory=list)
-
-
-# Orbax and tensorstore ----------------------------------------------------------------
-
-
-class _OrbaxFutures(logging.Filter):
-    """Drops asyncio's "exception was never retrieved" reports of orbax's abandoned
-    write futures, which it logs (with a traceback) whenever they are collected."""
-
-    def filter(self, record: logging.LogRecord) -> bool:
-        text = record.getMessage()
-        return not ("never retrieved" in text and ("OCDBT" in text or "orbax" in text))
-
-
-logging.getLogger("asyncio").addFilter(_OrbaxFutures())
-
-
-@contextlib.contextmanager
-def _contained():
-    """Run orbax with its failures kept to the exception it raises.
-
-    On a failed read or write orbax logs the error with a traceback from its worker
-    threads, abandoned coroutines print "Exception ignored in ..." and abandoned futures
-    log "exception was never retrieved" when collected. The caller turns the exception
-    into one line; everything else is dropped here.
-    """
-    absl = logging.getLogger("absl")
-    level = absl.level
-    unraisable, excepthook = sys.unraisablehook, threading.excepthook
-    absl.setLevel(logging.CRITICAL + 1)
-    sys.unraisablehook = lambda *_: None
-    threading.excepthook = lambda *_: None
-    try:
-        yield
-    except BaseException:
-        gc.collect()  # abandoned coroutines are collected (and silenced) here
-        raise
-    finally:
-        absl.setLevel(level)
-        sys.unraisablehook, threading.excepthook = unraisable, excepthook
-
-
-def _checkpointer():
-    import orbax.checkpoint as ocp
-
-    return ocp.Checkpointer(ocp.StandardCheckpointHandler())
-
-
-# tensorstore's "...: Failed to write 51059 bytes to file 16: File too large
-# [os_error_code='27']" (or os_error_code=27): the operating system's error number.
-_OS_ERROR = re.compile(r"os_error_code='?(\d+)")
-
-
-def _chain(err: BaseException) -> list[BaseException]:
-    """``err``, its causes and contexts, and the members of exception groups."""
-    seen, todo = [], [err]
-    while todo:
-        e = todo.pop(0)
-        if e is None or any(e is s for s in seen):
-            continue
-        seen.append(e)
-        todo += [e.__cause__, e.__context__, *getattr(e, "exceptions", ())]
-    return seen
-
-
-def os_reason(err: BaseException) -> str | None:
-    """The operating system's reason behind ``err`` ("File too large (errno 27)"), found
-    anywhere in its chain, or None."""
-    for e in _chain(err):
-        if isinstance(e, OSError) and e.errno:
-            return f"{e.strerror or os.strerror(e.errno)} (errno {e.errno})"
-        m = _OS_ERROR.search(str(e))
-        if m:
-            code = int(m.group(1))
-            return f"{os.strerror(code)} (errno {code})"
-    return None
-
-
-def describe(err: BaseException) -> str:
-    """A one-line reason for an exception from a file system, orbax or tensorstore."""
-    found = os_reason(err)
-    if found:
-        return found
-    if isinstance(err, OSError) and err.strerror:
-        return err.strerror
-    text = str(err)
-    first = (text.strip().splitlines() or [type(err).__name__])[0]
-    first = first.split(" See full TensorStore details")[0]
-    return first[:200]
-
-
-# A probe as large as the state, up to this: enough for a file-size limit or a disk
-# that is nearly full, without writing the whole replay buffer a second time.
-_PROBE_MAX_BYTES = 64 * 1024**2
-
-
-def _probe_write(folder: Path, nbytes: int) -> str | None:
-    """Write ``nbytes`` to a scratch file in ``folder``; the OS reason it fails, or None.
-
-    orbax writes arrays concurrently, and the error it raises can be a sibling write's
-    cancellation rather than the one that met the full disk; a plain write of the same
-    size names the cause."""
-    probe = folder / f"{_TMP_PREFIX}probe-{os.getpid()}"
-    block = b"\0" * min(nbytes, 1 << 20)
-    try:
-        with probe.open("wb") as f:
-            left = nbytes
-            while left > 0:
-                left -= f.write(block[: min(left, len(block))])
-            f.flush()
-            os.fsync(f.fileno())
-        return None
-    except OSError as e:
-        return describe(e)
-    finally:
-        with contextlib.suppress(OSError):
-            probe.unlink()
-
-
-# Tree signatures and checksums --------------------------------------------------------
 
 
 def signature(tree: Any) -> dict[str, list]:
@@ -223,21 +104,8 @@ def _verify_files(folder: Path, table: dict[str, list]) -> str | None:
     return None
 
 
-# Writing ------------------------------------------------------------------------------
-
-
 def checkpoint_dir(run_dir: str | Path) -> Path:
     return Path(run_dir).absolute() / CHECKPOINT_DIR
-
-
-def _write_json(path: Path, obj: Any) -> None:
-    """Write JSON atomically: a temporary file in the same folder, then a rename."""
-    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
-    try:
-        tmp.write_text(json.dumps(obj, indent=1, allow_nan=False))
-        tmp.replace(path)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 def save(run_dir: str | Path, step: int, state: Any, meta: dict, keep: int = 2) -> Path:
@@ -249,7 +117,7 @@ def save(run_dir: str | Path, step: int, state: Any, meta: dict, keep: int = 2) 
     the checkpoints already written left as they were.
     """
     root = checkpoint_dir(run_dir)
-    tmp = root / f"{_TMP_PREFIX}{step}-{os.getpid()}"
+    tmp = root / f"{storage.TMP_PREFIX}{step}-{os.getpid()}"
     final = root / str(step)
     # orbax writes device arrays about twice as fast as the same arrays copied to numpy.
     if any(getattr(x, "is_deleted", lambda: False)() for x in jax.tree.leaves(state)):
@@ -260,8 +128,8 @@ def save(run_dir: str | Path, step: int, state: Any, meta: dict, keep: int = 2) 
         if tmp.exists():
             shutil.rmtree(tmp)
         tmp.mkdir()
-        with _contained():
-            _checkpointer().save(tmp / STATE, state)
+        with storage.contained():
+            storage.checkpointer().save(tmp / STATE, state)
         manifest = {
             "format": FORMAT,
             "step": int(step),
@@ -269,18 +137,18 @@ def save(run_dir: str | Path, step: int, state: Any, meta: dict, keep: int = 2) 
             "signature": signature(state),
             "files": _file_table(tmp / STATE),
         }
-        _write_json(tmp / MANIFEST, manifest)
+        storage.write_json_atomic(tmp / MANIFEST, manifest)
         if final.exists():  # a checkpoint of the same chunk from an earlier attempt
             shutil.rmtree(final)
         tmp.rename(final)
     except Exception as err:  # orbax and tensorstore raise many kinds
         shutil.rmtree(tmp, ignore_errors=True)
-        reason = os_reason(err)
+        reason = storage.os_reason(err)
         if reason is None and root.is_dir():
             nbytes = sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(state))
-            reason = _probe_write(root, min(nbytes, _PROBE_MAX_BYTES))
+            reason = storage.probe_write(root, min(nbytes, storage.PROBE_MAX_BYTES))
         raise CheckpointWriteError(
-            f"cannot write checkpoint {step} in {str(root)!r}: {reason or describe(err)}"
+            f"cannot write checkpoint {step} in {str(root)!r}: {reason or storage.describe(err)}"
         ) from None
     for old in steps(run_dir)[:-keep] if keep else []:
         shutil.rmtree(root / str(old), ignore_errors=True)
@@ -289,11 +157,8 @@ def save(run_dir: str | Path, step: int, state: Any, meta: dict, keep: int = 2) 
 
 def _remove_stale_tmp(root: Path) -> None:
     """Remove what killed saves left behind (the caller holds the run's lock)."""
-    for path in root.glob(f"{_TMP_PREFIX}*"):
+    for path in root.glob(f"{storage.TMP_PREFIX}*"):
         shutil.rmtree(path, ignore_errors=True)
-
-
-# Reading ------------------------------------------------------------------------------
 
 
 def steps(run_dir: str | Path) -> list[int]:
@@ -318,7 +183,7 @@ def read_manifest(run_dir: str | Path, step: int) -> dict:
     try:
         meta = json.loads(path.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise CheckpointError(f"its {MANIFEST} cannot be read ({describe(err)})") from None
+        raise CheckpointError(f"its {MANIFEST} cannot be read ({storage.describe(err)})") from None
     if not isinstance(meta, dict) or not isinstance(meta.get("format"), int):
         raise CheckpointError(f"its {MANIFEST} has no format number")
     return meta
@@ -378,7 +243,7 @@ def restore(
         return abstract
 
     return _newest_usable(
-        run_dir, fit, lambda folder, item: _checkpointer().restore(folder, item), on_skip
+        run_dir, fit, lambda folder, item: storage.checkpointer().restore(folder, item), on_skip
     )
 
 
@@ -448,10 +313,10 @@ def _newest_usable(run_dir, fit, read, on_skip) -> Restored:
             problem = _verify_files(folder / STATE, meta.get("files") or {})
             if problem is None:
                 try:
-                    with _contained():
+                    with storage.contained():
                         state = read(folder / STATE, item)
                 except Exception as err:  # orbax and tensorstore raise many kinds
-                    problem = f"it cannot be read ({describe(err)})"
+                    problem = f"it cannot be read ({storage.describe(err)})"
                 else:
                     # Device arrays, as the initial state: numpy arrays would make the
                     # compiled chunk compile again for their other placement.

@@ -1,0 +1,2 @@
+"""Evaluation: rollouts of a policy, their figures, suites of stored episodes, tables
+and figures."""

@@ -1,0 +1,1 @@
+"""navjax outside navjax: the Gymnasium face and ONNX export."""

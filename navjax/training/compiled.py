@@ -1,0 +1,104 @@
+"""The compiled programs of a run, the init and the chunk, kept per process and
+compiled ahead in threads (`navjax.ahead`), and where the training state lives."""
+
+from __future__ import annotations
+
+import collections
+import json
+import math
+from collections.abc import Callable
+from typing import Any
+
+import jax
+
+from navjax import ahead as ahead_lib
+from navjax import config as config_lib
+from navjax.training.trainer import Trainer, make_train
+from navjax.xla import counted, watch_lowerings
+
+watch_lowerings()
+
+
+_PROGRAMS: collections.OrderedDict = collections.OrderedDict()
+
+
+_MAX_PROGRAMS = 8
+
+
+# Each program's compilations ahead (`navjax.ahead`), by argument signature.
+_AHEAD: dict[int, dict] = {}
+
+
+# The init runs once per run: XLA's optimisation level 1 compiles it in about two
+# thirds of the time of the default level 3 and gives the same state bit for bit
+# (tests/test_runner.py checks it); the chunk keeps level 3, which it needs to run fast
+# and which decides its floats.
+INIT_COMPILER_OPTIONS = {"xla_backend_optimization_level": 1}
+
+
+def programs(cfg: config_lib.Config) -> tuple[Trainer, Callable, Callable]:
+    """The trainer and the jitted (vmapped-over-seeds) ``init`` and ``chunk`` of a
+    config. Configs with the same `navjax.config.program_identity` share them, so a
+    process compiles a program once however many runs it makes of it."""
+    key = json.dumps(config_lib.program_identity(cfg), sort_keys=True)
+    if key in _PROGRAMS:
+        _PROGRAMS.move_to_end(key)
+        return _PROGRAMS[key]
+    trainer = make_train(cfg)
+    init = jax.jit(
+        counted("train.init")(over_seeds(lambda s: trainer.init(jax.random.key(s)))),
+        compiler_options=INIT_COMPILER_OPTIONS,
+    )
+    chunk = jax.jit(counted("train.chunk")(over_seeds(trainer.chunk)), donate_argnums=0)
+    _PROGRAMS[key] = (trainer, init, chunk)
+    while len(_PROGRAMS) > _MAX_PROGRAMS:
+        _, (_, *jitted) = _PROGRAMS.popitem(last=False)
+        for f in jitted:
+            _AHEAD.pop(id(f), None)
+    return _PROGRAMS[key]
+
+
+def over_seeds(fn: Callable) -> Callable:
+    """``fn`` over a leading axis of seeds: vmapped, or for a single seed called on its
+    slice (the vmap of one seed takes twice as long to trace and compiles a larger
+    program; its floats differ in the last bits, as they do with the number of seeds)."""
+    batched = jax.vmap(fn)
+
+    def run(x):
+        if jax.tree.leaves(x)[0].shape[0] > 1:
+            return batched(x)
+        return jax.tree.map(lambda y: y[None], fn(jax.tree.map(lambda y: y[0], x)))
+
+    return run
+
+
+def compiled_ahead(jitted, *args) -> ahead_lib.Ahead:
+    """``jitted`` (one of `programs`' functions) compiling for ``args`` in a thread, or
+    compiled already: once per process for each argument signature."""
+    known = _AHEAD.setdefault(id(jitted), {})
+    sig = ahead_lib.signature(*args)
+    if sig not in known:
+        known[sig] = ahead_lib.compile_ahead(jitted, *args)
+    return known[sig]
+
+
+def home(trainer: Trainer | None = None) -> jax.sharding.Sharding:
+    """Where a run's training state lives: the default device, committed, or split
+    over the trainer's devices when it trains data parallel."""
+    split = trainer.sharding() if trainer is not None else None
+    if split is not None:
+        return split
+    device = jax.config.jax_default_device or jax.devices()[0]
+    if isinstance(device, str):  # a platform name
+        device = jax.devices(device)[0]
+    return jax.sharding.SingleDeviceSharding(device)
+
+
+def num_chunks(cfg: config_lib.Config) -> int:
+    iters = math.ceil(cfg.train.total_env_steps / cfg.env.num_envs)
+    return math.ceil(iters / cfg.train.iters_per_chunk)
+
+
+def seed_state(state: Any, i: int) -> Any:
+    """Seed i's slice of a vmapped training state."""
+    return jax.tree.map(lambda x: x[i], state)

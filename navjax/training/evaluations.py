@@ -1,0 +1,209 @@
+"""Evaluations of a run's policies: held-out every few chunks, a confirmation on fresh
+episodes when the held-out target is reached, the final evaluation, and the export of
+each seed's policy with its summary. One evaluation program serves them all."""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from pathlib import Path
+
+import jax
+
+from navjax import config as config_lib
+from navjax import storage
+from navjax.evaluation.rollouts import BATCH, eval_key, evaluate, precompile
+from navjax.policy import Policy, PolicyError, save_policy
+from navjax.training.compiled import num_chunks
+from navjax.training.errors import Diverged, WriteFailed
+from navjax.training.records import stop_reason
+from navjax.training.run_dir import seed_dir, write_json
+from navjax.training.trainer import Trainer
+
+
+def compile_ahead(cfg: config_lib.Config, trainer: Trainer, actor) -> list:
+    """Compile the evaluation program the run will need (held-out, confirmation and
+    final evaluations share one: `eval_width`) in a compile thread while it trains, so
+    that no evaluation waits for its compilation then. ``actor``: one seed's actor
+    parameters (any values; their shapes matter). Returns the futures of the work."""
+
+    t = cfg.train
+    if not (t.eval_episodes or t.heldout_every):
+        return []
+    policy = Policy(jax.device_put(actor), trainer.agent, cfg.env.state_space, cfg.name)
+    try:  # reserved here, so that no evaluation compiles it a second time
+        program = precompile(
+            policy, t.eval_scenario, eval_width(cfg), **config_lib.env_overrides(cfg)
+        )
+    except Exception:  # the evaluation itself compiles then, and reports failures
+        return []
+    return [program.future]
+
+
+def eval_width(cfg: config_lib.Config) -> int:
+    """Episodes flown per call of a run's evaluation program: the held-out evaluation's
+    count where it is on, so that the held-out evaluation, the confirmation and the
+    final evaluation share one compiled program (the episodes stay those of
+    `navjax.evaluate.evaluate`; only how many fly at once differs)."""
+
+    t = cfg.train
+    if t.heldout_every:
+        return t.heldout_episodes
+    return max(1, min(t.eval_episodes, BATCH))
+
+
+def seed_actors(trainer: Trainer, rs) -> list:
+    """Each seed's actor parameters (numpy) from a vmapped training state, indexed on
+    the host: no program per leaf and seed."""
+    agents = jax.device_get(rs.agent)
+    n = jax.tree.leaves(agents)[0].shape[0]
+    return [
+        trainer.agent.actor_params(trainer.replica(jax.tree.map(lambda x, i=i: x[i], agents)))
+        for i in range(n)
+    ]
+
+
+def heldout(cfg: config_lib.Config, trainer: Trainer, rs, confirm: bool = False) -> list[dict]:
+    """Each seed's deterministic policy on the fixed held-out episodes (``heldout_*``:
+    Rs, Rc, Rl in %, and the seconds the evaluation took), or with ``confirm`` on the
+    final evaluation's episodes (``confirm_*``: ``eval_episodes`` from
+    ``eval_key(eval_seed)``). One evaluation program serves every seed and chunk."""
+
+    t = cfg.train
+    prefix, seed, episodes = (
+        ("confirm", t.eval_seed, t.eval_episodes)
+        if confirm
+        else ("heldout", t.heldout_seed, t.heldout_episodes)
+    )
+    out = []
+    for actor in seed_actors(trainer, rs):
+        policy = Policy(jax.device_put(actor), trainer.agent, cfg.env.state_space, cfg.name)
+        t0 = time.perf_counter()
+        result = evaluate(
+            policy,
+            t.eval_scenario,
+            eval_key(seed),
+            episodes,
+            width=eval_width(cfg),
+            **config_lib.env_overrides(cfg),
+        )
+        out.append(
+            {
+                f"{prefix}_Rs": result["Rs"]["value"],
+                f"{prefix}_Rc": result["Rc"]["value"],
+                f"{prefix}_Rl": result["Rl"]["value"],
+                f"{prefix}_time_s": time.perf_counter() - t0,
+                **({"_result": result} if confirm else {}),
+            }
+        )
+    return out
+
+
+def _export(cfg: config_lib.Config, run_dir: Path, folder: Path, seed: int, actor) -> None:
+    """Seed ``seed``'s policy in ``folder/policy``; Diverged for a policy holding NaN or
+    infinity, WriteFailed where it cannot be written."""
+    try:
+        save_policy(folder / "policy", dataclasses.replace(cfg, seed=seed), actor)
+    except PolicyError as err:
+        raise Diverged(f"seed {seed}: {err}") from None
+    except OSError as err:
+        raise WriteFailed(
+            f"cannot write the policy in {str(folder / 'policy')!r}: "
+            f"{storage.describe(err)}; the final checkpoint is complete: continue with: "
+            f"python -m navjax.train --resume {run_dir}"
+        ) from None
+
+
+def _heldout_summary(cfg: config_lib.Config, records: list[dict]) -> dict | None:
+    """The held-out evaluations of one seed's records, or None where there were none."""
+    marks = [r for r in records if "heldout_Rs" in r]
+    if not marks:
+        return None
+    return {
+        "episodes": cfg.train.heldout_episodes,
+        "heldout_seed": cfg.train.heldout_seed,
+        "Rs": marks[-1]["heldout_Rs"],
+        # Seconds of the run (compilation included) at which the held-out Rs first
+        # reached each level; None where it never did.
+        "seconds_to": {
+            str(level): next((r["heldout_at_s"] for r in marks if r["heldout_Rs"] >= level), None)
+            for level in (90, 95)
+        },
+        "evaluation_seconds": sum(r["heldout_time_s"] for r in marks),
+        # Confirmations on the final evaluation's episodes (train.target_success).
+        "confirmations": [
+            {"chunk": r["chunk"], "Rs": r["confirm_Rs"], "at_s": r["confirm_at_s"]}
+            for r in records
+            if "confirm_Rs" in r
+        ],
+    }
+
+
+def _final_evaluation(cfg, trainer: Trainer, actor, last_chunk, confirmed) -> dict:
+    """The final evaluation's entries of a summary: the confirming evaluation of the
+    chunk the run stopped at where there is one (the same policy on the same episodes),
+    else a fresh evaluation."""
+    # A Policy, as load_policy gives: evaluations of loaded policies share this program.
+    policy = Policy(jax.device_put(actor), trainer.agent, cfg.env.state_space, cfg.name)
+    t0 = time.perf_counter()
+    chunk_k, result = confirmed or (None, None)
+    if chunk_k != last_chunk:
+        result = evaluate(
+            policy,
+            cfg.train.eval_scenario,
+            eval_key(cfg.train.eval_seed),
+            cfg.train.eval_episodes,
+            width=eval_width(cfg),
+            **config_lib.env_overrides(cfg),
+        )
+    result["eval_seed"] = cfg.train.eval_seed
+    return {
+        "eval_seconds": time.perf_counter() - t0,
+        "eval_from_confirmation": chunk_k == last_chunk,
+        "eval": result,
+    }
+
+
+def _say_result(say, cfg, result: dict, who: str) -> None:
+    say(
+        f"{who}evaluation on {cfg.train.eval_scenario}, {result['episodes']} episodes: "
+        + "  ".join(
+            f"{n} {result[n]['value']:.1f}% [{result[n]['ci95'][0]:.1f}, "
+            f"{result[n]['ci95'][1]:.1f}]"
+            for n in ("Rs", "Rc", "Rl")
+        )
+    )
+
+
+def finish(cfg, trainer, run_dir, seeds, rs, records, elapsed, say, confirmed=None) -> list:
+    """Export every seed's policy, evaluate it (or take the confirming evaluation of the
+    chunk the run stopped at, which flew the same episodes), and write its summary."""
+    summaries = []
+    for i, (seed, actor) in enumerate(zip(seeds, seed_actors(trainer, rs), strict=True)):
+        folder = seed_dir(run_dir, seeds, i)
+        _export(cfg, run_dir, folder, seed, actor)
+        last = records[i][-1] if records[i] else {}
+        summary = {
+            "seed": seed,
+            "seeds_in_program": len(seeds),
+            "chunks": last.get("chunk", 0),
+            "env_steps": last.get("env_steps", 0),
+            "episodes": last.get("episodes", 0),
+            "train_seconds": last.get("time_s", 0.0),
+            "first_chunk_seconds": records[i][0]["time_s"] if records[i] else None,
+            "stopped_by": stop_reason(cfg, records, last.get("chunk", 0), num_chunks(cfg)),
+        }
+        marks = _heldout_summary(cfg, records[i])
+        if marks is not None:
+            summary["heldout"] = marks
+        if cfg.train.eval_episodes:
+            final = _final_evaluation(
+                cfg, trainer, actor, last.get("chunk"), (confirmed or {}).get(i)
+            )
+            summary.update(final)
+            _say_result(say, cfg, final["eval"], f"seed {seed}: " if len(seeds) > 1 else "")
+        summaries.append(summary)
+    for i, summary in enumerate(summaries):
+        summary["total_seconds"] = elapsed()
+        write_json(seed_dir(run_dir, seeds, i) / "summary.json", summary)
+    return summaries

@@ -1,0 +1,339 @@
+"""Training: one fused, jitted program of environments, replay buffer and updates.
+
+``make_train(config)`` returns a `Trainer`, callable as a pure ``train(key)`` that
+``jax.jit`` compiles whole and ``jax.vmap`` runs for several seeds at once. Inside, a
+``lax.scan`` over iterations of
+
+    act with the current policy in num_envs vmapped environments (auto-reset)
+    -> add the transitions to the replay buffer (flashbax, in device memory)
+    -> updates_per_iter gradient updates on sampled batches,
+
+with the episode counter E carried in the state and passed to the environment, whose
+traced schedule functions turn it into the reward coefficients. The host sees the run
+in chunks (``Trainer.chunk``: a scan of ``iters_per_chunk`` iterations per call) for
+progress, logging and checkpoints.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import flashbax as fbx
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from navjax import config as config_lib
+from navjax import xla
+from navjax.agents import Transition, make_agent
+from navjax.env import COLLISION, SUCCESS, TIMEOUT, VecEnv, VecEnvState
+from navjax.env.reward import reward_coefficients
+
+DATA_AXIS = "data"
+
+
+COUNTS = ("episodes", "successes", "collisions", "timeouts", "return_sum", "length_sum")
+
+
+@struct.dataclass
+class RunnerState:
+    """Everything a training run carries from one iteration to the next."""
+
+    agent: Any
+    buffer: Any
+    env_state: VecEnvState
+    obs: jnp.ndarray  # (num_envs, obs_size)
+    key: jnp.ndarray  # raw key data (uint32), so that checkpoints hold plain arrays
+    episode: jnp.ndarray  # E: episodes ended so far, over all environments
+    env_steps: jnp.ndarray
+    iteration: jnp.ndarray
+    ep_return: jnp.ndarray  # (num_envs,) return of the running episodes
+    ep_length: jnp.ndarray  # (num_envs,)
+    # With n-step returns, each environment's last n transitions (leading axis n, oldest
+    # first); None (no arrays) for one-step returns.
+    window: Any = None
+
+
+class Trainer:
+    """The compiled pieces of a training run for one `Config`."""
+
+    def __init__(self, cfg: config_lib.Config):
+        config_lib.validate(cfg)
+        self.cfg = cfg
+        a, t = cfg.agent, cfg.train
+        # Data parallel over `devices`: each holds num_envs / devices environments and
+        # their share of the replay buffer, samples batch_size / devices transitions and
+        # averages gradients with the others, so all hold the same learner.
+        self.devices = config_lib.resolve_devices(cfg)
+        self.axis = DATA_AXIS if self.devices > 1 else None
+        self.mesh = (
+            jax.make_mesh((self.devices,), (DATA_AXIS,), devices=jax.devices()[: self.devices])
+            if self.axis
+            else None
+        )
+        self.local_envs = cfg.env.num_envs // self.devices
+        self.env, self.params = config_lib.make_train_env(cfg)
+        self.venv = VecEnv(self.env, self.local_envs)
+        self.agent = make_agent(a, axis_name=self.axis)
+        self.obs_size = self.params.observation_size
+        self.buffer = fbx.make_item_buffer(
+            max_length=math.ceil(a.buffer_size / self.devices),
+            min_length=a.batch_size // self.devices,
+            sample_batch_size=a.batch_size // self.devices,
+            add_batches=True,
+        )
+        self.num_iters = math.ceil(t.total_env_steps / cfg.env.num_envs)
+        self.num_chunks = math.ceil(self.num_iters / t.iters_per_chunk)
+
+    # State ---------------------------------------------------------------------------
+    def init(self, key: jax.Array) -> RunnerState:
+        """The run's first state; data parallel, every leaf has a leading (devices,)
+        axis: the same learner on each, their own environments, buffer and keys."""
+        if self.axis is None:
+            return self._init(key, None)
+        return jax.vmap(lambda i: self._init(key, i))(jnp.arange(self.devices))
+
+    def _init(self, key: jax.Array, device) -> RunnerState:
+        k_agent, k_env, key = jax.random.split(key, 3)
+        if device is not None:
+            k_env, key = jax.random.fold_in(k_env, device), jax.random.fold_in(key, device)
+        agent = self.agent.init(k_agent, self.obs_size, 2)
+        obs, env_state = self.venv.reset(k_env, self.params)
+        n = self.local_envs
+        n_step = self.cfg.agent.n_step
+        example = Transition(
+            obs=jnp.zeros(self.obs_size),
+            action=jnp.zeros(2),
+            reward=jnp.zeros(()),
+            next_obs=jnp.zeros(self.obs_size),
+            terminal=jnp.zeros(()),
+            discount=jnp.zeros(()) if n_step > 1 else None,
+        )
+        window = None
+        if n_step > 1:
+            step = {**example._asdict(), "done": jnp.zeros(())}
+            del step["discount"]
+            window = jax.tree.map(lambda x: jnp.zeros((n_step, n, *x.shape), x.dtype), step)
+        # No weakly typed leaves (flashbax's index is one): a checkpoint restores arrays
+        # of plain dtypes, which must fit the compiled chunk as the initial state does.
+        buffer = jax.tree.map(lambda x: jnp.asarray(x, x.dtype), self.buffer.init(example))
+        return RunnerState(
+            agent=agent,
+            buffer=buffer,
+            env_state=env_state,
+            obs=obs,
+            key=jax.random.key_data(key),
+            episode=jnp.zeros((), jnp.float32),
+            env_steps=jnp.zeros((), jnp.int32),
+            iteration=jnp.zeros((), jnp.int32),
+            ep_return=jnp.zeros(n),
+            ep_length=jnp.zeros(n, jnp.int32),
+            window=window,
+        )
+
+    # One iteration ------------------------------------------------------------------
+    def _updates(self, agent, buffer, key):
+        def one(agent, k):
+            k_sample, k_update = jax.random.split(k)
+            batch = self.buffer.sample(buffer, k_sample).experience
+            return self.agent.update(agent, batch, k_update)
+
+        keys = jax.random.split(key, self.cfg.train.updates_per_iter)
+        agent, metrics = jax.lax.scan(one, agent, keys)
+        return agent, jax.tree.map(lambda m: self._mean(jnp.mean(m)), metrics)
+
+    def _sum(self, x):
+        """``x`` summed over the devices (itself on one)."""
+        return x if self.axis is None else jax.lax.psum(x, self.axis)
+
+    def _mean(self, x):
+        return x if self.axis is None else jax.lax.pmean(x, self.axis)
+
+    def _no_updates(self, agent, buffer, key):
+        shapes = jax.eval_shape(self._updates, agent, buffer, key)[1]
+        return agent, jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
+
+    def _iteration(self, rs: RunnerState, _):
+        t = self.cfg.train
+        key, k_act, k_random, k_step, k_update = jax.random.split(
+            jax.random.wrap_key_data(rs.key), 5
+        )
+        explore = self.agent.act(rs.agent, rs.obs, k_act)
+        random = xla.uniform(k_random, explore.shape, minval=-1.0, maxval=1.0)
+        action = jnp.where(rs.env_steps < t.learning_starts, random, explore)
+        params = self.params.replace(episode=rs.episode)
+        obs, env_state, reward, done, info = self.venv.step(k_step, rs.env_state, action, params)
+        terminal = (done & ~info["truncated"]).astype(jnp.float32)
+        transition = Transition(rs.obs, action, reward, info["next_obs"], terminal)
+        window = rs.window
+        if self.cfg.agent.n_step > 1:
+            window, transition = self._n_step(window, transition, done)
+            # The window is full from the n-th iteration on. Before, the write does not
+            # count: the buffer's index stays, and the next write overwrites it (a
+            # lax.cond around the add would copy the whole buffer every iteration).
+            full = rs.iteration >= self.cfg.agent.n_step - 1
+            added = self.buffer.add(rs.buffer, transition)
+            buffer = added.replace(
+                current_index=jnp.where(full, added.current_index, rs.buffer.current_index),
+                is_full=jnp.where(full, added.is_full, rs.buffer.is_full),
+            )
+        else:
+            buffer = self.buffer.add(rs.buffer, transition)
+        ep_return = rs.ep_return + reward
+        ep_length = rs.ep_length + 1
+        outcome = info["outcome"]
+        stats = {
+            "episodes": done.sum(),
+            "successes": (outcome == SUCCESS).sum(),
+            "collisions": (outcome == COLLISION).sum(),
+            "timeouts": (outcome == TIMEOUT).sum(),
+            "return_sum": jnp.where(done, ep_return, 0.0).sum(),
+            "length_sum": jnp.where(done, ep_length, 0).sum(),
+        }
+        stats = jax.tree.map(self._sum, stats)  # over all environments of all devices
+        env_steps = rs.env_steps + self.cfg.env.num_envs
+        ready = (env_steps >= t.learning_starts) & self.buffer.can_sample(buffer)
+        if t.updates_per_iter:
+            agent, upd = jax.lax.cond(
+                ready, self._updates, self._no_updates, rs.agent, buffer, k_update
+            )
+        else:
+            agent, upd, ready = rs.agent, {}, jnp.zeros((), bool)
+        rs = RunnerState(
+            agent=agent,
+            buffer=buffer,
+            env_state=env_state,
+            obs=obs,
+            key=jax.random.key_data(key),
+            episode=rs.episode + stats["episodes"],
+            env_steps=env_steps,
+            iteration=rs.iteration + 1,
+            ep_return=jnp.where(done, 0.0, ep_return),
+            ep_length=jnp.where(done, 0, ep_length),
+            window=window,
+        )
+        return rs, {**stats, **upd, "updated": ready}
+
+    def _n_step(self, window: dict, step: Transition, done: jnp.ndarray):
+        """Push this iteration's transitions into the window and return the n-step
+        transition of its oldest entry: the discounted rewards up to n steps or to the
+        end of its episode (a success, collision or timeout), whichever comes first,
+        bootstrapping from the observation after the last of them."""
+        n, gamma = self.cfg.agent.n_step, self.cfg.agent.gamma
+        new = {**step._asdict(), "done": done.astype(jnp.float32)}
+        del new["discount"]
+        window = jax.tree.map(lambda w, x: jnp.concatenate([w[1:], x[None]]), window, new)
+        ended = window["done"]  # (n, num_envs)
+        # Entry k counts while no earlier entry ended its episode.
+        counts = jnp.concatenate([jnp.ones_like(ended[:1]), jnp.cumprod(1.0 - ended, 0)[:-1]])
+        powers = gamma ** jnp.arange(n, dtype=jnp.float32)
+        reward = (counts * powers[:, None] * window["reward"]).sum(0)
+        m = counts.sum(0)
+        last = (m - 1).astype(jnp.int32)
+        envs = jnp.arange(ended.shape[1])
+        out = Transition(
+            obs=window["obs"][0],
+            action=window["action"][0],
+            reward=reward,
+            next_obs=window["next_obs"][last, envs],
+            terminal=window["terminal"][last, envs],
+            discount=jnp.power(jnp.float32(gamma), m),
+        )
+        return window, out
+
+    # A chunk and the whole run -------------------------------------------------------
+    def chunk(self, rs: RunnerState) -> tuple[RunnerState, dict]:
+        """``iters_per_chunk`` iterations; returns the state and the chunk's summary.
+
+        The summary's ``first_nonfinite`` maps each update metric (losses, temperature,
+        Q) and each part of the agent's state (actor, critics, optimiser states, ...)
+        to the iteration of the chunk where it was first NaN or infinite, or -1: the
+        metrics are checked at every iteration, the state at the end of the chunk.
+        Data parallel, each device runs its share (`jax.shard_map` over the leading
+        axis) and the summary, the same on all, is over all of them.
+        """
+        if self.axis is None:
+            return self._chunk(rs)
+
+        def local(rs):
+            rs, summary = self._chunk(jax.tree.map(lambda x: x[0], rs))
+            return jax.tree.map(lambda x: x[None], rs), summary
+
+        spec = jax.sharding.PartitionSpec(DATA_AXIS)
+        run = jax.shard_map(
+            local,
+            mesh=self.mesh,
+            in_specs=spec,
+            out_specs=(spec, jax.sharding.PartitionSpec()),
+            check_vma=False,  # the summary is reduced over the devices: one value
+        )
+        return run(rs)
+
+    def sharding(self, batch_axes: int = 1):
+        """Where a state of this trainer lives, with ``batch_axes`` leading axes before
+        the device axis (the runner's seeds): one device, or split over the mesh."""
+        if self.axis is None:
+            return None
+        spec = jax.sharding.PartitionSpec(*(None,) * batch_axes, DATA_AXIS)
+        return jax.sharding.NamedSharding(self.mesh, spec)
+
+    def replica(self, tree):
+        """One device's copy of a state's learner (the same on every device)."""
+        return tree if self.axis is None else jax.tree.map(lambda x: x[0], tree)
+
+    def _chunk(self, rs: RunnerState) -> tuple[RunnerState, dict]:
+        iters = self.cfg.train.iters_per_chunk
+        rs, per_iter = jax.lax.scan(self._iteration, rs, None, iters)
+        updated = per_iter.pop("updated")
+        n_upd = updated.sum()
+        summary = {k: per_iter.pop(k).sum() for k in COUNTS}
+        weight = updated / jnp.maximum(n_upd, 1)
+        # A NaN times a zero weight is still NaN: leave iterations without updates out.
+        summary.update({k: jnp.where(updated, v * weight, 0.0).sum() for k, v in per_iter.items()})
+        summary["updates"] = n_upd * self.cfg.train.updates_per_iter
+        eps = reward_coefficients(rs.episode, self.params)
+        summary.update(eps1=eps[0], eps2=eps[1], eps3=eps[2])
+        summary.update(env_steps=rs.env_steps, episode=rs.episode)
+        # Each check below is one reduction over many arrays stacked together: a
+        # reduction per metric and per leaf of the state cost a compiled kernel each.
+        names = list(per_iter)
+        first = {}
+        if names:
+            bad = updated & ~jnp.isfinite(jnp.stack([per_iter[k] for k in names]))
+            at = jnp.where(bad.any(axis=1), jnp.argmax(bad, axis=1), -1).astype(jnp.int32)
+            first.update({k: at[i] for i, k in enumerate(names)})
+        for name, part in _state_parts(rs.agent).items():
+            first[name] = jnp.where(_all_finite(part), -1, iters - 1).astype(jnp.int32)
+        summary["first_nonfinite"] = first
+        return rs, summary
+
+    def __call__(self, key: jax.Array) -> tuple[RunnerState, dict]:
+        """The whole run as one pure function: the final state and per-chunk summaries
+        stacked (num_chunks, ...). ``max_episodes`` is applied by the command only."""
+        rs = self.init(key)
+        return jax.lax.scan(lambda rs, _: self.chunk(rs), rs, None, self.num_chunks)
+
+
+def _state_parts(agent_state) -> dict[str, Any]:
+    """The fields of a learner's state that hold floating-point arrays, by name."""
+    import dataclasses
+
+    parts = {}
+    for f in dataclasses.fields(agent_state):
+        value = getattr(agent_state, f.name)
+        if any(jnp.issubdtype(x.dtype, jnp.floating) for x in jax.tree.leaves(value)):
+            parts[f.name] = value
+    return parts
+
+
+def _all_finite(tree) -> jnp.ndarray:
+    """Whether every floating-point value in ``tree`` is finite, (): one check over all
+    its leaves laid end to end."""
+    leaves = [x.ravel() for x in jax.tree.leaves(tree) if jnp.issubdtype(x.dtype, jnp.floating)]
+    return jnp.isfinite(jnp.concatenate(leaves)).all()
+
+
+def make_train(cfg: config_lib.Config) -> Trainer:
+    """``train = make_train(cfg)``; ``jax.jit(train)(key)`` runs the whole training."""
+    return Trainer(cfg)

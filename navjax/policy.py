@@ -96,7 +96,25 @@ def load_policy(run_dir: str | Path) -> Policy:
     Raises PolicyError when the directory, its config or its actor checkpoint is
     missing, when the checkpoint is incomplete, or when it does not match the config.
     """
-    path = Path(run_dir)
+    cfg, actor_dir = _read_config(Path(run_dir))
+    agent = make_agent(cfg.agent)
+    obs_size = config_lib.observation_size(cfg)
+    template = jax.eval_shape(
+        lambda: agent.actor_params(agent.init(jax.random.key(0), obs_size, 2))
+    )
+    params = _restore(actor_dir, template, cfg)
+    bad = nonfinite_leaf(params)
+    if bad is not None:
+        raise PolicyError(
+            f"non-finite actor: {str(actor_dir)!r} holds NaN or infinite values (in {bad})"
+        )
+    # Device arrays, as a trained actor's: programs taking a policy compile once for both.
+    params = jax.device_put(params)
+    return Policy(params=params, agent=agent, state_space=cfg.env.state_space, name=cfg.name)
+
+
+def _read_config(path: Path) -> tuple[config_lib.Config, Path]:
+    """A policy's config and its actor checkpoint's folder."""
     if not path.is_dir():
         raise PolicyError(f"no such run or policy directory: {str(path)!r}")
     pdir = _policy_dir(path)
@@ -110,16 +128,16 @@ def load_policy(run_dir: str | Path) -> Policy:
         cfg = config_lib.load(cfg_file)
     except config_lib.ConfigError as err:
         raise PolicyError(f"bad config {str(cfg_file)!r}: {err}") from None
-    agent = make_agent(cfg.agent)
-    obs_size = config_lib.observation_size(cfg)
-    template = jax.eval_shape(
-        lambda: agent.actor_params(agent.init(jax.random.key(0), obs_size, 2))
-    )
     missing = [f for f in ("_CHECKPOINT_METADATA", "_METADATA") if not (actor_dir / f).is_file()]
     if missing:
         raise PolicyError(
             f"partial checkpoint: {str(actor_dir)!r} lacks {missing[0]} (an interrupted save?)"
         )
+    return cfg, actor_dir
+
+
+def _restore(actor_dir: Path, template, cfg: config_lib.Config):
+    """The actor's parameters, checked against the shapes its config gives them."""
     import orbax.checkpoint as ocp
 
     ckpt = ocp.Checkpointer(ocp.StandardCheckpointHandler())
@@ -143,7 +161,7 @@ def load_policy(run_dir: str | Path) -> Policy:
         )
     try:
         with contained():
-            params = ckpt.restore(actor_dir.absolute(), template)
+            return ckpt.restore(actor_dir.absolute(), template)
     except Exception as err:  # orbax and tensorstore raise many kinds
         first = describe(err)
         kind = (
@@ -154,14 +172,6 @@ def load_policy(run_dir: str | Path) -> Policy:
             else "mismatched"
         )
         raise PolicyError(f"{kind} checkpoint: {str(actor_dir)!r}: {first}") from None
-    bad = nonfinite_leaf(params)
-    if bad is not None:
-        raise PolicyError(
-            f"non-finite actor: {str(actor_dir)!r} holds NaN or infinite values (in {bad})"
-        )
-    # Device arrays, as a trained actor's: programs taking a policy compile once for both.
-    params = jax.device_put(params)
-    return Policy(params=params, agent=agent, state_space=cfg.env.state_space, name=cfg.name)
 
 
 def _shapes(metadata) -> dict | None:

@@ -11,6 +11,7 @@ from numpy_twin import NumpyNavEnv, NumpyState
 import navjax
 from navjax import config as config_lib
 from navjax.env import make_mixed_env, make_mixed_params
+from navjax.spec import resolve
 
 DENSE = {"scenario": "train", "num_cylinders": 105, "num_boxes": 105, "min_active_fraction": 0.43}
 MOVING = {"scenario": "dynamic-5", "obstacle_speed": 0.0, "obstacle_speed_max": 0.25}
@@ -123,7 +124,7 @@ def test_bad_mixes_name_what_is_wrong(families, common, message):
 
 def test_navjax_config_trains_on_its_mix(tmp_path):
     cfg = config_lib.load("configs/navjax.yaml")
-    _, params = config_lib.make_train_env(cfg)
+    params = resolve(cfg).params
     assert params.mix is not None and params.mix.num_families == 2
     assert params.state_space == "proposed"
     np.testing.assert_array_equal(params.mix.num_goals, [4, 1])

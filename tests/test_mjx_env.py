@@ -18,6 +18,7 @@ from navjax import config
 from navjax.env import VecEnv
 from navjax.evaluate import eval_key, run_episodes
 from navjax.mjx import quadrotor as Q
+from navjax.spec import resolve
 
 SCENE = "dynamic-2"  # 30 obstacles: small programs
 
@@ -140,7 +141,7 @@ def test_bad_dynamics_in_a_config_are_one_line(overrides, match):
 
 def test_the_config_passes_its_dynamics_to_the_environment():
     cfg = config.load(None, ["env.dynamics=mjx"])
-    _, params = config.make_train_env(cfg)
+    params = resolve(cfg).params
     assert params.dynamics == "mjx"
     assert config.env_overrides(cfg)["dynamics"] == "mjx"
 

@@ -16,6 +16,7 @@ from navjax import suite as suite_lib
 from navjax.env import SceneError, make_env, read_scene, write_scene
 from navjax.env.scenarios import PAPER_SCENES
 from navjax.evaluate import eval_key, run_episodes, run_scenes_host
+from navjax.spec import resolve
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENE = """\
@@ -218,6 +219,6 @@ def test_a_config_takes_a_scene_file_and_names_a_bad_one(tmp_path):
     path = tmp_path / "s.yaml"
     path.write_text(SCENE)
     cfg = config_lib.load(None, [f"env.scenario={path}"])
-    assert config_lib.make_train_env(cfg)[1].scene is not None
+    assert resolve(cfg).params.scene is not None
     with pytest.raises(config_lib.ConfigError, match=r"env.scenario: .*no such scene file"):
         config_lib.load(None, [f"env.scenario={tmp_path / 'none.yaml'}"])

@@ -255,31 +255,9 @@ def make_mixed_params(families: Sequence[Mapping[str, Any]], **common: Any) -> E
         raise ValueError("mix: needs at least one family")
     members, weights = [], []
     for i, fam in enumerate(families):
-        if not isinstance(fam, Mapping):
-            raise ValueError(
-                f"mix[{i}]: expected a mapping with 'scenario' and 'weight', got {fam!r}"
-            )
-        fam = dict(fam)
-        scenario = fam.pop("scenario", None)
-        if scenario is None:
-            raise ValueError(f"mix[{i}]: missing 'scenario' (one of {', '.join(SCENARIO_NAMES)})")
-        weight = fam.pop("weight", 1.0)
-        if isinstance(weight, bool) or not isinstance(weight, (int, float)):
-            raise ValueError(f"mix[{i}]: weight={weight!r} must be a number")
-        if not (math.isfinite(weight) and weight > 0):
-            raise ValueError(f"mix[{i}]: weight={weight!r} must be > 0")
-        clash = sorted(set(fam) & set(common))
-        if clash:
-            raise ValueError(f"mix[{i}]: {clash[0]!r} is set both for the family and for all")
-        if "mix" in fam or "mix" in common:
-            raise ValueError(f"mix[{i}]: families cannot be mixes themselves")
-        if is_scene_file(scenario):
-            raise ValueError(f"mix[{i}]: a scene file ({scenario}) cannot be a family of a mix")
-        try:
-            members.append(make_params(scenario, **fam, **common))
-        except ValueError as err:
-            raise ValueError(f"mix[{i}]: {err}") from None
-        weights.append(float(weight))
+        params, weight = _family(i, fam, common)
+        members.append(params)
+        weights.append(weight)
     first = members[0]
     for i, m in enumerate(members[1:], start=1):
         for f in dataclasses.fields(EnvParams):
@@ -291,6 +269,38 @@ def make_mixed_params(families: Sequence[Mapping[str, Any]], **common: Any) -> E
                     f"mix[{i}] ({families[i]['scenario']}): {f.name}={b!r} differs from "
                     f"mix[0]'s {a!r}; only {', '.join(MIX_FIELDS)} may differ"
                 )
+    return _stacked(members, weights)
+
+
+def _family(i: int, fam, common: Mapping[str, Any]) -> tuple[EnvParams, float]:
+    """Family ``i`` of a mix: its params (with ``common``) and its weight."""
+    if not isinstance(fam, Mapping):
+        raise ValueError(f"mix[{i}]: expected a mapping with 'scenario' and 'weight', got {fam!r}")
+    fam = dict(fam)
+    scenario = fam.pop("scenario", None)
+    if scenario is None:
+        raise ValueError(f"mix[{i}]: missing 'scenario' (one of {', '.join(SCENARIO_NAMES)})")
+    weight = fam.pop("weight", 1.0)
+    if isinstance(weight, bool) or not isinstance(weight, (int, float)):
+        raise ValueError(f"mix[{i}]: weight={weight!r} must be a number")
+    if not (math.isfinite(weight) and weight > 0):
+        raise ValueError(f"mix[{i}]: weight={weight!r} must be > 0")
+    clash = sorted(set(fam) & set(common))
+    if clash:
+        raise ValueError(f"mix[{i}]: {clash[0]!r} is set both for the family and for all")
+    if "mix" in fam or "mix" in common:
+        raise ValueError(f"mix[{i}]: families cannot be mixes themselves")
+    if is_scene_file(scenario):
+        raise ValueError(f"mix[{i}]: a scene file ({scenario}) cannot be a family of a mix")
+    try:
+        return make_params(scenario, **fam, **common), float(weight)
+    except ValueError as err:
+        raise ValueError(f"mix[{i}]: {err}") from None
+
+
+def _stacked(members: list[EnvParams], weights: list[float]) -> EnvParams:
+    """The first family's params with every family's stacked in ``mix``, padded to the
+    largest slot counts, placement rounds and goal lists."""
     caps = {
         "max_cylinders": max(m.max_cylinders for m in members),
         "max_boxes": max(m.max_boxes for m in members),
@@ -320,7 +330,6 @@ def make_mixed_env(
     return NavEnv(), make_mixed_params(families, **common)
 
 
-# Scene files ---------------------------------------------------------------------
 def scene_params(path: str | Path, **overrides: Any):
     """The `EnvParams` of a scene file: its base scenario with the file's ``params``
     and then ``overrides``, every episode starting from the file's layout."""

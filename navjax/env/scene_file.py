@@ -75,21 +75,8 @@ def _point(value, where: str) -> list[float]:
 
 def read_scene(path: str | Path) -> dict:
     """The parsed, checked contents of a scene file (plain Python values)."""
-    import yaml
-
     path = Path(path)
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise SceneError(f"{path}: no such scene file") from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise SceneError(f"{path}: cannot be read ({type(err).__name__}: {err})") from None
-    except yaml.YAMLError as err:
-        line = getattr(getattr(err, "problem_mark", None), "line", None)
-        at = f" at line {line + 1}" if line is not None else ""
-        raise SceneError(f"{path}: not valid YAML{at}") from None
-    if not isinstance(raw, dict):
-        raise SceneError(f"{path}: expected a mapping with start, heading, goal, obstacles")
+    raw = _yaml(path)
     unknown = sorted(set(raw) - set(_TOP))
     if unknown:
         raise SceneError(f"{path}: unknown field {unknown[0]!r}; valid: {', '.join(_TOP)}")
@@ -113,30 +100,50 @@ def read_scene(path: str | Path) -> dict:
     obstacles = raw.get("obstacles") or []
     if not isinstance(obstacles, list):
         raise SceneError(f"{path}: obstacles: expected a list, got {obstacles!r}")
-    rows = []
-    for i, ob in enumerate(obstacles):
-        where = f"{path}: obstacles[{i}]"
-        if not isinstance(ob, dict):
-            raise SceneError(f"{where}: expected a mapping with kind and center, got {ob!r}")
-        bad = sorted(set(ob) - set(_OBSTACLE))
-        if bad:
-            raise SceneError(f"{where}: unknown field {bad[0]!r}; valid: {', '.join(_OBSTACLE)}")
-        if ob.get("kind") not in KINDS:
-            raise SceneError(f"{where}.kind: expected cylinder or box, got {ob.get('kind')!r}")
-        if "center" not in ob:
-            raise SceneError(f"{where}: missing field 'center'")
-        row = {"kind": ob["kind"], "center": _point(ob["center"], f"{where}.center")}
-        if "size" in ob:
-            row["size"] = _number(ob["size"], f"{where}.size")
-            if row["size"] <= 0:
-                raise SceneError(f"{where}.size: must be > 0, got {ob['size']!r}")
-        row["angle"] = _number(ob.get("angle", 0.0), f"{where}.angle")
-        if row["kind"] == "cylinder" and row["angle"] != 0.0:
-            raise SceneError(f"{where}.angle: a cylinder has no angle")
-        row["velocity"] = _point(ob.get("velocity", [0.0, 0.0]), f"{where}.velocity")
-        rows.append(row)
-    out["obstacles"] = rows
+    out["obstacles"] = [_obstacle(ob, f"{path}: obstacles[{i}]") for i, ob in enumerate(obstacles)]
     return out
+
+
+def _yaml(path: Path) -> dict:
+    """A scene file's YAML, a mapping; SceneError, one line, where it is not one."""
+    import yaml
+
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except FileNotFoundError:
+        raise SceneError(f"{path}: no such scene file") from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise SceneError(f"{path}: cannot be read ({type(err).__name__}: {err})") from None
+    except yaml.YAMLError as err:
+        line = getattr(getattr(err, "problem_mark", None), "line", None)
+        at = f" at line {line + 1}" if line is not None else ""
+        raise SceneError(f"{path}: not valid YAML{at}") from None
+    if not isinstance(raw, dict):
+        raise SceneError(f"{path}: expected a mapping with start, heading, goal, obstacles")
+    return raw
+
+
+def _obstacle(ob, where: str) -> dict:
+    """One obstacle of a scene file, checked: kind, center, size, angle, velocity."""
+    if not isinstance(ob, dict):
+        raise SceneError(f"{where}: expected a mapping with kind and center, got {ob!r}")
+    bad = sorted(set(ob) - set(_OBSTACLE))
+    if bad:
+        raise SceneError(f"{where}: unknown field {bad[0]!r}; valid: {', '.join(_OBSTACLE)}")
+    if ob.get("kind") not in KINDS:
+        raise SceneError(f"{where}.kind: expected cylinder or box, got {ob.get('kind')!r}")
+    if "center" not in ob:
+        raise SceneError(f"{where}: missing field 'center'")
+    row = {"kind": ob["kind"], "center": _point(ob["center"], f"{where}.center")}
+    if "size" in ob:
+        row["size"] = _number(ob["size"], f"{where}.size")
+        if row["size"] <= 0:
+            raise SceneError(f"{where}.size: must be > 0, got {ob['size']!r}")
+    row["angle"] = _number(ob.get("angle", 0.0), f"{where}.angle")
+    if row["kind"] == "cylinder" and row["angle"] != 0.0:
+        raise SceneError(f"{where}.angle: a cylinder has no angle")
+    row["velocity"] = _point(ob.get("velocity", [0.0, 0.0]), f"{where}.velocity")
+    return row
 
 
 def _f(x) -> float:

@@ -215,6 +215,24 @@ def success_curve(
     return fig
 
 
+def _outlines(obstacles) -> tuple[np.ndarray, list[np.ndarray]]:
+    """The active slots and each one's outline relative to its centre (a 32-gon, or
+    the rotated square)."""
+    kind, size = np.asarray(obstacles.kind), np.asarray(obstacles.size)
+    angle, active = np.asarray(obstacles.angle), np.asarray(obstacles.active)
+    on = np.flatnonzero(active)
+    ring = np.linspace(0.0, 2 * np.pi, 32, endpoint=False)
+    square = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])
+    outline = []
+    for i in on:
+        if kind[i] == 0:
+            outline.append(size[i] * np.stack([np.cos(ring), np.sin(ring)], -1))
+        else:
+            c, s_ = math.cos(angle[i]), math.sin(angle[i])
+            outline.append(size[i] * square @ np.array([[c, s_], [-s_, c]]))
+    return on, outline
+
+
 def episode_gif(
     frames: Mapping[str, np.ndarray],
     obstacles0,
@@ -234,20 +252,7 @@ def episode_gif(
 
     fig, ax = plt.subplots(figsize=(5, 5))
     idx = np.arange(0, len(frames["pos"]), every)
-    kind, size = np.asarray(obstacles0.kind), np.asarray(obstacles0.size)
-    angle, active = np.asarray(obstacles0.angle), np.asarray(obstacles0.active)
-    # Each obstacle's outline relative to its centre (a 32-gon, or the rotated square),
-    # all of them in one collection that each frame moves.
-    on = np.flatnonzero(active)
-    ring = np.linspace(0.0, 2 * np.pi, 32, endpoint=False)
-    square = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])
-    outline = []
-    for i in on:
-        if kind[i] == 0:
-            outline.append(size[i] * np.stack([np.cos(ring), np.sin(ring)], -1))
-        else:
-            c, s_ = math.cos(angle[i]), math.sin(angle[i])
-            outline.append(size[i] * square @ np.array([[c, s_], [-s_, c]]))
+    on, outline = _outlines(obstacles0)
     shapes = PolyCollection([], facecolors="0.3", edgecolors="none")
     ax.add_collection(shapes)
     beams = LineCollection([], colors="tab:cyan", linewidths=0.5)

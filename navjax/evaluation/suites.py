@@ -184,28 +184,7 @@ def from_arrays(arrays: dict[str, np.ndarray], meta: dict, where: str = "suite")
     missing = [k for k in ARRAYS if k not in arrays]
     if missing:
         raise SuiteError(f"{where}: missing array {missing[0]!r}")
-    e = arrays["heading"].shape[0] if arrays["heading"].ndim == 1 else -1
-    n = arrays["size"].shape[-1] if arrays["size"].ndim == 2 else -1
-    shapes = {
-        "start": (e, 2),
-        "heading": (e,),
-        "goal": (e, 2),
-        "center": (e, n, 2),
-        "size": (e, n),
-        "angle": (e, n),
-        "velocity": (e, n, 2),
-        "active": (e, n),
-    }
-    for k, want in shapes.items():
-        if arrays[k].shape != want or e < 1:
-            raise SuiteError(f"{where}: array {k!r} has shape {arrays[k].shape}, expected {want}")
-        kind = np.bool_ if k == "active" else np.float32
-        if arrays[k].dtype != kind:
-            raise SuiteError(
-                f"{where}: array {k!r} is {arrays[k].dtype}, expected {np.dtype(kind)}"
-            )
-        if kind is np.float32 and not np.all(np.isfinite(arrays[k])):
-            raise SuiteError(f"{where}: array {k!r} holds NaN or infinite values")
+    n = _check_arrays(arrays, where)
     c = meta.get("cylinder_slots")
     if not isinstance(c, int) or not 0 <= c <= n:
         raise SuiteError(f"{where}: meta.cylinder_slots={c!r} must be an integer in [0, {n}]")
@@ -239,6 +218,34 @@ def from_arrays(arrays: dict[str, np.ndarray], meta: dict, where: str = "suite")
         start=arrays["start"], heading=arrays["heading"], goal=arrays["goal"], obstacles=obstacles
     )
     return Suite(scenes=scenes, params=params, meta=dict(meta))
+
+
+def _check_arrays(arrays: dict[str, np.ndarray], where: str) -> int:
+    """The slot count of a suite's arrays, after checking their shapes, dtypes and
+    values."""
+    e = arrays["heading"].shape[0] if arrays["heading"].ndim == 1 else -1
+    n = arrays["size"].shape[-1] if arrays["size"].ndim == 2 else -1
+    shapes = {
+        "start": (e, 2),
+        "heading": (e,),
+        "goal": (e, 2),
+        "center": (e, n, 2),
+        "size": (e, n),
+        "angle": (e, n),
+        "velocity": (e, n, 2),
+        "active": (e, n),
+    }
+    for k, want in shapes.items():
+        if arrays[k].shape != want or e < 1:
+            raise SuiteError(f"{where}: array {k!r} has shape {arrays[k].shape}, expected {want}")
+        kind = np.bool_ if k == "active" else np.float32
+        if arrays[k].dtype != kind:
+            raise SuiteError(
+                f"{where}: array {k!r} is {arrays[k].dtype}, expected {np.dtype(kind)}"
+            )
+        if kind is np.float32 and not np.all(np.isfinite(arrays[k])):
+            raise SuiteError(f"{where}: array {k!r} holds NaN or infinite values")
+    return n
 
 
 def save(suite: Suite, path: str | Path) -> Path:

@@ -13,7 +13,8 @@ import jax
 
 from navjax import ahead as ahead_lib
 from navjax import config as config_lib
-from navjax.training.trainer import Trainer, make_train
+from navjax.spec import Spec, resolve
+from navjax.training.trainer import Trainer
 from navjax.xla import counted, watch_lowerings
 
 watch_lowerings()
@@ -36,15 +37,17 @@ _AHEAD: dict[int, dict] = {}
 INIT_COMPILER_OPTIONS = {"xla_backend_optimization_level": 1}
 
 
-def programs(cfg: config_lib.Config) -> tuple[Trainer, Callable, Callable]:
+def programs(cfg: config_lib.Config | Spec) -> tuple[Trainer, Callable, Callable]:
     """The trainer and the jitted (vmapped-over-seeds) ``init`` and ``chunk`` of a
     config. Configs with the same `navjax.config.program_identity` share them, so a
-    process compiles a program once however many runs it makes of it."""
-    key = json.dumps(config_lib.program_identity(cfg), sort_keys=True)
+    process compiles a program once however many runs it makes of it (the trainer is
+    the first such config's: read only what decides the program from it)."""
+    spec = resolve(cfg)
+    key = json.dumps(spec.identity, sort_keys=True)
     if key in _PROGRAMS:
         _PROGRAMS.move_to_end(key)
         return _PROGRAMS[key]
-    trainer = make_train(cfg)
+    trainer = Trainer(spec)
     init = jax.jit(
         counted("train.init")(over_seeds(lambda s: trainer.init(jax.random.key(s)))),
         compiler_options=INIT_COMPILER_OPTIONS,

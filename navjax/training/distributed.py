@@ -23,6 +23,7 @@ import jax
 import numpy as np
 
 from navjax import config as config_lib
+from navjax.spec import resolve
 from navjax.training.trainer import Trainer
 
 
@@ -77,7 +78,7 @@ def train(cfg: config_lib.Config, chunks: int | None = None, say=print) -> tuple
     """Train ``cfg`` over all devices of all processes for ``chunks`` chunks (default:
     the config's total_env_steps); returns the learner's actor parameters (numpy) and
     the per-chunk summaries (numpy), the same in every process."""
-    trainer = Trainer(cfg)
+    trainer = Trainer(resolve(cfg))
     total = trainer.num_chunks if chunks is None else chunks
     shard = trainer.sharding(batch_axes=0)
     init = jax.jit(trainer.init, out_shardings=shard)

@@ -14,6 +14,7 @@ from navjax import config as config_lib
 from navjax import storage
 from navjax.evaluation.rollouts import BATCH, eval_key, evaluate, precompile
 from navjax.policy import Policy, PolicyError, save_policy
+from navjax.spec import Spec
 from navjax.training.compiled import num_chunks
 from navjax.training.errors import Diverged, WriteFailed
 from navjax.training.records import stop_reason
@@ -21,20 +22,18 @@ from navjax.training.run_dir import seed_dir, write_json
 from navjax.training.trainer import Trainer
 
 
-def compile_ahead(cfg: config_lib.Config, trainer: Trainer, actor) -> list:
+def compile_ahead(spec: Spec, trainer: Trainer, actor) -> list:
     """Compile the evaluation program the run will need (held-out, confirmation and
     final evaluations share one: `eval_width`) in a compile thread while it trains, so
     that no evaluation waits for its compilation then. ``actor``: one seed's actor
     parameters (any values; their shapes matter). Returns the futures of the work."""
-
+    cfg = spec.cfg
     t = cfg.train
     if not (t.eval_episodes or t.heldout_every):
         return []
     policy = Policy(jax.device_put(actor), trainer.agent, cfg.env.state_space, cfg.name)
     try:  # reserved here, so that no evaluation compiles it a second time
-        program = precompile(
-            policy, t.eval_scenario, eval_width(cfg), **config_lib.env_overrides(cfg)
-        )
+        program = precompile(policy, t.eval_scenario, eval_width(cfg), **spec.eval_overrides)
     except Exception:  # the evaluation itself compiles then, and reports failures
         return []
     return [program.future]
@@ -63,12 +62,12 @@ def seed_actors(trainer: Trainer, rs) -> list:
     ]
 
 
-def heldout(cfg: config_lib.Config, trainer: Trainer, rs, confirm: bool = False) -> list[dict]:
+def heldout(spec: Spec, trainer: Trainer, rs, confirm: bool = False) -> list[dict]:
     """Each seed's deterministic policy on the fixed held-out episodes (``heldout_*``:
     Rs, Rc, Rl in %, and the seconds the evaluation took), or with ``confirm`` on the
     final evaluation's episodes (``confirm_*``: ``eval_episodes`` from
     ``eval_key(eval_seed)``). One evaluation program serves every seed and chunk."""
-
+    cfg = spec.cfg
     t = cfg.train
     prefix, seed, episodes = (
         ("confirm", t.eval_seed, t.eval_episodes)
@@ -85,7 +84,7 @@ def heldout(cfg: config_lib.Config, trainer: Trainer, rs, confirm: bool = False)
             eval_key(seed),
             episodes,
             width=eval_width(cfg),
-            **config_lib.env_overrides(cfg),
+            **spec.eval_overrides,
         )
         out.append(
             {
@@ -139,10 +138,11 @@ def _heldout_summary(cfg: config_lib.Config, records: list[dict]) -> dict | None
     }
 
 
-def _final_evaluation(cfg, trainer: Trainer, actor, last_chunk, confirmed) -> dict:
+def _final_evaluation(spec: Spec, trainer: Trainer, actor, last_chunk, confirmed) -> dict:
     """The final evaluation's entries of a summary: the confirming evaluation of the
     chunk the run stopped at where there is one (the same policy on the same episodes),
     else a fresh evaluation."""
+    cfg = spec.cfg
     # A Policy, as load_policy gives: evaluations of loaded policies share this program.
     policy = Policy(jax.device_put(actor), trainer.agent, cfg.env.state_space, cfg.name)
     t0 = time.perf_counter()
@@ -154,7 +154,7 @@ def _final_evaluation(cfg, trainer: Trainer, actor, last_chunk, confirmed) -> di
             eval_key(cfg.train.eval_seed),
             cfg.train.eval_episodes,
             width=eval_width(cfg),
-            **config_lib.env_overrides(cfg),
+            **spec.eval_overrides,
         )
     result["eval_seed"] = cfg.train.eval_seed
     return {
@@ -175,9 +175,10 @@ def _say_result(say, cfg, result: dict, who: str) -> None:
     )
 
 
-def finish(cfg, trainer, run_dir, seeds, rs, records, elapsed, say, confirmed=None) -> list:
+def finish(spec: Spec, trainer, run_dir, seeds, rs, records, elapsed, say, confirmed=None) -> list:
     """Export every seed's policy, evaluate it (or take the confirming evaluation of the
     chunk the run stopped at, which flew the same episodes), and write its summary."""
+    cfg = spec.cfg
     summaries = []
     for i, (seed, actor) in enumerate(zip(seeds, seed_actors(trainer, rs), strict=True)):
         folder = seed_dir(run_dir, seeds, i)
@@ -198,7 +199,7 @@ def finish(cfg, trainer, run_dir, seeds, rs, records, elapsed, say, confirmed=No
             summary["heldout"] = marks
         if cfg.train.eval_episodes:
             final = _final_evaluation(
-                cfg, trainer, actor, last.get("chunk"), (confirmed or {}).get(i)
+                spec, trainer, actor, last.get("chunk"), (confirmed or {}).get(i)
             )
             summary.update(final)
             _say_result(say, cfg, final["eval"], f"seed {seed}: " if len(seeds) > 1 else "")

@@ -26,6 +26,7 @@ import jax.numpy as jnp
 from navjax import ahead as ahead_lib
 from navjax import config as config_lib
 from navjax import storage
+from navjax.spec import Spec, resolve
 from navjax.training import checkpoint, compiled, evaluations, records
 from navjax.training import run_dir as run_dir_lib
 from navjax.training.errors import (
@@ -85,9 +86,8 @@ def train(
 
     Raises `RunError` (one line; see its subclasses) and returns a `RunResult`.
     """
-    config_lib.validate(cfg)
-    try:  # the devices a run spreads over are known only here
-        config_lib.resolve_devices(cfg)
+    try:  # resolved once, here; the devices a run spreads over are known only now
+        spec = resolve(cfg)
     except config_lib.ConfigError as err:
         raise BadInput(str(err)) from None
     if seeds is not None:
@@ -97,7 +97,7 @@ def train(
     start = None
     if init_from is not None and not resume:
         # Before the run folder is made: a source that does not fit leaves nothing behind.
-        _, init, _ = compiled.programs(cfg)
+        _, init, _ = compiled.programs(spec)
         n = 1 if seeds is None else len(seeds)
         abstract = jax.eval_shape(init, jnp.asarray(seeds or [cfg.seed]))
         start = learner_from(init_from, abstract, n, say, warn)
@@ -109,7 +109,7 @@ def train(
                 f"took over the lock of process {lock.took_over['pid']} on {str(run_dir)!r}, "
                 "which is no longer running"
             )
-        return _run(cfg, run_dir, seeds, resume, sinks, progress, say, warn, init_from, start)
+        return _run(spec, run_dir, seeds, resume, sinks, progress, say, warn, init_from, start)
     except KeyboardInterrupt:  # outside the chunk loop: starting, exporting, evaluating
         latest = checkpoint.latest_step(run_dir)
         where = "no checkpoint was written yet" if latest is None else last_good(run_dir, latest)
@@ -119,15 +119,16 @@ def train(
 
 
 def _run(
-    cfg, run_dir: Path, seeds, resume, sinks, progress, say, warn, init_from, start
+    spec: Spec, run_dir: Path, seeds, resume, sinks, progress, say, warn, init_from, start
 ) -> RunResult:
+    cfg = spec.cfg
     if resume:
         seeds = run_dir_lib.read_seeds(run_dir, cfg)
         init_from = read_init_from(run_dir)
     else:
         seeds = [cfg.seed] if seeds is None else seeds
         run_dir_lib.write_run_files(run_dir, cfg, seeds, init_from)
-    loop = _Loop(cfg, run_dir, seeds, say)
+    loop = _Loop(spec, run_dir, seeds, say)
     loop.start(resume, warn, init_from, start)
     if loop.finished() and loop.summaries_written():
         say(f"run {str(run_dir)!r} is complete (chunk {loop.done} of {loop.total}); nothing to do")
@@ -135,7 +136,7 @@ def _run(
         return RunResult(run_dir, seeds, loop.rs, loop.records, summaries)
     loop.train(list(default_sinks(progress) if sinks is None else sinks))
     summaries = evaluations.finish(
-        cfg, loop.trainer, run_dir, seeds, loop.rs, loop.records, loop.elapsed, say, loop.confirmed
+        spec, loop.trainer, run_dir, seeds, loop.rs, loop.records, loop.elapsed, say, loop.confirmed
     )
     why = {
         "steps": f"all {cfg.train.total_env_steps:,} env steps",
@@ -151,13 +152,14 @@ class _Loop:
     """One process's share of a run: its programs, the training state, the records so
     far, the newest checkpoint and the evaluations that confirmed the target."""
 
-    def __init__(self, cfg: config_lib.Config, run_dir: Path, seeds: list[int], say):
-        self.cfg, self.run_dir, self.seeds, self.say = cfg, run_dir, seeds, say
-        self.trainer, self.init, self.chunk = compiled.programs(cfg)
+    def __init__(self, spec: Spec, run_dir: Path, seeds: list[int], say):
+        self.spec, self.run_dir, self.seeds, self.say = spec, run_dir, seeds, say
+        self.cfg = cfg = spec.cfg
+        self.trainer, self.init, self.chunk = compiled.programs(spec)
         self.total = compiled.num_chunks(cfg)
         self.iters, self.n_envs = cfg.train.iters_per_chunk, cfg.env.num_envs
         self.per_chunk = self.n_envs * self.iters
-        self.identity = {"config": config_lib.program_identity(cfg), "seeds": seeds}
+        self.identity = {"config": spec.identity, "seeds": seeds}
         self.t_start = time.perf_counter()
         self.prior = 0.0  # seconds trained before this process (a resume)
         self.done = 0
@@ -303,7 +305,7 @@ class _Loop:
         t0 = time.perf_counter()
         self.rs, raw = self.run_chunk(self.rs)
         if self.actor0 is not None:
-            self.ahead = evaluations.compile_ahead(self.cfg, self.trainer, self.actor0)
+            self.ahead = evaluations.compile_ahead(self.spec, self.trainer, self.actor0)
             self.actor0 = None
         raw = jax.device_get(raw)
         dt = time.perf_counter() - t0
@@ -343,13 +345,15 @@ class _Loop:
         """The held-out evaluation after chunk ``k``, and where every seed reached the
         target, the confirmation on fresh episodes."""
         cfg = self.cfg
-        for m, result in zip(new, evaluations.heldout(cfg, self.trainer, self.rs), strict=True):
+        for m, result in zip(
+            new, evaluations.heldout(self.spec, self.trainer, self.rs), strict=True
+        ):
             m.update(result, heldout_at_s=self.elapsed())
         target = cfg.train.target_success
         if not (target and cfg.train.eval_episodes and k < self.total):
             return
         if all(m["heldout_Rs"] >= target for m in new):
-            confirmations = evaluations.heldout(cfg, self.trainer, self.rs, True)
+            confirmations = evaluations.heldout(self.spec, self.trainer, self.rs, True)
             for i, (m, result) in enumerate(zip(new, confirmations, strict=True)):
                 full = result.pop("_result", None)
                 if full is not None:

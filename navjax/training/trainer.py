@@ -29,6 +29,7 @@ from navjax import xla
 from navjax.agents import Transition, make_agent
 from navjax.env import COLLISION, SUCCESS, TIMEOUT, VecEnv, VecEnvState
 from navjax.env.reward import reward_coefficients
+from navjax.spec import Spec, resolve
 
 DATA_AXIS = "data"
 
@@ -58,14 +59,16 @@ class RunnerState:
 class Trainer:
     """The compiled pieces of a training run for one `Config`."""
 
-    def __init__(self, cfg: config_lib.Config):
-        config_lib.validate(cfg)
-        self.cfg = cfg
+    def __init__(self, spec: Spec):
+        """The program of a resolved config (`navjax.spec.resolve`; `make_train` takes a
+        `Config`)."""
+        self.spec = spec
+        self.cfg = cfg = spec.cfg
         a, t = cfg.agent, cfg.train
         # Data parallel over `devices`: each holds num_envs / devices environments and
         # their share of the replay buffer, samples batch_size / devices transitions and
         # averages gradients with the others, so all hold the same learner.
-        self.devices = config_lib.resolve_devices(cfg)
+        self.devices = spec.devices
         self.axis = DATA_AXIS if self.devices > 1 else None
         self.mesh = (
             jax.make_mesh((self.devices,), (DATA_AXIS,), devices=jax.devices()[: self.devices])
@@ -73,7 +76,7 @@ class Trainer:
             else None
         )
         self.local_envs = cfg.env.num_envs // self.devices
-        self.env, self.params = config_lib.make_train_env(cfg)
+        self.env, self.params = spec.env, spec.params
         self.venv = VecEnv(self.env, self.local_envs)
         self.agent = make_agent(a, axis_name=self.axis)
         self.obs_size = self.params.observation_size
@@ -334,6 +337,7 @@ def _all_finite(tree) -> jnp.ndarray:
     return jnp.isfinite(jnp.concatenate(leaves)).all()
 
 
-def make_train(cfg: config_lib.Config) -> Trainer:
-    """``train = make_train(cfg)``; ``jax.jit(train)(key)`` runs the whole training."""
-    return Trainer(cfg)
+def make_train(cfg: config_lib.Config | Spec) -> Trainer:
+    """``train = make_train(cfg)``; ``jax.jit(train)(key)`` runs the whole training.
+    Raises ConfigError for a config that does not check (`navjax.spec.resolve`)."""
+    return Trainer(resolve(cfg))

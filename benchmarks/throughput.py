@@ -29,7 +29,7 @@ import navjax  # noqa: E402
 from navjax.xla import machine  # noqa: E402
 
 # The NumPy twin is test code: it lives in tests/.
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "env"))
 from numpy_twin import NumpyNavEnv  # noqa: E402
 
 DEFAULT_SIZES = (1, 4, 16, 64, 256, 1024, 2048, 4096, 8192, 16384)

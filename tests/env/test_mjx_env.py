@@ -148,7 +148,7 @@ def test_the_config_passes_its_dynamics_to_the_environment():
 
 def test_sim2sim_flies_a_policy_with_both_backends_and_merges(load_benchmark, tmp_path, capsys):
     sim2sim = load_benchmark("sim2sim")
-    policy = Path(__file__).resolve().parents[1] / "results" / "policies" / "sac-seed0"
+    policy = Path(__file__).resolve().parents[2] / "results" / "policies" / "sac-seed0"
     out = tmp_path / "s2s"
     args = ["--episodes", "3", "--scenes", "dynamic-2", "--out", str(out)]
     assert sim2sim.main([*args, "--policy", f"a={policy}"]) == 0

@@ -23,7 +23,7 @@ from navjax import config, storage, training
 from navjax import train as train_lib
 from navjax.training import checkpoint
 
-CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 CHUNKS = 6
 
 

@@ -72,7 +72,7 @@ def test_sb3_sees_auto_reset_with_the_last_observation():
     import importlib.util
     from pathlib import Path
 
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "compare_peers.py"
+    path = Path(__file__).resolve().parents[2] / "benchmarks" / "compare_peers.py"
     spec = importlib.util.spec_from_file_location("compare_peers_sb3", path)
     peers = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(peers)

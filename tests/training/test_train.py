@@ -11,7 +11,7 @@ import pytest
 from navjax import config, training
 from navjax import train as train_lib
 
-CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
 
 def smoke(**over):

@@ -12,7 +12,7 @@ from navjax.env import PAPER_SCENES
 from navjax.xla import TRACES
 
 pytestmark = pytest.mark.slow
-CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
 
 @pytest.fixture(scope="module")

@@ -1,5 +1,5 @@
 """``python -m navjax.train`` with a fault injected from outside the code, for the fault
-tests and the soak: ``python tests/faulty_run.py FAULT [train arguments ...]``.
+tests and the soak: ``python tests/training/faulty_run.py FAULT [train arguments ...]``.
 
 FAULT is one of
   none                     no fault

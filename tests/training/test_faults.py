@@ -25,8 +25,8 @@ from navjax import config, training
 from navjax.training import checkpoint
 
 pytestmark = pytest.mark.slow
-ROOT = Path(__file__).resolve().parents[1]
-HELPER = ROOT / "tests" / "faulty_run.py"
+ROOT = Path(__file__).resolve().parents[2]
+HELPER = ROOT / "tests" / "training" / "faulty_run.py"
 CHUNKS = 6
 TRAIN = [
     "--config",

@@ -19,7 +19,7 @@ pytest.importorskip("onnxruntime")
 
 from navjax import export  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 RUN = ROOT / "results" / "default-run"
 
 

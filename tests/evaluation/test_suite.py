@@ -18,7 +18,7 @@ from navjax.env.scenarios import PAPER_SCENES
 from navjax.evaluate import eval_key, run_episodes, run_scenes_host
 from navjax.spec import resolve
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SCENE = """\
 base: train
 params: {max_steps: 300}

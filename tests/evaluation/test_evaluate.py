@@ -18,7 +18,7 @@ from navjax import train as train_lib
 from navjax.env import COLLISION, SUCCESS, TIMEOUT
 from navjax.evaluation import tables
 
-CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
 
 # Metrics on hand-made outcomes -------------------------------------------------------

@@ -191,7 +191,63 @@ def run_programs(cfg) -> list[tuple]:
     for w in widths:
         keys = jax.random.split(jax.random.key(0), w)
         jobs.append((f"evaluation ({w} episodes)", run, lambda k=keys: (policy(), k, params)))
+    if hasattr(trainer, "_iteration") and hasattr(trainer, "venv"):
+        jobs += chunk_parts(trainer, state)
     return jobs
+
+
+def chunk_parts(trainer, state) -> list[tuple]:
+    """The chunk's pieces, each a program of its own (one seed): where the chunk's
+    compilation goes. The parts overlap (an iteration holds a step and the updates)."""
+    import jax
+
+    from navjax.env.state import as_env_state, vmap_axes
+
+    def one():  # one seed's state, placed nowhere in particular
+        return jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape[1:], x.dtype), state())
+
+    key = jax.ShapeDtypeStruct((), jax.random.key(0).dtype)
+    params, venv = trainer.params, trainer.venv
+
+    def action():
+        return jax.ShapeDtypeStruct((venv.num_envs, 2), "float32")
+
+    def step_only(k, s, a):
+        keys = jax.random.split(k, venv.num_envs)
+        axes = vmap_axes(s.obstacles, s.body is not None)
+        return jax.vmap(venv.env.step, in_axes=(0, axes, 0, None))(keys, as_env_state(s), a, params)
+
+    def update(agent, buffer, k):
+        return trainer.agent.update(agent, trainer.buffer.sample(buffer, k).experience, k)
+
+    return [
+        (
+            "chunk part: env step, no resets",
+            jax.jit(step_only),
+            lambda: (key, one().env_state, action()),
+        ),
+        (
+            "chunk part: env step with resets",
+            jax.jit(lambda k, s, a: venv.step(k, s, a, params)),
+            lambda: (key, one().env_state, action()),
+        ),
+        (
+            "chunk part: one fresh episode",
+            jax.jit(lambda k: venv._reset(k, 1, params)),
+            lambda: (key,),
+        ),
+        ("chunk part: one update", jax.jit(update), lambda: (one().agent, one().buffer, key)),
+        (
+            "chunk part: the updates of an iteration",
+            jax.jit(trainer._updates),
+            lambda: (one().agent, one().buffer, key),
+        ),
+        (
+            "chunk part: one iteration",
+            jax.jit(lambda s: trainer._iteration(s, None)),
+            lambda: (one(),),
+        ),
+    ]
 
 
 def programs_here(config: str) -> list[dict]:

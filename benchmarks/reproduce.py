@@ -5,7 +5,7 @@ then run the density x speed sweep and write everything under results/.
     python benchmarks/reproduce.py --budget-minutes 60 # stop before a model that would not fit
     python benchmarks/reproduce.py --models ours sac --seeds 5
 
-The seeds of one model train together in one run of `navjax.runner` (the seeds vmapped
+The seeds of one model train together in one run of `navjax.training.train` (the seeds vmapped
 in one program). A model whose policies are all in ``results/policies/<model>-seed<k>/`` is
 skipped, so an interrupted or budget-limited reproduction continues where it stopped;
 the model in progress is checkpointed every 25 chunks under ``runs/reproduce/`` and

@@ -10,7 +10,7 @@ its program compiled (a batch of 1,000 episodes runs until its longest one ends,
 single timeout halves the figure; `benchmarks/throughput.py --dynamics` times the
 environment itself).
 
-    python benchmarks/sim2sim.py                      # ours and sac, seed 0: the README
+    python benchmarks/sim2sim.py                      # ours and sac, seed 0: docs/mjx.md
     python benchmarks/sim2sim.py --policy ours-mjx=runs/ours-mjx --merge
 """
 

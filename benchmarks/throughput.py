@@ -6,7 +6,7 @@ observation, reward and auto-reset all inside) and reports the best of several t
 calls, compilation excluded. The NumPy side runs `NumpyNavEnv` one environment at a
 time in a Python loop, with resets. Figures go to stdout and to a JSON file.
 
-    python benchmarks/throughput.py                       # the README table
+    python benchmarks/throughput.py                       # the table in docs/speed.md
     python benchmarks/throughput.py --sizes 1 64 4096 --scenario dynamic-3
 """
 

@@ -23,7 +23,7 @@ agent:
   gamma: 0.99
   tau: 0.005
   batch_size: 256           # paper 512
-  buffer_size: 1000000      # paper 10,000: far too small to learn here (see README)
+  buffer_size: 1000000      # paper 10,000: far too small to learn here (docs/training.md)
   init_alpha: 1.0
   target_entropy: -2.0
   policy_delay: 2

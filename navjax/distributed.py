@@ -5,7 +5,7 @@ Every process runs the same data-parallel program (`navjax.train.Trainer` with
 them and the gradient averages cross processes. Each process steps the environments
 and holds the replay of its own devices. Process 0 prints the progress and exports the
 policy; there is no run folder, checkpoint or resume in this mode (use
-`navjax.runner` on one host for those).
+`navjax.training.train` on one host for those).
 
     # on each of N hosts (or N processes of one host), with its own --process-id:
     python -m navjax.distributed --coordinator HOST0:5511 --num-processes N \\

@@ -96,7 +96,7 @@ class EnvParams:
         families and takes the fields of `MIX_FIELDS` from it (ours, for training
         one policy on several kinds of scene; built by `navjax.env.make_mixed_env`).
       scene: None, or a `navjax.env.geometry.Scene`: every episode then starts from that
-        fixed layout instead of drawing one (a scene file, `navjax.env.load_scene`).
+        fixed layout instead of drawing one (a scene file, `navjax.env.scene_params`).
 
     UAV (SPEC 2)
       dt: control period (ours: 0.1 s); max_speed, max_yaw_rate: action limits.

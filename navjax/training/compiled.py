@@ -32,7 +32,7 @@ _AHEAD: dict[int, dict] = {}
 
 # The init runs once per run: XLA's optimisation level 1 compiles it in about two
 # thirds of the time of the default level 3 and gives the same state bit for bit
-# (tests/test_runner.py checks it); the chunk keeps level 3, which it needs to run fast
+# (tests/training/test_runner.py checks it); the chunk keeps level 3, which it needs to run fast
 # and which decides its floats.
 INIT_COMPILER_OPTIONS = {"xla_backend_optimization_level": 1}
 

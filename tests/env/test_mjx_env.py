@@ -81,6 +81,7 @@ def test_a_turn_rate_is_tracked(envs):
     assert np.linalg.norm(np.asarray(states[-1].pos - states[0].pos)) < 0.05
 
 
+@pytest.mark.slow
 def test_vecenv_vmaps_and_resets_the_body():
     env, params = navjax.make_env(SCENE, dynamics="mjx", max_steps=5)
     venv = VecEnv(env, 4)
@@ -100,6 +101,7 @@ def test_vecenv_vmaps_and_resets_the_body():
     np.testing.assert_array_equal(one.body, state.body[2])
 
 
+@pytest.mark.slow
 def test_evaluation_flies_the_quadrotor(envs):
     env, params, _, _ = envs["mjx"]
 
@@ -146,6 +148,7 @@ def test_the_config_passes_its_dynamics_to_the_environment():
     assert config.env_overrides(cfg)["dynamics"] == "mjx"
 
 
+@pytest.mark.slow
 def test_sim2sim_flies_a_policy_with_both_backends_and_merges(load_benchmark, tmp_path, capsys):
     sim2sim = load_benchmark("sim2sim")
     policy = Path(__file__).resolve().parents[2] / "results" / "policies" / "sac-seed0"

@@ -1,6 +1,6 @@
 """The rigid-body quadrotor in MJX under its (v, yaw rate) controller: it holds its
 altitude after an upset, tracks steps of speed and yaw rate with the rise times the
-README states, flies straight close to the kinematic model, and vmaps."""
+docs/mjx.md states, flies straight close to the kinematic model, and vmaps."""
 
 import jax
 import jax.numpy as jnp
@@ -48,6 +48,7 @@ def test_a_straight_flight_ends_near_the_kinematic_models_end():
     assert abs(end[1]) < 0.01 and abs(end[2] - 1.0) < 0.03
 
 
+@pytest.mark.slow
 def test_many_quadrotors_vmap(model):
     data = jax.vmap(lambda yaw: Q.hover_data(model, yaw=yaw))(jnp.linspace(-3, 3, 4))
     v = jnp.array([0.0, 0.2, 0.4, 0.5])

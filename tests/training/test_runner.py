@@ -214,6 +214,7 @@ def test_evaluations_share_one_program_compiled_ahead_once(tmp_path):
     assert json.dumps(summary["eval"], sort_keys=True) == json.dumps(same, sort_keys=True)
 
 
+@pytest.mark.slow
 def test_the_init_compiled_faster_is_the_same_state(tmp_path):
     # INIT_COMPILER_OPTIONS: the init, at XLA's optimisation level 1, against the default.
     _, init, _ = training.programs(smoke(tmp_path))
@@ -242,6 +243,7 @@ def test_the_tensorboard_sink_does_not_import_torch(tmp_path):
     assert marker.exists()
 
 
+@pytest.mark.slow
 def test_data_parallel_run_keeps_one_learner_and_resumes(tmp_path):
     """Two devices: environments and replay split, the learner the same on both, and a
     resume continues as an uninterrupted run does."""
@@ -629,6 +631,7 @@ def test_resume_errors(tmp_path, capsys):
     assert err.count("error: ") == 2 and "Traceback" not in err
 
 
+@pytest.mark.slow
 def test_init_from_starts_from_another_runs_learner_on_the_mjx_quadrotor(reference, tmp_path):
     """A run that starts from the reference's learner, on the rigid-body backend; with
     no updates its learner and its reward schedule's episode counter are the reference's

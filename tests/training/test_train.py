@@ -142,6 +142,7 @@ def test_short_training_on_an_easy_scene_learns():
     assert rates[-1] > rates[0]
 
 
+@pytest.mark.slow
 def test_n_step_transitions_stop_at_episode_ends():
     """The window's oldest entry becomes r_0 + g r_1 + ... up to n rewards or its
     episode's end, bootstrapping from the observation after the last of them."""

@@ -1,6 +1,6 @@
 """Training over several processes (hosts, or several GPUs each with its own process).
 
-Every process runs the same data-parallel program (`navjax.train.Trainer` with
+Every process runs the same data-parallel program (`navjax.training.Trainer` with
 ``train.devices=0``: all devices of all processes); JAX's distributed runtime connects
 them and the gradient averages cross processes. Each process steps the environments
 and holds the replay of its own devices. Process 0 prints the progress and exports the

@@ -1,17 +1,8 @@
-"""Training over several processes (hosts, or several GPUs each with its own process).
-
-Every process runs the same data-parallel program (`navjax.training.Trainer` with
-``train.devices=0``: all devices of all processes); JAX's distributed runtime connects
-them and the gradient averages cross processes. Each process steps the environments
-and holds the replay of its own devices. Process 0 prints the progress and exports the
-policy; there is no run folder, checkpoint or resume in this mode (use
-`navjax.training.train` on one host for those).
-
-    # on each of N hosts (or N processes of one host), with its own --process-id:
-    python -m navjax.distributed --coordinator HOST0:5511 --num-processes N \\
-        --process-id I --out policies/run [key=value ...]
-
-On CPUs the processes exchange gradients through gloo.
+"""Several processes as one run: joining JAX's distributed runtime (`initialize`, after
+`check_coordinator` has found process 0 listening), and `train`, the data-parallel
+program over all devices of all processes, whose gradient averages cross processes.
+Each process steps its own environments and holds its own devices' replay; there is no
+run folder here. The command is `navjax.distributed`.
 """
 
 from __future__ import annotations

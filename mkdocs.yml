@@ -56,6 +56,7 @@ nav:
   - Home: index.md
   - Getting started: getting-started.md
   - Guide:
+      - The method (SPEC): method.md
       - The environment: environment.md
       - Training and configs: training.md
       - Evaluation and suites: evaluation.md

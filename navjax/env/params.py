@@ -6,8 +6,8 @@ maxima, speeds, clearances, reward coefficients, the training episode counter) s
 one compiled program. Fields marked static decide array shapes or code paths; changing
 them compiles a new program.
 
-SPEC references are to the method specification (sections 1-5); values marked (ours)
-are choices the paper leaves open.
+SPEC references are to the sections of docs/method.md (SPEC n is its section n);
+values marked (ours) are choices the paper leaves open.
 """
 
 from __future__ import annotations

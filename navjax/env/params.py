@@ -97,6 +97,11 @@ class EnvParams:
         one policy on several kinds of scene; built by `navjax.env.make_mixed_env`).
       scene: None, or a `navjax.env.geometry.Scene`: every episode then starts from that
         fixed layout instead of drawing one (a scene file, `navjax.env.scene_params`).
+      wall_slots (static): 0, or the first that many box slots form a wall (ours): the
+        boxes axis-aligned side by side from the field's left edge at y = wall_y, with
+        one opening of wall_opening m between surfaces (0: a closed wall) whose centre
+        is uniform along the wall, at least wall_margin m from the field's edges; no
+        other obstacle's surface comes within wall_opening / 2 of that centre.
 
     UAV (SPEC 2)
       dt: control period (ours: 0.1 s); max_speed, max_yaw_rate: action limits.
@@ -152,6 +157,9 @@ class EnvParams:
     placement_failure_rate: float = 1e-6
     mix: EpisodeMix | None = None
     scene: Scene | None = None
+    wall_y: float = 0.0
+    wall_opening: float = 2.0
+    wall_margin: float = 1.0
     # UAV.
     dt: float = 0.1
     max_speed: float = 0.5
@@ -187,6 +195,7 @@ class EnvParams:
     placement_rounds: int = struct.field(pytree_node=False, default=4)
     dynamics: str = struct.field(pytree_node=False, default="kinematic")
     substeps: int = struct.field(pytree_node=False, default=20)
+    wall_slots: int = struct.field(pytree_node=False, default=0)
 
     @property
     def may_move(self) -> jnp.ndarray:
@@ -242,11 +251,22 @@ def required_placement_rounds(params: EnvParams) -> int:
         float(params.start_clearance),
         float(params.goal_clearance),
         float(params.placement_failure_rate),
+        _keep_out_area(params, max(extents)),
     )
 
 
+def _keep_out_area(params: EnvParams, extent: float) -> float:
+    """The area (m^2) where a centre fails the wall opening's keep-out, wherever the
+    opening falls: counted on top of the start's and goal's (an upper bound)."""
+    if not params.wall_slots or float(params.wall_opening) <= 0:
+        return 0.0
+    return math.pi * (float(params.wall_opening) / 2 + extent) ** 2
+
+
 @functools.lru_cache(maxsize=256)
-def _placement_rounds(region, start, goals, extent, start_clearance, goal_clearance, rate):
+def _placement_rounds(
+    region, start, goals, extent, start_clearance, goal_clearance, rate, keep_out=0.0
+):
     """`required_placement_rounds` of plain values (a grid of 641k points: cached, since
     every `make_params` asks and the answer depends on these alone)."""
     region = np.asarray(region)
@@ -261,6 +281,7 @@ def _placement_rounds(region, start, goals, extent, start_clearance, goal_cleara
     for goal in np.asarray(goals):
         near_goal = np.linalg.norm(centres - goal, axis=-1) - extent < goal_clearance
         worst = max(worst, float(np.mean(bad | near_goal)))
+    worst = min(1.0, worst + keep_out / ((x1 - x0) * (y1 - y0)))
     if worst >= 1.0:
         raise ValueError(
             "start_clearance/goal_clearance leave no valid place for an obstacle in "
@@ -275,3 +296,62 @@ def _placement_rounds(region, start, goals, extent, start_clearance, goal_cleara
             f"{region.tolist()}: placement would need {rounds} rejection rounds (max 64)"
         )
     return max(rounds, 1)
+
+
+def check_relations(p: EnvParams, scenario: str) -> None:
+    """Relations between fields; ValueError naming the first that does not hold."""
+    bad = [a for a in filter(None, p.ablate.split(",")) if a not in ABLATIONS]
+    if bad:
+        raise ValueError(f"{scenario}: ablate={p.ablate!r}: {bad[0]!r} is not one of {ABLATIONS}")
+    if p.ablate and p.state_space != "proposed":
+        raise ValueError(f"{scenario}: ablate={p.ablate!r} applies to state_space='proposed' only")
+    if not 0 <= p.min_active_fraction <= 1:
+        raise ValueError(
+            f"{scenario}: min_active_fraction={p.min_active_fraction} must be in [0, 1]"
+        )
+    if not 0 < p.placement_failure_rate < 1:
+        raise ValueError(f"{scenario}: placement_failure_rate must be in (0, 1)")
+    if p.range_min >= p.range_max:
+        raise ValueError(f"{scenario}: range_min={p.range_min} must be below range_max")
+    if p.num_beams < 2:
+        raise ValueError(f"{scenario}: num_beams={p.num_beams} must be >= 2")
+    region = np.asarray(p.obstacle_region)
+    h = p.field_half_size
+    if not (region[0] < region[1] and region[2] < region[3]):
+        raise ValueError(f"{scenario}: obstacle_region={region.tolist()} must have min < max")
+    if np.any(np.abs(region) > h):
+        raise ValueError(
+            f"{scenario}: obstacle_region={region.tolist()} leaves the field [-{h}, {h}]^2"
+        )
+    for name in ("start", "goals"):
+        pts = np.asarray(getattr(p, name)).reshape(-1, 2)
+        if np.any(np.abs(pts) >= h):
+            raise ValueError(f"{scenario}: {name}={pts.tolist()} must lie inside the field")
+    if p.r1 > p.r2:
+        raise ValueError(f"{scenario}: r1={p.r1} must not exceed r2={p.r2}")
+    if p.wall_slots:
+        _check_wall(p, scenario)
+
+
+def _check_wall(p: EnvParams, scenario: str) -> None:
+    b, h = p.box_half_size, p.field_half_size
+    if p.wall_slots > p.num_boxes:
+        raise ValueError(f"{scenario}: wall_slots={p.wall_slots} exceeds num_boxes={p.num_boxes}")
+    if p.wall_slots * 2 * b < 2 * h - 1e-6:
+        need = math.ceil(h / b - 1e-6)
+        raise ValueError(
+            f"{scenario}: wall_slots={p.wall_slots} boxes of side {2 * b:g} m do not span "
+            f"the {2 * h:g} m field (it takes {need})"
+        )
+    if p.wall_opening < 0 or p.wall_opening + 2 * p.wall_margin >= 2 * h:
+        raise ValueError(
+            f"{scenario}: wall_opening={p.wall_opening} must be >= 0 and leave the margins "
+            f"(wall_margin={p.wall_margin}) inside the field"
+        )
+    for name, key in (("start", "start_clearance"), ("goals", "goal_clearance")):
+        pts = np.asarray(getattr(p, name)).reshape(-1, 2)
+        if np.any(np.abs(pts[:, 1] - p.wall_y) < getattr(p, key) + b):
+            raise ValueError(
+                f"{scenario}: {name}={pts.tolist()} lies within {key} of the wall at "
+                f"wall_y={p.wall_y}"
+            )

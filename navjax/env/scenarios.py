@@ -24,7 +24,6 @@ import numpy as np
 from navjax.env.geometry import Obstacles, Scene, clearance
 from navjax.env.nav_env import NavEnv
 from navjax.env.params import (
-    ABLATIONS,
     DYNAMICS,
     MIX_FIELDS,
     OBSTACLE_DIRECTIONS,
@@ -32,6 +31,7 @@ from navjax.env.params import (
     STATE_SPACES,
     EnvParams,
     EpisodeMix,
+    check_relations,
     required_placement_rounds,
 )
 from navjax.env.scene_file import FIXED_FIELDS, KINDS, SceneError, is_scene_file, read_scene
@@ -61,6 +61,11 @@ def _scenario_defaults() -> dict[str, dict[str, Any]]:
             "obstacle_speed": v,
             "obstacle_direction": "x",
         }
+    # Structured layouts (ours): a wall of 100 boxes across the field with one 2 m
+    # opening, alone and with clutter on both sides.
+    wall = {"num_boxes": 100, "wall_slots": 100, "start": [0.0, -7.0], "goals": [[0.0, 7.0]]}
+    table["wall"] = {**wall, "num_cylinders": 0}
+    table["wall-clutter"] = {**wall, "num_cylinders": 40, "num_boxes": 120}
     return table
 
 
@@ -183,7 +188,7 @@ def make_params(scenario: str = "train", **overrides: Any) -> EnvParams:
             raise ValueError(f"{scenario}: {name}={values[name]} must be >= 0")
     rounds = values.pop("placement_rounds", None)
     params = EnvParams(**values)
-    _check(params, scenario)
+    check_relations(params, scenario)
     needed = required_placement_rounds(params)
     if rounds is not None and rounds < needed:
         raise ValueError(
@@ -191,39 +196,6 @@ def make_params(scenario: str = "train", **overrides: Any) -> EnvParams:
             f"a misplacement rate under {params.placement_failure_rate:g}"
         )
     return params.replace(placement_rounds=rounds or needed)
-
-
-def _check(p: EnvParams, scenario: str) -> None:
-    """Relations between fields."""
-    bad = [a for a in filter(None, p.ablate.split(",")) if a not in ABLATIONS]
-    if bad:
-        raise ValueError(f"{scenario}: ablate={p.ablate!r}: {bad[0]!r} is not one of {ABLATIONS}")
-    if p.ablate and p.state_space != "proposed":
-        raise ValueError(f"{scenario}: ablate={p.ablate!r} applies to state_space='proposed' only")
-    if not 0 <= p.min_active_fraction <= 1:
-        raise ValueError(
-            f"{scenario}: min_active_fraction={p.min_active_fraction} must be in [0, 1]"
-        )
-    if not 0 < p.placement_failure_rate < 1:
-        raise ValueError(f"{scenario}: placement_failure_rate must be in (0, 1)")
-    if p.range_min >= p.range_max:
-        raise ValueError(f"{scenario}: range_min={p.range_min} must be below range_max")
-    if p.num_beams < 2:
-        raise ValueError(f"{scenario}: num_beams={p.num_beams} must be >= 2")
-    region = np.asarray(p.obstacle_region)
-    h = p.field_half_size
-    if not (region[0] < region[1] and region[2] < region[3]):
-        raise ValueError(f"{scenario}: obstacle_region={region.tolist()} must have min < max")
-    if np.any(np.abs(region) > h):
-        raise ValueError(
-            f"{scenario}: obstacle_region={region.tolist()} leaves the field [-{h}, {h}]^2"
-        )
-    for name in ("start", "goals"):
-        pts = np.asarray(getattr(p, name)).reshape(-1, 2)
-        if np.any(np.abs(pts) >= h):
-            raise ValueError(f"{scenario}: {name}={pts.tolist()} must lie inside the field")
-    if p.r1 > p.r2:
-        raise ValueError(f"{scenario}: r1={p.r1} must not exceed r2={p.r2}")
 
 
 def make_env(scenario: str = "train", **overrides: Any) -> tuple[NavEnv, EnvParams]:

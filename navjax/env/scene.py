@@ -63,11 +63,16 @@ def sample_obstacles(
     hi = params.obstacle_region[jnp.array([1, 3])]
     candidates = xla.uniform(k_pos, (params.placement_rounds, n, 2), minval=lo, maxval=hi)
 
+    opening = _opening(jax.random.fold_in(key, 103), params) if params.wall_slots else None
+
     def valid(center):
         obs = Obstacles.create(center, params.max_cylinders, size, angle, active=active)
-        return (surface_distance(params.start, obs) >= params.start_clearance) & (
+        ok = (surface_distance(params.start, obs) >= params.start_clearance) & (
             surface_distance(goal, obs) >= params.goal_clearance
         )
+        if opening is not None:
+            ok &= surface_distance(opening, obs) >= params.wall_opening / 2
+        return ok
 
     def another_round(r, placed):
         center, ok = placed
@@ -79,8 +84,20 @@ def sample_obstacles(
     center, ok = jax.lax.fori_loop(
         1, params.placement_rounds, another_round, (candidates[0], valid(candidates[0]))
     )
+    if opening is not None:
+        center, ok, angle, active = _wall(params, opening, center, ok, angle, active)
     misplaced = jnp.sum(active & ~ok).astype(jnp.int32)
 
+    velocity = _velocities(k_dir, k_speed, params, n)
+    obstacles = Obstacles.create(
+        center, params.max_cylinders, size, angle, velocity.astype(center.dtype), active & ok
+    )
+    return obstacles, misplaced
+
+
+def _velocities(k_dir, k_speed, params: EnvParams, n: int) -> jnp.ndarray:
+    """Every slot's velocity (n, 2): the episode's speed along a random sign of x, or
+    along a uniform heading."""
     if params.obstacle_direction == "x":
         sign = jnp.where(jax.random.bernoulli(k_dir, 0.5, (n,)), 1.0, -1.0)
         direction = jnp.stack([sign, jnp.zeros(n)], axis=-1)
@@ -89,11 +106,31 @@ def sample_obstacles(
         direction = jnp.stack([jnp.cos(heading), jnp.sin(heading)], axis=-1)
     spread = jnp.maximum(params.obstacle_speed_max - params.obstacle_speed, 0.0)
     speed = params.obstacle_speed + spread * jax.random.uniform(k_speed)
-    velocity = speed * direction
-    obstacles = Obstacles.create(
-        center, params.max_cylinders, size, angle, velocity.astype(center.dtype), active & ok
+    return speed * direction
+
+
+def _opening(key, params: EnvParams) -> jnp.ndarray:
+    """The centre of the wall's opening, uniform along the wall within its margins."""
+    half = params.field_half_size - params.wall_margin - params.wall_opening / 2
+    x = jax.random.uniform(key, minval=-half, maxval=half)
+    return jnp.stack([x, jnp.asarray(params.wall_y, x.dtype)])
+
+
+def _wall(params: EnvParams, opening, center, ok, angle, active):
+    """The wall's box slots (the first ``wall_slots``): side by side from the field's
+    left edge, axis-aligned, those within the opening inactive."""
+    b, w = params.box_half_size, params.wall_opening
+    k = jnp.arange(params.wall_slots)
+    x = -params.field_half_size + b * (2 * k + 1)
+    slots = params.max_cylinders + k
+    gap = (w > 0) & (jnp.abs(x - opening[0]) < w / 2 + b)
+    wall = jnp.stack([x, jnp.full_like(x, params.wall_y)], -1).astype(center.dtype)
+    return (
+        center.at[slots].set(wall),
+        ok.at[slots].set(True),
+        angle.at[slots].set(0.0),
+        active.at[slots].set(active[slots] & ~gap),
     )
-    return obstacles, misplaced
 
 
 def advance(obstacles: Obstacles, dt, field_half_size) -> Obstacles:

@@ -14,6 +14,8 @@ def test_names():
         "train",
         *(f"density-{k}" for k in range(1, 6)),
         *(f"dynamic-{k}" for k in range(1, 6)),
+        "wall",
+        "wall-clutter",
     )
 
 

@@ -10,6 +10,8 @@ to the goal.
     python benchmarks/feasibility.py                                   # density-1..5
     python benchmarks/feasibility.py --episodes 200 --run results/default-run \\
         --run results/policies/ours-seed0
+    python benchmarks/feasibility.py --suites --scenarios wall wall-clutter --seed 0 \\
+        --run results/default-run            # episodes drawn here, not stored
 """
 
 from __future__ import annotations
@@ -52,7 +54,9 @@ def policy_row(policy, suite, bound) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--suites", nargs="*", default=SUITES)
+    ap.add_argument("--suites", nargs="*", default=SUITES, help="stored suite files")
+    ap.add_argument("--scenarios", nargs="*", default=[], help="scenarios to draw episodes of")
+    ap.add_argument("--seed", type=int, default=0, help="the eval_key seed of drawn episodes")
     ap.add_argument("--episodes", type=int, default=200, help="the first N of each suite")
     ap.add_argument("--resolution", type=float, default=F.RESOLUTION, help="grid cell (m)")
     ap.add_argument("--run", action="append", default=[], help="a run or policy folder")
@@ -61,7 +65,9 @@ def main(argv=None) -> int:
     try:
         policies = {r: navjax.load_policy(r) for r in args.run}
         loaded = {p: suites.load(p).first(args.episodes) for p in args.suites}
-    except (navjax.PolicyError, suites.SuiteError) as err:
+        for name in args.scenarios:
+            loaded[name] = suites.draw(name, args.seed, args.episodes)
+    except (navjax.PolicyError, suites.SuiteError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     rows = []

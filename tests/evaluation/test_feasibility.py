@@ -3,6 +3,7 @@ stored suite against a trained policy: no policy succeeds where no path exists."
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -95,3 +96,17 @@ def test_no_policy_succeeds_where_no_path_exists():
     success = outcome == navjax.env.SUCCESS
     assert success.any() and np.all(bound.possible[success])
     assert np.all(bound.certain <= bound.possible)
+
+
+def test_the_benchmark_writes_its_table_and_record(load_benchmark, tmp_path, capsys):
+    bench = load_benchmark("feasibility")
+    out = tmp_path / "f.json"
+    args = ["--suites", str(ROOT / "suites" / "density-1.npz"), "--scenarios", "wall"]
+    args += ["--episodes", "4", "--run", str(ROOT / "results" / "default-run"), "--out", str(out)]
+    assert bench.main(args) == 0
+    record = json.loads(out.read_text())
+    assert [r["static"] for r in record["rows"]] == [4, 4]
+    assert all(r["possible"] == 1.0 for r in record["rows"])
+    assert "matmul_gflops" in record["machine"]
+    assert "| wall | 4 | 100.0 | 100.0 |" in capsys.readouterr().out
+    assert bench.main(["--suites", str(tmp_path / "none.npz"), "--out", str(out)]) == 2

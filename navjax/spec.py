@@ -30,18 +30,6 @@ class Spec:
     devices: int  # the devices one run spreads over (data parallel when > 1)
     identity: dict  # `navjax.config.program_identity`: the program and its state
 
-    @property
-    def env_cfg(self) -> config_lib.EnvConfig:
-        return self.cfg.env
-
-    @property
-    def agent(self) -> config_lib.AgentConfig:
-        return self.cfg.agent
-
-    @property
-    def train(self) -> config_lib.TrainConfig:
-        return self.cfg.train
-
 
 def resolve(cfg: config_lib.Config | Spec) -> Spec:
     """``cfg`` checked and resolved (a `Spec` is returned as it is). Raises ConfigError,

@@ -42,12 +42,12 @@ def programs(cfg: config_lib.Config | Spec) -> tuple[Trainer, Callable, Callable
     config. Configs with the same `navjax.config.program_identity` share them, so a
     process compiles a program once however many runs it makes of it (the trainer is
     the first such config's: read only what decides the program from it)."""
-    spec = resolve(cfg)
-    key = json.dumps(spec.identity, sort_keys=True)
+    identity = cfg.identity if isinstance(cfg, Spec) else config_lib.program_identity(cfg)
+    key = json.dumps(identity, sort_keys=True)
     if key in _PROGRAMS:
         _PROGRAMS.move_to_end(key)
         return _PROGRAMS[key]
-    trainer = Trainer(spec)
+    trainer = Trainer(resolve(cfg))
     init = jax.jit(
         counted("train.init")(over_seeds(lambda s: trainer.init(jax.random.key(s)))),
         compiler_options=INIT_COMPILER_OPTIONS,

@@ -127,12 +127,12 @@ def env_limit(cfg, envs: int, steps: int, repeats: int) -> dict:
 
 
 def pair_flops(pairs: int = 1 << 16) -> tuple[float, float]:
-    """XLA's floating-point operations of one ray-circle and one ray-square test."""
-    from navjax.env.lidar import ray_circle, ray_square
+    """XLA's floating-point operations of one ray-circle and one ray-box test."""
+    from navjax.env.lidar import ray_box, ray_circle
 
     x = jnp.linspace(0.1, 1.0, pairs)
     circle = jax.jit(ray_circle).lower(x, x, x, x, x).compile()
-    square = jax.jit(ray_square).lower(x, x, x, x, x, x, x).compile()
+    square = jax.jit(ray_box).lower(x, x, x, x, x, x, x, x).compile()
     return flops(circle) / pairs, flops(square) / pairs
 
 

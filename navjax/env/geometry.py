@@ -3,6 +3,8 @@
 A scene has a fixed number of obstacle slots. Slots [0, max_cylinders) hold cylinders
 and slots [max_cylinders, max_cylinders + max_boxes) hold square boxes; the first
 ``num_cylinders`` cylinder slots and the first ``num_boxes`` box slots are active.
+Box slots may also hold rectangles (``half_length`` differing from ``size``): the walls,
+rows and rooms of the structured layouts (`navjax.env.layouts`) sit after the clutter.
 `Obstacles` carries this layout, and the LiDAR reads it to use the right intersection
 for each slot without computing both. `navjax.env.scene` draws and moves them.
 """
@@ -21,13 +23,14 @@ BOX = 1
 class Obstacles:
     """Obstacle arrays of one scene, N = cylinder_slots + box_slots slots.
 
-    center (N, 2) m; size (N,) radius or half side, m; angle (N,) box yaw, rad (0 for
-    cylinders); velocity (N, 2) m/s; active (N,) bool; axis (N, 2) = (cos angle,
-    sin angle), kept so that a step needs no trigonometry per obstacle (boxes do not
-    rotate). Slots [0, cylinder_slots) hold cylinders and the rest boxes: ``kind``
-    derives from that layout, and ``axis`` from ``angle`` (``replace(angle=...)``
-    recomputes it and refuses ``axis`` itself), so neither can fall out of step.
-    Build with `Obstacles.create`.
+    center (N, 2) m; size (N,) radius, or a box's half extent across its axis, m;
+    angle (N,) box yaw, rad (0 for cylinders); velocity (N, 2) m/s; active (N,) bool;
+    half_length (N,) a box's half extent along its axis (equal to size for a square and
+    for a cylinder), m; axis (N, 2) = (cos angle, sin angle), kept so that a step needs
+    no trigonometry per obstacle (boxes do not rotate). Slots [0, cylinder_slots)
+    hold cylinders and the rest boxes: ``kind`` derives from that layout, and
+    ``axis`` from ``angle`` (``replace(angle=...)`` recomputes it and refuses
+    ``axis`` itself), so neither can fall out of step. Build with `Obstacles.create`.
     """
 
     center: jnp.ndarray
@@ -35,13 +38,17 @@ class Obstacles:
     angle: jnp.ndarray
     velocity: jnp.ndarray
     active: jnp.ndarray
+    half_length: jnp.ndarray
     axis: jnp.ndarray
     cylinder_slots: int = struct.field(pytree_node=False, default=0)
     box_slots: int = struct.field(pytree_node=False, default=0)
 
     @classmethod
-    def create(cls, center, kind, size, angle, velocity=None, active=None) -> Obstacles:
-        """Obstacles from their arrays; velocity defaults to 0 and active to all.
+    def create(
+        cls, center, kind, size, angle, velocity=None, active=None, half_length=None
+    ) -> Obstacles:
+        """Obstacles from their arrays; velocity defaults to 0, active to all and
+        half_length to size (squares).
 
         ``kind`` is the number of cylinder slots (the rest are boxes), or the kind of
         every slot (0 cylinder, 1 box) with all cylinders before all boxes.
@@ -64,12 +71,14 @@ class Obstacles:
         if not 0 <= cylinders <= n:
             raise ValueError(f"kind={cylinders} cylinder slots: must be in [0, {n}]")
         angle = jnp.asarray(angle, center.dtype)
+        size = jnp.broadcast_to(jnp.asarray(size, center.dtype), center.shape[:-1])
         return cls(
             center=center,
-            size=jnp.asarray(size, center.dtype),
+            size=size,
             angle=angle,
             velocity=jnp.zeros_like(center) if velocity is None else jnp.asarray(velocity),
             active=jnp.ones(center.shape[:-1], bool) if active is None else jnp.asarray(active),
+            half_length=size if half_length is None else jnp.asarray(half_length, center.dtype),
             axis=_axis(angle),
             cylinder_slots=cylinders,
             box_slots=n - cylinders,
@@ -123,10 +132,11 @@ class Scene:
     obstacles: Obstacles
 
 
-def square_distance(qx, qy, half):
-    """Signed distance from the point (qx, qy), given in a square's own frame, to the
-    surface of that square of half side ``half``; negative inside."""
-    dx, dy = jnp.abs(qx) - half, jnp.abs(qy) - half
+def box_distance(qx, qy, half_x, half_y):
+    """Signed distance from the point (qx, qy), given in a box's own frame, to the
+    surface of that box of half extents ``half_x`` (along its axis) and ``half_y``;
+    negative inside."""
+    dx, dy = jnp.abs(qx) - half_x, jnp.abs(qy) - half_y
     mx, my = jnp.maximum(dx, 0.0), jnp.maximum(dy, 0.0)
     outside = jnp.sqrt(mx * mx + my * my)  # field-sized values: no hypot scaling needed
     return outside + jnp.minimum(jnp.maximum(dx, dy), 0.0)
@@ -141,11 +151,11 @@ def to_box_frame(rel, axis):
 def surface_distance(point: jnp.ndarray, obstacles: Obstacles) -> jnp.ndarray:
     """Signed distance (m) from ``point`` (2,) to each obstacle's surface, (N,).
 
-    Negative inside an obstacle. Exact for circles and for oriented squares.
+    Negative inside an obstacle. Exact for circles and for oriented boxes.
     """
     rel = point - obstacles.center
     circle = jnp.sqrt(rel[..., 0] ** 2 + rel[..., 1] ** 2) - obstacles.size
-    box = square_distance(*to_box_frame(rel, obstacles.axis), obstacles.size)
+    box = box_distance(*to_box_frame(rel, obstacles.axis), obstacles.half_length, obstacles.size)
     return jnp.where(obstacles.kind == CYLINDER, circle, box)
 
 

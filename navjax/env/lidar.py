@@ -1,4 +1,4 @@
-"""The 25-beam LiDAR: exact ray casts against circles and oriented squares (SPEC 3).
+"""The 25-beam LiDAR: exact ray casts against circles and oriented boxes (SPEC 3).
 
 Beam i points at theta_i = -fov/2 + i * fov / (num_beams - 1) from the heading
 (-120 deg ... +120 deg, 10 deg apart) and returns the distance to the first obstacle
@@ -25,7 +25,7 @@ import functools
 import jax
 import jax.numpy as jnp
 
-from navjax.env.geometry import Obstacles, square_distance, to_box_frame
+from navjax.env.geometry import Obstacles, box_distance, to_box_frame
 from navjax.env.params import EnvParams
 
 
@@ -50,22 +50,23 @@ def ray_circle(fx, fy, radius_sq, ux, uy):
     return jnp.where(hit, jnp.maximum(b - root, 0.0), jnp.inf)
 
 
-def ray_square(ox, oy, half, c, s, ux, uy):
-    """Distance along the unit ray (ux, uy) to a square of half side ``half``, or inf.
+def ray_box(ox, oy, half_x, half_y, c, s, ux, uy):
+    """Distance along the unit ray (ux, uy) to a box of half extents ``half_x`` (along
+    its axis) and ``half_y``, or inf.
 
-    (ox, oy) is the ray origin in the square's frame (centre at 0, axes rotated by the
-    square's yaw, whose cosine and sine are c and s). Slab test without per-pair
+    (ox, oy) is the ray origin in the box's frame (centre at 0, axes rotated by the
+    box's yaw, whose cosine and sine are c and s). Slab test without per-pair
     division: each axis is flipped so that the ray runs towards +, the slab is entered
     at n / |v| and left at f / |v|; comparisons are cross-multiplied and only the
-    entering distance is divided. An origin inside the square gives 0.
+    entering distance is divided. An origin inside the box gives 0.
     """
     vx = ux * c + uy * s
     vy = uy * c - ux * s
     ax, ay = jnp.abs(vx), jnp.abs(vy)
     px = jnp.where(vx >= 0.0, ox, -ox)
     py = jnp.where(vy >= 0.0, oy, -oy)
-    nx, fx = -half - px, half - px
-    ny, fy = -half - py, half - py
+    nx, fx = -half_x - px, half_x - px
+    ny, fy = -half_y - py, half_y - py
     hit = (fx >= 0.0) & (fy >= 0.0) & (nx * ay <= fy * ax) & (ny * ax <= fx * ay)
     use_x = nx * ay >= ny * ax
     num = jnp.maximum(jnp.where(use_x, nx, ny), 0.0)
@@ -105,7 +106,7 @@ def _chunked_nearest_hits(rows, hit, ux, uy):
     return jnp.moveaxis(d, 0, 1).reshape(ux.shape[0], -1)[:, :b]
 
 
-def _sense_batched(pos, yaw, center, size, axis, active, angles, num_cylinders):
+def _sense_batched(pos, yaw, center, size, length, axis, active, angles, num_cylinders):
     """Batched kernel. pos (B, 2), yaw (B,), obstacle arrays (B, N[, 2]) with cylinders
     in slots [0, num_cylinders) and boxes after, angles (num_beams,) or (B, num_beams).
 
@@ -131,14 +132,14 @@ def _sense_batched(pos, yaw, center, size, axis, active, angles, num_cylinders):
     # Obstacle-major (N, B) views: each loop step reads one row per array.
     rel = jnp.moveaxis(center, 1, 0) - pos[None, :, :]  # centre - UAV
     rx, ry = rel[..., 0], rel[..., 1]
-    size, active = size.T, active.T
+    size, active, length = size.T, active.T, length.T[nc:]
     axis = jnp.moveaxis(axis, 1, 0)[nc:]
     c, s = axis[..., 0], axis[..., 1]
     # The UAV in each box frame: R(-angle) (pos - centre).
     ox, oy = to_box_frame(-rel[nc:], axis)
 
     surface = jnp.concatenate(
-        [jnp.sqrt(rx[:nc] ** 2 + ry[:nc] ** 2) - size[:nc], square_distance(ox, oy, size[nc:])]
+        [jnp.sqrt(rx[:nc] ** 2 + ry[:nc] ** 2) - size[:nc], box_distance(ox, oy, length, size[nc:])]
     )
     clearance = jnp.min(jnp.where(active, surface, jnp.inf), axis=0, initial=jnp.inf)
 
@@ -150,12 +151,13 @@ def _sense_batched(pos, yaw, center, size, axis, active, angles, num_cylinders):
     boxes = (
         jnp.where(active[nc:], ox, _FAR),
         jnp.where(active[nc:], oy, _FAR),
+        length,
         size[nc:],
         c,
         s,
     )
     d = jnp.full(ux.shape, jnp.inf, pos.dtype)
-    for rows, hit in ((cylinders, ray_circle), (boxes, ray_square)):
+    for rows, hit in ((cylinders, ray_circle), (boxes, ray_box)):
         if rows[0].shape[0]:
             d = jnp.minimum(d, _chunked_nearest_hits(rows, hit, ux, uy))
     return d.T, clearance
@@ -166,8 +168,8 @@ def _sense(num_cylinders: int):
     """The single-environment kernel for a slot layout, with its batching rule."""
 
     @jax.custom_batching.custom_vmap
-    def sense(pos, yaw, center, size, axis, active, angles):
-        per_env = (a[None] for a in (pos, yaw, center, size, axis, active))
+    def sense(pos, yaw, center, size, length, axis, active, angles):
+        per_env = (a[None] for a in (pos, yaw, center, size, length, axis, active))
         hits, clearance = _sense_batched(*per_env, angles, num_cylinders)
         return hits[0], clearance[0]
 
@@ -175,9 +177,9 @@ def _sense(num_cylinders: int):
     def sense_vmap(axis_size, in_batched, *args):
         per_env = [
             a if b else jnp.broadcast_to(a, (axis_size,) + a.shape)
-            for a, b in zip(args[:6], in_batched[:6], strict=False)
+            for a, b in zip(args[:7], in_batched[:7], strict=False)
         ]
-        return _sense_batched(*per_env, args[6], num_cylinders), (True, True)
+        return _sense_batched(*per_env, args[7], num_cylinders), (True, True)
 
     return sense
 
@@ -191,7 +193,7 @@ def sense(pos: jnp.ndarray, yaw: jnp.ndarray, obstacles: Obstacles, params: EnvP
     """
     o = obstacles
     hits, clearance = _sense(o.cylinder_slots)(
-        pos, yaw, o.center, o.size, o.axis, o.active, beam_angles(params)
+        pos, yaw, o.center, o.size, o.half_length, o.axis, o.active, beam_angles(params)
     )
     return jnp.clip(hits, params.range_min, params.range_max), jnp.minimum(clearance, 1e3)
 

@@ -20,6 +20,8 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from navjax.env.layouts import check_layout, keep_outs
+
 if TYPE_CHECKING:
     from navjax.env.geometry import Scene
 
@@ -46,6 +48,15 @@ MIX_FIELDS = (
     "obstacle_speed_max",
     "start_clearance",
     "goal_clearance",
+    "layout",
+    "layout_count",
+    "layout_opening",
+    "layout_offset",
+    "layout_spread",
+    "layout_spacing",
+    "layout_depth",
+    "layout_tilt",
+    "layout_thickness",
 )
 
 
@@ -97,11 +108,14 @@ class EnvParams:
         one policy on several kinds of scene; built by `navjax.env.make_mixed_env`).
       scene: None, or a `navjax.env.geometry.Scene`: every episode then starts from that
         fixed layout instead of drawing one (a scene file, `navjax.env.scene_params`).
-      wall_slots (static): 0, or the first that many box slots form a wall (ours): the
-        boxes axis-aligned side by side from the field's left edge at y = wall_y, with
-        one opening of wall_opening m between surfaces (0: a closed wall) whose centre
-        is uniform along the wall, at least wall_margin m from the field's edges; no
-        other obstacle's surface comes within wall_opening / 2 of that centre.
+      layout: a structured layout laid over the clutter (ours), an index into
+        `navjax.env.layouts.LAYOUTS` ("none", "wall", "shelves", "corridor", "rooms",
+        "cup"; configs give the name); layout_count, layout_opening, layout_offset,
+        layout_spread, layout_spacing, layout_depth, layout_tilt, layout_thickness:
+        its numbers, described in `navjax.env.layouts`.
+      layout_slots (static): box slots after the clutter's that hold the layout's
+        rectangles (`navjax.env.layouts.LAYOUT_SLOTS` when a layout is set, else 0;
+        derived when the params are built).
 
     UAV (SPEC 2)
       dt: control period (ours: 0.1 s); max_speed, max_yaw_rate: action limits.
@@ -157,9 +171,15 @@ class EnvParams:
     placement_failure_rate: float = 1e-6
     mix: EpisodeMix | None = None
     scene: Scene | None = None
-    wall_y: float = 0.0
-    wall_opening: float = 2.0
-    wall_margin: float = 1.0
+    layout: int = 0
+    layout_count: int = 1
+    layout_opening: float = 2.0
+    layout_offset: float = 0.0
+    layout_spread: float = 7.0
+    layout_spacing: float = 3.0
+    layout_depth: float = 2.0
+    layout_tilt: float = 0.0
+    layout_thickness: float = 0.1
     # UAV.
     dt: float = 0.1
     max_speed: float = 0.5
@@ -195,7 +215,7 @@ class EnvParams:
     placement_rounds: int = struct.field(pytree_node=False, default=4)
     dynamics: str = struct.field(pytree_node=False, default="kinematic")
     substeps: int = struct.field(pytree_node=False, default=20)
-    wall_slots: int = struct.field(pytree_node=False, default=0)
+    layout_slots: int = struct.field(pytree_node=False, default=0)
 
     @property
     def may_move(self) -> jnp.ndarray:
@@ -206,8 +226,13 @@ class EnvParams:
         )
 
     @property
+    def box_slots(self) -> int:
+        """Box slots: the clutter's, then the layout's."""
+        return self.max_boxes + self.layout_slots
+
+    @property
     def max_obstacles(self) -> int:
-        return self.max_cylinders + self.max_boxes
+        return self.max_cylinders + self.box_slots
 
     @property
     def observation_size(self) -> int:
@@ -256,11 +281,11 @@ def required_placement_rounds(params: EnvParams) -> int:
 
 
 def _keep_out_area(params: EnvParams, extent: float) -> float:
-    """The area (m^2) where a centre fails the wall opening's keep-out, wherever the
-    opening falls: counted on top of the start's and goal's (an upper bound)."""
-    if not params.wall_slots or float(params.wall_opening) <= 0:
-        return 0.0
-    return math.pi * (float(params.wall_opening) / 2 + extent) ** 2
+    """The area (m^2) where a centre fails the layout's keep-outs (its openings, doors
+    and gaps), wherever they fall: counted on top of the start's and goal's (an upper
+    bound)."""
+    holes = keep_outs(params)
+    return holes * math.pi * (float(params.layout_opening) / 2 + extent) ** 2
 
 
 @functools.lru_cache(maxsize=256)
@@ -329,29 +354,5 @@ def check_relations(p: EnvParams, scenario: str) -> None:
             raise ValueError(f"{scenario}: {name}={pts.tolist()} must lie inside the field")
     if p.r1 > p.r2:
         raise ValueError(f"{scenario}: r1={p.r1} must not exceed r2={p.r2}")
-    if p.wall_slots:
-        _check_wall(p, scenario)
-
-
-def _check_wall(p: EnvParams, scenario: str) -> None:
-    b, h = p.box_half_size, p.field_half_size
-    if p.wall_slots > p.num_boxes:
-        raise ValueError(f"{scenario}: wall_slots={p.wall_slots} exceeds num_boxes={p.num_boxes}")
-    if p.wall_slots * 2 * b < 2 * h - 1e-6:
-        need = math.ceil(h / b - 1e-6)
-        raise ValueError(
-            f"{scenario}: wall_slots={p.wall_slots} boxes of side {2 * b:g} m do not span "
-            f"the {2 * h:g} m field (it takes {need})"
-        )
-    if p.wall_opening < 0 or p.wall_opening + 2 * p.wall_margin >= 2 * h:
-        raise ValueError(
-            f"{scenario}: wall_opening={p.wall_opening} must be >= 0 and leave the margins "
-            f"(wall_margin={p.wall_margin}) inside the field"
-        )
-    for name, key in (("start", "start_clearance"), ("goals", "goal_clearance")):
-        pts = np.asarray(getattr(p, name)).reshape(-1, 2)
-        if np.any(np.abs(pts[:, 1] - p.wall_y) < getattr(p, key) + b):
-            raise ValueError(
-                f"{scenario}: {name}={pts.tolist()} lies within {key} of the wall at "
-                f"wall_y={p.wall_y}"
-            )
+    if int(p.layout):
+        check_layout(p, scenario)

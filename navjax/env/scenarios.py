@@ -21,6 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from navjax.env import layouts
 from navjax.env.geometry import Obstacles, Scene, clearance
 from navjax.env.nav_env import NavEnv
 from navjax.env.params import (
@@ -61,11 +62,9 @@ def _scenario_defaults() -> dict[str, dict[str, Any]]:
             "obstacle_speed": v,
             "obstacle_direction": "x",
         }
-    # Structured layouts (ours): a wall of 100 boxes across the field with one 2 m
-    # opening, alone and with clutter on both sides.
-    wall = {"num_boxes": 100, "wall_slots": 100, "start": [0.0, -7.0], "goals": [[0.0, 7.0]]}
-    table["wall"] = {**wall, "num_cylinders": 0}
-    table["wall-clutter"] = {**wall, "num_cylinders": 40, "num_boxes": 120}
+    # Structured layouts (ours): walls, shelves, corridors, rooms, cups and dead ends,
+    # each alone, with clutter and with movers (`navjax.env.layouts`).
+    table.update(layouts.SCENARIOS)
     return table
 
 
@@ -129,6 +128,8 @@ def _convert(name: str, value: Any, scenario: str) -> Any:
         if not np.all(np.isfinite(arr)):
             raise ValueError(f"{where}: must be finite")
         return jnp.asarray(arr, dtype=jnp.float32)
+    if name == "layout":
+        return layouts.layout_index(value, scenario)
     if name in _CHOICES:
         if value not in _CHOICES[name]:
             raise ValueError(f"{where}: must be one of {_CHOICES[name]}")
@@ -187,6 +188,7 @@ def make_params(scenario: str = "train", **overrides: Any) -> EnvParams:
         if name in values and values[name] < 0:
             raise ValueError(f"{scenario}: {name}={values[name]} must be >= 0")
     rounds = values.pop("placement_rounds", None)
+    values["layout_slots"] = layouts.LAYOUT_SLOTS if values.get("layout", 0) else 0
     params = EnvParams(**values)
     check_relations(params, scenario)
     needed = required_placement_rounds(params)
@@ -211,7 +213,13 @@ def make_env(scenario: str = "train", **overrides: Any) -> tuple[NavEnv, EnvPara
 
 # Fields that a mix's families may set differently: MIX_FIELDS, and the slot maxima
 # and rejection rounds, which the mix takes as the largest over its families.
-_PER_FAMILY = set(MIX_FIELDS) | {"max_cylinders", "max_boxes", "placement_rounds", "mix"}
+_PER_FAMILY = set(MIX_FIELDS) | {
+    "max_cylinders",
+    "max_boxes",
+    "layout_slots",
+    "placement_rounds",
+    "mix",
+}
 
 
 def make_mixed_params(families: Sequence[Mapping[str, Any]], **common: Any) -> EnvParams:
@@ -276,6 +284,7 @@ def _stacked(members: list[EnvParams], weights: list[float]) -> EnvParams:
     caps = {
         "max_cylinders": max(m.max_cylinders for m in members),
         "max_boxes": max(m.max_boxes for m in members),
+        "layout_slots": max(m.layout_slots for m in members),
         "placement_rounds": max(m.placement_rounds for m in members),
     }
     num_goals = [int(np.asarray(m.goals).shape[0]) for m in members]
@@ -342,6 +351,7 @@ def _with_scene(path, spec: dict, rows: list[dict], params: EnvParams) -> EnvPar
     nc = sum(r["kind"] == "cylinder" for r in rows)
     default_size = (float(params.cylinder_radius), float(params.box_half_size))
     sizes = [r.get("size", default_size[KINDS[r["kind"]]]) for r in rows]
+    lengths = [r.get("half_length", size) for r, size in zip(rows, sizes, strict=True)]
     h = float(params.field_half_size)
     for r in rows:
         if max(abs(c) for c in r["center"]) > h:
@@ -356,6 +366,7 @@ def _with_scene(path, spec: dict, rows: list[dict], params: EnvParams) -> EnvPar
         jnp.asarray(np.array(sizes, np.float32)),
         jnp.asarray(np.array([r["angle"] for r in rows], np.float32)),
         jnp.asarray(np.array([r["velocity"] for r in rows], np.float32).reshape(n, 2)),
+        half_length=jnp.asarray(np.array(lengths, np.float32)),
     )
     scene = Scene(
         start=jnp.asarray(spec["start"], jnp.float32),

@@ -9,19 +9,25 @@ import jax
 import jax.numpy as jnp
 
 from navjax import xla
+from navjax.env import layouts
 from navjax.env.geometry import BOX, Obstacles, surface_distance
 from navjax.env.params import EnvParams
 
 
 def slot_layout(params: EnvParams):
-    """Kinds, sizes and active mask of the slots, each (N,)."""
-    nc, nb = params.max_cylinders, params.max_boxes
-    kind = jnp.concatenate([jnp.zeros(nc, jnp.int32), jnp.ones(nb, jnp.int32)])
+    """Kinds, sizes and active mask of the slots, each (N,): the cylinders, the clutter's
+    boxes, then the layout's slots (inactive here; `sample_obstacles` fills them)."""
+    nc, nb, nl = params.max_cylinders, params.max_boxes, params.layout_slots
+    kind = jnp.concatenate([jnp.zeros(nc, jnp.int32), jnp.ones(nb + nl, jnp.int32)])
     size = jnp.concatenate(
-        [jnp.full(nc, params.cylinder_radius), jnp.full(nb, params.box_half_size)]
+        [jnp.full(nc, params.cylinder_radius), jnp.full(nb + nl, params.box_half_size)]
     )
     active = jnp.concatenate(
-        [jnp.arange(nc) < params.num_cylinders, jnp.arange(nb) < params.num_boxes]
+        [
+            jnp.arange(nc) < params.num_cylinders,
+            jnp.arange(nb) < params.num_boxes,
+            jnp.zeros(nl, bool),
+        ]
     )
     return kind, size, active
 
@@ -34,7 +40,13 @@ def _episode_counts(key, params: EnvParams) -> jnp.ndarray:
     counts = lows + jnp.floor(jax.random.uniform(key, (2,)) * (nums - lows + 1)).astype(jnp.int32)
     counts = jnp.minimum(counts, nums)
     nc, nb = params.max_cylinders, params.max_boxes
-    return jnp.concatenate([jnp.arange(nc) < counts[0], jnp.arange(nb) < counts[1]])
+    return jnp.concatenate(
+        [
+            jnp.arange(nc) < counts[0],
+            jnp.arange(nb) < counts[1],
+            jnp.zeros(params.layout_slots, bool),
+        ]
+    )
 
 
 def sample_obstacles(
@@ -44,7 +56,9 @@ def sample_obstacles(
 
     Every slot draws ``params.placement_rounds`` candidate centres at once; a slot
     keeps the first candidate whose surface clears the start by ``start_clearance``
-    and ``goal`` by ``goal_clearance``. A slot with no valid candidate is deactivated.
+    and ``goal`` by ``goal_clearance`` (and the layout's openings by half their width).
+    A slot with no valid candidate is deactivated. The layout's rectangles
+    (`navjax.env.layouts`) take the last ``layout_slots`` slots.
 
     Returns the obstacles and the number of active obstacles that had to be
     deactivated that way ((), int32).
@@ -63,15 +77,21 @@ def sample_obstacles(
     hi = params.obstacle_region[jnp.array([1, 3])]
     candidates = xla.uniform(k_pos, (params.placement_rounds, n, 2), minval=lo, maxval=hi)
 
-    opening = _opening(jax.random.fold_in(key, 103), params) if params.wall_slots else None
+    lay = None
+    if params.layout_slots:
+        lay = layouts.draw(
+            jax.random.fold_in(key, 103), params, params.start.astype(goal.dtype), goal
+        )
 
     def valid(center):
         obs = Obstacles.create(center, params.max_cylinders, size, angle, active=active)
         ok = (surface_distance(params.start, obs) >= params.start_clearance) & (
             surface_distance(goal, obs) >= params.goal_clearance
         )
-        if opening is not None:
-            ok &= surface_distance(opening, obs) >= params.wall_opening / 2
+        if lay is not None:
+            gaps = jax.vmap(surface_distance, in_axes=(0, None))(lay.keep_out, obs)
+            clear = (gaps >= params.layout_opening / 2) | ~lay.keep_out_active[:, None]
+            ok &= jnp.all(clear, axis=0)
         return ok
 
     def another_round(r, placed):
@@ -84,15 +104,26 @@ def sample_obstacles(
     center, ok = jax.lax.fori_loop(
         1, params.placement_rounds, another_round, (candidates[0], valid(candidates[0]))
     )
-    if opening is not None:
-        center, ok, angle, active = _wall(params, opening, center, ok, angle, active)
+    velocity = _velocities(k_dir, k_speed, params, n).astype(center.dtype)
+    slots = dict(center=center, size=size, half_length=size, angle=angle, active=active & ok)
+    if lay is not None:
+        slots, velocity = _with_layout(slots, lay, velocity)
     misplaced = jnp.sum(active & ~ok).astype(jnp.int32)
-
-    velocity = _velocities(k_dir, k_speed, params, n)
-    obstacles = Obstacles.create(
-        center, params.max_cylinders, size, angle, velocity.astype(center.dtype), active & ok
-    )
+    obstacles = Obstacles.create(kind=params.max_cylinders, velocity=velocity, **slots)
     return obstacles, misplaced
+
+
+def _with_layout(slots: dict, lay: layouts.Layout, velocity) -> tuple[dict, jnp.ndarray]:
+    """The slot arrays and velocity with the layout's rectangles, at rest, in the
+    last slots."""
+    n, s = slots["center"].shape[0], lay.active.shape[0]
+    at = jnp.arange(n - s, n)
+    velocity = velocity.at[at].set(0.0)
+    fill = dict(
+        center=lay.center, size=lay.half_width, half_length=lay.half_length,
+        angle=lay.angle, active=lay.active,
+    )  # fmt: skip
+    return {k: v.at[at].set(fill[k]) for k, v in slots.items()}, velocity
 
 
 def _velocities(k_dir, k_speed, params: EnvParams, n: int) -> jnp.ndarray:
@@ -107,30 +138,6 @@ def _velocities(k_dir, k_speed, params: EnvParams, n: int) -> jnp.ndarray:
     spread = jnp.maximum(params.obstacle_speed_max - params.obstacle_speed, 0.0)
     speed = params.obstacle_speed + spread * jax.random.uniform(k_speed)
     return speed * direction
-
-
-def _opening(key, params: EnvParams) -> jnp.ndarray:
-    """The centre of the wall's opening, uniform along the wall within its margins."""
-    half = params.field_half_size - params.wall_margin - params.wall_opening / 2
-    x = jax.random.uniform(key, minval=-half, maxval=half)
-    return jnp.stack([x, jnp.asarray(params.wall_y, x.dtype)])
-
-
-def _wall(params: EnvParams, opening, center, ok, angle, active):
-    """The wall's box slots (the first ``wall_slots``): side by side from the field's
-    left edge, axis-aligned, those within the opening inactive."""
-    b, w = params.box_half_size, params.wall_opening
-    k = jnp.arange(params.wall_slots)
-    x = -params.field_half_size + b * (2 * k + 1)
-    slots = params.max_cylinders + k
-    gap = (w > 0) & (jnp.abs(x - opening[0]) < w / 2 + b)
-    wall = jnp.stack([x, jnp.full_like(x, params.wall_y)], -1).astype(center.dtype)
-    return (
-        center.at[slots].set(wall),
-        ok.at[slots].set(True),
-        angle.at[slots].set(0.0),
-        active.at[slots].set(active[slots] & ~gap),
-    )
 
 
 def advance(obstacles: Obstacles, dt, field_half_size) -> Obstacles:

@@ -11,11 +11,13 @@ A scene file (YAML) names the start, the heading, the goal and every obstacle:
       - {kind: cylinder, center: [0.5, 0.0], size: 0.15}
       - {kind: box, center: [-1.0, 2.0], size: 0.1, angle: 0.4, velocity: [0.1, 0.0]}
 
-``size`` is a cylinder's radius or a box's half side (default: the base scenario's),
-``angle`` a box's yaw in rad (default 0), ``velocity`` in m/s (default at rest; moving
-obstacles bounce off the field edges). ``navjax.make_env("my-scene.yaml")`` loads it
-as a scenario: every episode starts from that layout, so training, evaluation and the
-Gymnasium environments take it wherever they take a scenario name. A bad file raises
+``size`` is a cylinder's radius or a box's half side (default: the base scenario's);
+a box with ``half_length`` is a rectangle, ``half_length`` along its yaw and ``size``
+across it (a wall). ``angle`` is a box's yaw in rad (default 0), ``velocity`` in m/s
+(default at rest; moving obstacles bounce off the field edges).
+``navjax.make_env("my-scene.yaml")`` loads it as a scenario: every episode starts from
+that layout, so training, evaluation and the Gymnasium environments take it wherever
+they take a scenario name. A bad file raises
 `SceneError` with one line naming the field.
 """
 
@@ -32,7 +34,7 @@ from navjax.env.geometry import BOX, CYLINDER, Scene
 SCENE_SUFFIXES = (".yaml", ".yml")
 KINDS = {"cylinder": CYLINDER, "box": BOX}
 _TOP = ("base", "params", "start", "heading", "goal", "obstacles")
-_OBSTACLE = ("kind", "center", "size", "angle", "velocity")
+_OBSTACLE = ("kind", "center", "size", "half_length", "angle", "velocity")
 # What a scene fixes itself; a file's params may not set these.
 FIXED_FIELDS = (
     "start",
@@ -139,6 +141,12 @@ def _obstacle(ob, where: str) -> dict:
         row["size"] = _number(ob["size"], f"{where}.size")
         if row["size"] <= 0:
             raise SceneError(f"{where}.size: must be > 0, got {ob['size']!r}")
+    if "half_length" in ob:
+        if row["kind"] != "box":
+            raise SceneError(f"{where}.half_length: only a box has one")
+        row["half_length"] = _number(ob["half_length"], f"{where}.half_length")
+        if row["half_length"] <= 0:
+            raise SceneError(f"{where}.half_length: must be > 0, got {ob['half_length']!r}")
     row["angle"] = _number(ob.get("angle", 0.0), f"{where}.angle")
     if row["kind"] == "cylinder" and row["angle"] != 0.0:
         raise SceneError(f"{where}.angle: a cylinder has no angle")
@@ -163,6 +171,8 @@ def scene_to_dict(scene: Scene, base: str = "train", params: dict | None = None)
             "size": _f(ob.size[i]),
         }
         if kinds[i] == BOX:
+            if _f(ob.half_length[i]) != row["size"]:
+                row["half_length"] = _f(ob.half_length[i])
             row["angle"] = _f(ob.angle[i])
         v = [_f(x) for x in np.asarray(ob.velocity[i])]
         if any(v):

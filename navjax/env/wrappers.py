@@ -54,7 +54,7 @@ class VecEnv:
 
     def _reset(self, key, n, params) -> tuple[jnp.ndarray, EnvState]:
         keys = jax.random.split(key, n)
-        layout = Obstacles(*(1,) * 6, params.max_cylinders, params.max_boxes)
+        layout = Obstacles(*(1,) * 7, params.max_cylinders, params.box_slots)
         axes = vmap_axes(layout, params.dynamics != "kinematic")
         return jax.vmap(self.env.reset, in_axes=(0, None), out_axes=(0, axes))(keys, params)
 

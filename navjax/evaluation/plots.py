@@ -99,21 +99,23 @@ def training_curves(
 
 def draw_scene(ax, obstacles, field_half_size=10.0, alpha=1.0, show_motion=True):
     """Obstacles to scale (one environment's arrays, numpy): cylinders as circles,
-    boxes as rotated squares, motion as arrows of 5 s of travel."""
+    boxes as rotated rectangles, motion as arrows of 5 s of travel."""
     center = np.asarray(obstacles.center)
     kind, size = np.asarray(obstacles.kind), np.asarray(obstacles.size)
     angle, active = np.asarray(obstacles.angle), np.asarray(obstacles.active)
-    velocity = np.asarray(obstacles.velocity)
-    for c, k, s, a, on, v in zip(center, kind, size, angle, active, velocity, strict=True):
+    velocity, length = np.asarray(obstacles.velocity), np.asarray(obstacles.half_length)
+    rows = zip(center, kind, size, length, angle, active, velocity, strict=True)
+    for c, k, s, hl, a, on, v in rows:
         if not on:
             continue
         if k == 0:
             ax.add_patch(patches.Circle(c, s, color="0.3", alpha=alpha, lw=0))
         else:
-            corner = c - s * np.array([math.cos(a) - math.sin(a), math.sin(a) + math.cos(a)])
+            ca, sa = math.cos(a), math.sin(a)
+            corner = c - np.array([hl * ca - s * sa, hl * sa + s * ca])
             ax.add_patch(
                 patches.Rectangle(
-                    corner, 2 * s, 2 * s, angle=math.degrees(a), color="0.3", alpha=alpha, lw=0
+                    corner, 2 * hl, 2 * s, angle=math.degrees(a), color="0.3", alpha=alpha, lw=0
                 )
             )
         if show_motion and np.any(v != 0):
@@ -217,8 +219,9 @@ def success_curve(
 
 def _outlines(obstacles) -> tuple[np.ndarray, list[np.ndarray]]:
     """The active slots and each one's outline relative to its centre (a 32-gon, or
-    the rotated square)."""
+    the rotated rectangle)."""
     kind, size = np.asarray(obstacles.kind), np.asarray(obstacles.size)
+    length = np.asarray(obstacles.half_length)
     angle, active = np.asarray(obstacles.angle), np.asarray(obstacles.active)
     on = np.flatnonzero(active)
     ring = np.linspace(0.0, 2 * np.pi, 32, endpoint=False)
@@ -229,7 +232,8 @@ def _outlines(obstacles) -> tuple[np.ndarray, list[np.ndarray]]:
             outline.append(size[i] * np.stack([np.cos(ring), np.sin(ring)], -1))
         else:
             c, s_ = math.cos(angle[i]), math.sin(angle[i])
-            outline.append(size[i] * square @ np.array([[c, s_], [-s_, c]]))
+            half = square * np.array([length[i], size[i]])
+            outline.append(half @ np.array([[c, s_], [-s_, c]]))
     return on, outline
 
 

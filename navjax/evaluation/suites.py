@@ -44,6 +44,8 @@ VERSION = 1
 
 
 ARRAYS = ("start", "heading", "goal", "center", "size", "angle", "velocity", "active")
+# Arrays a suite may hold: a box's half extent along its axis (absent: squares).
+OPTIONAL_ARRAYS = ("half_length",)
 
 
 # Fields that describe how a draw is made or how a policy sees it, not an episode.
@@ -144,7 +146,7 @@ def _draw(env: NavEnv, params: EnvParams, key, episodes: int, batch: int, scenar
             start=state.pos, heading=state.yaw, goal=state.goal, obstacles=state.obstacles
         )
         parts.append({k: np.asarray(v)[:n] for k, v in _arrays(jax.device_get(drawn)).items()})
-    arrays = {k: np.concatenate([p[k] for p in parts]) for k in ARRAYS}
+    arrays = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     meta = {
         "format": FORMAT,
         "version": VERSION,
@@ -170,6 +172,7 @@ def _arrays(scenes: Scene) -> dict:
         angle=ob.angle,
         velocity=ob.velocity,
         active=ob.active,
+        half_length=ob.half_length,
     )
 
 
@@ -191,12 +194,15 @@ def from_arrays(arrays: dict[str, np.ndarray], meta: dict, where: str = "suite")
     stored = meta.get("params")
     if not isinstance(stored, dict):
         raise SuiteError(f"{where}: meta.params is missing")
+    layout = stored.get("layout_slots", 0)
+    if not isinstance(layout, int) or not 0 <= layout <= n - c:
+        raise SuiteError(f"{where}: meta.params.layout_slots={layout!r} must be in [0, {n - c}]")
     values = {
         **stored,
         "num_cylinders": c,
         "max_cylinders": c,
-        "num_boxes": n - c,
-        "max_boxes": n - c,
+        "num_boxes": n - c - layout,
+        "max_boxes": n - c - layout,
         "min_active_fraction": 1.0,
     }
     try:
@@ -212,7 +218,13 @@ def from_arrays(arrays: dict[str, np.ndarray], meta: dict, where: str = "suite")
         jnp.asarray(arrays["angle"]),
         jnp.asarray(arrays["velocity"]),
         jnp.asarray(arrays["active"]),
+        jnp.asarray(arrays["half_length"]) if "half_length" in arrays else None,
     )
+    if params.box_slots != n - c:
+        raise SuiteError(
+            f"{where}: meta.params.layout_slots={layout} does not match the layout "
+            f"{stored.get('layout')!r} ({params.layout_slots} slots)"
+        )
     obstacles = jax.tree.map(np.asarray, ob)
     scenes = Scene(
         start=arrays["start"], heading=arrays["heading"], goal=arrays["goal"], obstacles=obstacles
@@ -234,8 +246,11 @@ def _check_arrays(arrays: dict[str, np.ndarray], where: str) -> int:
         "angle": (e, n),
         "velocity": (e, n, 2),
         "active": (e, n),
+        "half_length": (e, n),
     }
     for k, want in shapes.items():
+        if k not in arrays:
+            continue
         if arrays[k].shape != want or e < 1:
             raise SuiteError(f"{where}: array {k!r} has shape {arrays[k].shape}, expected {want}")
         kind = np.bool_ if k == "active" else np.float32

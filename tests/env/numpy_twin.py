@@ -38,6 +38,11 @@ class NumpyState:
     beams: np.ndarray | None = None
     beam_delta: np.ndarray | None = None
     yaw_delta: float = 0.0
+    half_length: np.ndarray | None = None  # (N,); None: squares
+
+    def lengths(self) -> np.ndarray:
+        """Each box's half extent along its axis."""
+        return self.size if self.half_length is None else self.half_length
 
     @classmethod
     def from_jax(cls, state) -> NumpyState:
@@ -52,6 +57,7 @@ class NumpyState:
             center=f(o.center),
             kind=np.asarray(o.kind),
             size=f(o.size),
+            half_length=f(o.half_length),
             angle=f(o.angle),
             velocity=f(o.velocity),
             active=np.asarray(o.active),
@@ -95,16 +101,17 @@ class NumpyNavEnv:
             best = np.minimum(best, t.min(axis=1))
         box = s.active & (s.kind == 1)
         if box.any():
-            c, sn, h = np.cos(s.angle[box]), np.sin(s.angle[box]), s.size[box]
+            c, sn = np.cos(s.angle[box]), np.sin(s.angle[box])
+            hx, h = s.lengths()[box], s.size[box]
             o = -rel[box]
             ox, oy = o[:, 0] * c + o[:, 1] * sn, o[:, 1] * c - o[:, 0] * sn
             vx = u[:, :1] * c + u[:, 1:] * sn
             vy = u[:, 1:] * c - u[:, :1] * sn
             with np.errstate(divide="ignore", invalid="ignore"):
-                t1, t2 = (-h - ox) / vx, (h - ox) / vx
+                t1, t2 = (-hx - ox) / vx, (hx - ox) / vx
                 t3, t4 = (-h - oy) / vy, (h - oy) / vy
             # A ray parallel to a slab is inside it for all t, or never.
-            inx = np.abs(ox) <= h
+            inx = np.abs(ox) <= hx
             iny = np.abs(oy) <= h
             lo_x = np.where(vx == 0, np.where(inx, -np.inf, np.inf), np.minimum(t1, t2))
             hi_x = np.where(vx == 0, np.where(inx, np.inf, -np.inf), np.maximum(t1, t2))
@@ -116,18 +123,19 @@ class NumpyNavEnv:
         return np.clip(best, p.range_min, p.range_max)
 
     @staticmethod
-    def surface(point, center, kind, size, angle) -> np.ndarray:
+    def surface(point, center, kind, size, angle, half_length=None) -> np.ndarray:
         """Signed distance from ``point`` to each obstacle surface, (N,)."""
         rel = point - center
         d = np.linalg.norm(rel, axis=1) - size
         c, sn = np.cos(angle), np.sin(angle)
-        qx = np.abs(rel[:, 0] * c + rel[:, 1] * sn) - size
+        hx = size if half_length is None else half_length
+        qx = np.abs(rel[:, 0] * c + rel[:, 1] * sn) - hx
         qy = np.abs(rel[:, 1] * c - rel[:, 0] * sn) - size
         box = np.hypot(np.maximum(qx, 0), np.maximum(qy, 0)) + np.minimum(np.maximum(qx, qy), 0)
         return np.where(kind == 0, d, box)
 
     def clearance(self, pos, s: NumpyState) -> float:
-        d = self.surface(pos, s.center, s.kind, s.size, s.angle)[s.active]
+        d = self.surface(pos, s.center, s.kind, s.size, s.angle, s.lengths())[s.active]
         return float(d.min()) if d.size else 1e3
 
     # Episode --------------------------------------------------------------------

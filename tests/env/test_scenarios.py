@@ -14,8 +14,11 @@ def test_names():
         "train",
         *(f"density-{k}" for k in range(1, 6)),
         *(f"dynamic-{k}" for k in range(1, 6)),
-        "wall",
-        "wall-clutter",
+        *(
+            f"{shape}{variant}"
+            for shape in ("wall", "shelves", "corridor", "rooms", "cup", "dead-end")
+            for variant in ("", "-clutter", "-movers")
+        ),
     )
 
 

@@ -88,11 +88,7 @@ def sample_obstacles(
         ok = (surface_distance(params.start, obs) >= params.start_clearance) & (
             surface_distance(goal, obs) >= params.goal_clearance
         )
-        if lay is not None:
-            gaps = jax.vmap(surface_distance, in_axes=(0, None))(lay.keep_out, obs)
-            clear = (gaps >= params.layout_opening / 2) | ~lay.keep_out_active[:, None]
-            ok &= jnp.all(clear, axis=0)
-        return ok
+        return ok if lay is None else ok & _clear_of_openings(lay, obs, params)
 
     def another_round(r, placed):
         center, ok = placed
@@ -111,6 +107,13 @@ def sample_obstacles(
     misplaced = jnp.sum(active & ~ok).astype(jnp.int32)
     obstacles = Obstacles.create(kind=params.max_cylinders, velocity=velocity, **slots)
     return obstacles, misplaced
+
+
+def _clear_of_openings(lay: layouts.Layout, obs: Obstacles, params: EnvParams) -> jnp.ndarray:
+    """Whether each slot's surface clears every opening's centre by half its width."""
+    gaps = jax.vmap(surface_distance, in_axes=(0, None))(lay.keep_out, obs)
+    clear = (gaps >= params.layout_opening / 2) | ~lay.keep_out_active[:, None]
+    return jnp.all(clear, axis=0)
 
 
 def _with_layout(slots: dict, lay: layouts.Layout, velocity) -> tuple[dict, jnp.ndarray]:

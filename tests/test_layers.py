@@ -19,6 +19,7 @@ LAYERS = {
     "navjax.config": 3,
     "navjax.policy": 4,
     "navjax.spec": 4,
+    "navjax.classical": 4,
     "navjax": 4,  # the package's own names: make_env, Policy, load_policy
     "navjax.evaluation": 5,
     "navjax.training": 6,

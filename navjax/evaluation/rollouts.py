@@ -97,6 +97,11 @@ def batch_keys(key: jax.Array, i: int, batch: int) -> jax.Array:
 
 
 def _program_arg(policy):
+    """A policy as a program argument: a pytree whose leaves are its numbers (a plain
+    function is wrapped). A policy with memory (``initial_carry`` and ``step``, such
+    as `navjax.classical.Bug`) is one already."""
+    if hasattr(policy, "initial_carry"):
+        return policy
     if not isinstance(policy, jax.tree_util.Partial) and not hasattr(policy, "params"):
         policy = jax.tree_util.Partial(policy)
     if isinstance(policy, Policy) and policy.name:
@@ -223,12 +228,18 @@ def _batch_runner(
     def run(policy, source, params):
         obs, state = _start(env, source, params, from_scenes, same_scene)
         carry0 = _carry(obs, state, trajectories, max_steps)
+        remembers = hasattr(policy, "initial_carry")
+        if remembers:
+            carry0["memory"] = policy.initial_carry(obs.shape[0])
 
         def cond(c):
             return ~jnp.all(c["done"]) & (c["t"] < max_steps)
 
         def body(c):
-            return _advance(env, c, policy(c["obs"]), params)
+            if not remembers:
+                return _advance(env, c, policy(c["obs"]), params)
+            action, memory = policy.step(c["memory"], c["obs"])
+            return {**_advance(env, c, action, params), "memory": memory}
 
         return _results(jax.lax.while_loop(cond, body, carry0), state)
 

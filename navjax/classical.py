@@ -1,0 +1,164 @@
+"""A classical reference: DistBug (Kamon and Rivlin, 1997) on the same LiDAR, in JAX.
+
+It flies what a learned policy flies: it reads the same observation (the beams, the
+goal's distance and bearing), commands the same action in [-1, 1]^2 under the same
+velocity limits, and keeps a small memory between steps. No map, no pose.
+
+    bug = navjax.classical.bug(params)        # params: the scenario's EnvParams
+    navjax.evaluate(bug, "wall", eval_key(0), 200)
+
+Modes (``memory["mode"]``):
+
+go       turn towards the goal and fly at it. When an obstacle lies on the way (a beam
+         within ``sector`` of the goal's bearing reads under ``blocked`` m and under the
+         goal's distance), follow its boundary, on the side where the beams read
+         farther.
+follow   keep the nearest surface at ``wall`` m on that side, moving along it; when
+         nothing is in range, turn back towards the lost surface. Leave for go when the
+         way to the goal is free up to the goal, or when d_goal - F <= best -
+         ``step_back`` (DistBug's rule: F the free distance along the goal's bearing
+         beyond the ``blocked`` stand-off, best the least goal distance seen since the
+         boundary was met). A boundary followed ``detour`` m farther from the goal
+         than the best is followed the other way, with twice the allowance: the
+         field's edge is not seen, and a wall may run into it.
+
+Bug algorithms with a range sensor reach every reachable goal given time; with a
+240-degree LiDAR and a 500-step timeout this one does not always, and the measured
+rates say how often it does (`benchmarks/generalise.py`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax.numpy as jnp
+from flax import struct
+
+from navjax.env import EnvParams
+from navjax.env.dynamics import wrap_angle
+from navjax.env.lidar import beam_angles
+from navjax.env.observation import observation_scales
+
+GO, FOLLOW = 0, 1
+# Fields that `bug` sets from the params, not from its numbers.
+_SET = {"scales", "angles", "max_speed", "max_yaw_rate", "state_space", "num_beams", "name"}
+
+
+@struct.dataclass
+class Bug:
+    """DistBug as a policy with memory: ``initial_carry(n)`` and ``step(carry, obs)``.
+    Its numbers (m, rad) are pytree leaves; the layout of the observation is static."""
+
+    scales: jnp.ndarray
+    angles: jnp.ndarray
+    max_speed: float
+    max_yaw_rate: float
+    blocked: float = 0.9
+    wall: float = 0.6
+    step_back: float = 0.3
+    sector: float = 0.35
+    turn_gain: float = 2.0
+    detour: float = 3.0
+    slow_turn: float = 2.0
+    slow_ahead: float = 0.5
+    state_space: str = struct.field(pytree_node=False, default="proposed")
+    num_beams: int = struct.field(pytree_node=False, default=25)
+    name: str = struct.field(pytree_node=False, default="bug")
+
+    def initial_carry(self, n: int) -> dict:
+        zeros = jnp.zeros(n)
+        return {
+            "mode": jnp.zeros(n, jnp.int32),
+            "side": zeros + 1.0,
+            "best": zeros + 1e3,
+            "detour": zeros + self.detour,
+        }
+
+    def _read(self, obs):
+        """Beams (n, B), goal distance (n,) and bearing (n,) from observations."""
+        raw = obs * self.scales
+        b = self.num_beams
+        beams = raw[..., 0 : 2 * b : 2] if self.state_space == "proposed" else raw[..., :b]
+        return beams, raw[..., -2], raw[..., -1]
+
+    def step(self, carry: dict, obs: jnp.ndarray):
+        """Actions (n, 2) and the new memory for observations (n, obs_size)."""
+        beams, goal_dist, bearing = self._read(obs)
+        theta = self.angles
+        near_goal = jnp.abs(wrap_angle(theta[None, :] - bearing[:, None])) <= self.sector
+        in_view = jnp.abs(bearing) <= theta[-1]
+        free = jnp.where(in_view, jnp.min(jnp.where(near_goal, beams, 1e3), axis=-1), 0.0)
+        free = jnp.minimum(free, 1e3)
+        close = jnp.min(jnp.where(jnp.abs(theta) <= 1.0, beams, 1e3), axis=-1) < 0.75 * self.wall
+        blocked = (in_view & (free < jnp.minimum(self.blocked, goal_dist))) | close
+        mode, side, best, detour = carry["mode"], carry["side"], carry["best"], carry["detour"]
+        # go -> follow, on the more open side of the goal's bearing.
+        left = jnp.mean(jnp.where(theta[None, :] > bearing[:, None], beams, 0.0), axis=-1)
+        right = jnp.mean(jnp.where(theta[None, :] < bearing[:, None], beams, 0.0), axis=-1)
+        start = (mode == GO) & blocked
+        side = jnp.where(start, jnp.where(left >= right, 1.0, -1.0), side)
+        best = jnp.where(start, goal_dist, jnp.minimum(best, goal_dist))
+        detour = jnp.where(start, self.detour, detour)
+        # A boundary followed ``detour`` m farther from the goal than the best: follow it
+        # the other way, with twice the allowance (the field's edge is not seen).
+        back = (mode == FOLLOW) & (goal_dist > best + detour)
+        side = jnp.where(back, -side, side)
+        detour = jnp.where(back, 2.0 * detour, detour)
+        # follow -> go: DistBug's leaving rule.
+        # F counts beyond the stand-off at which a boundary is met (DistBug's F is the
+        # free distance from the boundary; this one keeps ``blocked`` m from it).
+        ahead = free - self.blocked
+        leave = (
+            (mode == FOLLOW)
+            & in_view
+            & ((free >= goal_dist) | (goal_dist - ahead <= best - self.step_back))
+        )
+        mode = jnp.where(start, FOLLOW, jnp.where(leave, GO, mode))
+        target = jnp.where(mode == GO, bearing, self._along(beams, side))
+        action = self._command(beams, target)
+        return action, {"mode": mode, "side": side, "best": best, "detour": detour}
+
+    def _along(self, beams, side):
+        """Heading change that keeps the nearest surface at ``wall`` m on ``side``'s
+        hand (+1: the surface on the right, turning left)."""
+        theta = self.angles
+        # Only that hand's half and the front: a surface on the other hand is not the one
+        # being followed.
+        mine = (side[:, None] * theta[None, :]) <= 0.35
+        masked = jnp.where(mine, beams, 1e3)
+        i = jnp.argmin(masked, axis=-1)
+        nearest = jnp.minimum(jnp.take_along_axis(masked, i[:, None], -1)[:, 0], self.scales[0])
+        phi = theta[i]
+        err = jnp.clip((nearest - self.wall) * 1.5, -0.8, 0.8)
+        tangent = wrap_angle(phi + side * (jnp.pi / 2 - err))
+        lost = nearest >= self.scales[0] * 0.999  # nothing in range: turn back to it
+        return jnp.where(lost, -side * 0.6, tangent)
+
+    def _command(self, beams, target):
+        """The action that turns by ``target`` and flies as fast as the way ahead allows."""
+        theta = self.angles
+        ahead = jnp.min(jnp.where(jnp.abs(theta) <= 0.35, beams, 1e3), axis=-1)
+        yaw = jnp.clip(self.turn_gain * target, -1.0, 1.0)
+        aligned = jnp.clip(1.0 - jnp.abs(target) / self.slow_turn, 0.0, 1.0)
+        room = jnp.clip((ahead - 0.3) / self.slow_ahead, 0.0, 1.0)
+        speed = aligned * room
+        return jnp.stack([2.0 * speed - 1.0, yaw], axis=-1)
+
+
+def bug(params: EnvParams, **numbers) -> Bug:
+    """DistBug for the observation and limits of ``params``; ``numbers`` override its
+    thresholds by name (blocked, wall, step_back, sector, turn_gain, detour, slow_turn,
+    slow_ahead)."""
+    names = {f.name for f in dataclasses.fields(Bug) if f.name not in _SET}
+    unknown = sorted(set(numbers) - names)
+    if unknown:
+        raise ValueError(f"bug: unknown number {unknown[0]!r}")
+    return Bug(
+        scales=observation_scales(params),
+        angles=beam_angles(params),
+        max_speed=float(params.max_speed),
+        max_yaw_rate=float(params.max_yaw_rate),
+        state_space=params.state_space,
+        num_beams=int(params.num_beams),
+        **{k: float(v) for k, v in numbers.items()},
+    )

@@ -1,0 +1,74 @@
+"""The classical reference (`navjax.classical`): DistBug with memory, flown by the same
+rollouts as a learned policy."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import navjax
+from navjax.classical import FOLLOW, GO, bug
+from navjax.evaluation import suites
+from navjax.evaluation.rollouts import run_scenes
+from navjax.evaluation.suites import Suite
+
+
+@pytest.fixture(scope="module")
+def wall():
+    return suites.draw("wall", seed=2, episodes=12, max_steps=1500)
+
+
+def _fly(suite: Suite, policy):
+    return run_scenes(policy, navjax.NavEnv(), suite.params, suite.scenes)
+
+
+def test_an_open_field_is_flown_straight_to_the_goal():
+    open_field = suites.draw("wall", seed=0, episodes=4, layout_opening=19.0 - 14.0,
+                             layout_spread=0.0)  # fmt: skip
+    res = _fly(open_field, bug(open_field.params))
+    assert np.all(res["outcome"] == 1)
+    straight = 14.0 - float(open_field.params.goal_radius)
+    assert np.all(res["path_length"] < straight + 0.2)
+
+
+def test_it_finds_the_opening_of_a_wall_given_time(wall):
+    res = _fly(wall, bug(wall.params))
+    assert np.mean(res["outcome"] == 1) >= 0.9
+    assert np.all(res["outcome"] != 2)  # it follows the wall without touching it
+
+
+def test_memory_switches_to_following_at_a_wall_and_back(wall):
+    env, p = navjax.NavEnv(), wall.params
+    b = bug(p)
+    obs, state = env.reset_to(jax.tree.map(lambda x: x[0], wall.scenes), p)
+    carry, modes = b.initial_carry(1), []
+    step = jax.jit(lambda s, a: env.step(jax.random.key(0), s, a, p))
+    act = jax.jit(b.step)
+    for _ in range(400):
+        action, carry = act(carry, obs[None])
+        obs, state, _, done, _ = step(state, action[0])
+        modes.append(int(carry["mode"][0]))
+        if done:
+            break
+    assert modes[0] == GO and FOLLOW in modes
+    assert GO in modes[modes.index(FOLLOW) :]  # it leaves the wall for the goal again
+
+
+def test_both_state_spaces_read_the_same_beams():
+    _, proposed = navjax.make_env("density-3")
+    _, baseline = navjax.make_env("density-3", state_space="baseline")
+    env = navjax.NavEnv()
+    _, state = env.reset(jax.random.key(1), proposed)
+    a = bug(proposed).step(bug(proposed).initial_carry(1), env.observation(state, proposed)[None])
+    b = bug(baseline).step(bug(baseline).initial_carry(1), env.observation(state, baseline)[None])
+    np.testing.assert_allclose(np.asarray(a[0]), np.asarray(b[0]), atol=1e-5)
+
+
+def test_unknown_numbers_are_named():
+    _, p = navjax.make_env("wall")
+    with pytest.raises(ValueError, match="bug: unknown number 'speed'"):
+        bug(p, speed=1.0)
+    assert float(bug(p, wall=0.7).wall) == pytest.approx(0.7)
+    assert jnp.asarray(bug(p).scales).shape == (83,)

@@ -20,8 +20,12 @@ clearance at each cell's centre (`navjax.env.geometry.clearance`, computed in JA
   exact first segment: an estimate of the shortest path's length, within the grid's
   resolution and at most 8.3% longer than the shortest path through those cells.
 
-Fields with moving obstacles get no bound (a space-time search at the UAV's speed
-limit would give one); their episodes are marked ``static == False`` and left out.
+Fields with moving obstacles get no exact bound (a space-time search at the UAV's
+speed limit would give one); their episodes are marked ``static == False``. With
+``movers="drop"`` their static part is searched instead (the field without its
+moving obstacles): a path there is needed for any flight, so that too bounds the
+success rate from above, if loosely. With ``movers="skip"`` (the default) they are
+left out.
 """
 
 from __future__ import annotations
@@ -69,6 +73,8 @@ class Feasibility:
             "certain": float(self.certain[s].mean()) if n else None,
             "shortest_over_straight": float(np.mean(ratio)) if ratio.size else None,
             "resolution_m": self.resolution,
+            # With movers="drop": the static part's bound over the moving episodes.
+            "possible_static_part": float(self.possible[~s].mean()) if n < s.size else None,
         }
 
 
@@ -164,22 +170,34 @@ def episode(scene: Scene, params: EnvParams, h: float = RESOLUTION, lengths: boo
 
 
 def feasibility(
-    scenes: Scene, params: EnvParams, h: float = RESOLUTION, lengths: bool = True, say=None
+    scenes: Scene,
+    params: EnvParams,
+    h: float = RESOLUTION,
+    lengths: bool = True,
+    say=None,
+    movers: str = "skip",
 ) -> Feasibility:
     """`Feasibility` of a batch of episodes (a suite's ``scenes``, or a drawn batch)
-    under ``params`` (the field, the clearance, the goal radius)."""
+    under ``params`` (the field, the clearance, the goal radius); ``movers``: "skip"
+    the episodes with moving obstacles or search their static part ("drop")."""
     if h <= 0 or h > float(params.collision_clearance):
         raise ValueError(f"resolution h={h} must be in (0, collision_clearance]")
+    if movers not in ("skip", "drop"):
+        raise ValueError(f"movers={movers!r} must be 'skip' or 'drop'")
     scenes = jax.tree.map(np.asarray, scenes)
     e = int(scenes.heading.shape[0])
     ob = scenes.obstacles
-    moving = np.any((np.abs(ob.velocity) > 0).any(-1) & ob.active, axis=1)
+    movers_of = (np.abs(ob.velocity) > 0).any(-1) & ob.active
+    moving = np.any(movers_of, axis=1)
     out = {k: np.zeros(e, bool) for k in ("possible", "certain")}
     shortest = np.full(e, np.nan)
     for i in range(e):
-        if moving[i]:
+        if moving[i] and movers == "skip":
             continue
         one = jax.tree.map(lambda x, i=i: x[i], scenes)
+        if moving[i]:
+            still = one.obstacles.replace(active=one.obstacles.active & ~movers_of[i])
+            one = one.replace(obstacles=still)
         out["possible"][i], out["certain"][i], shortest[i] = episode(one, params, h, lengths)
         if say is not None and (i + 1) % 100 == 0:
             say(f"{i + 1}/{e} episodes")

@@ -1,0 +1,299 @@
+"""How good a policy is everywhere: the held-out suite, the ten paper suites, the
+feasibility bound and the classical reference, in one table and one figure.
+
+The held-out suite (`suites/heldout/`) holds fixed episodes of families and numbers
+that no training mix draws: other layouts' sizes, tilts, openings and counts, other
+start-goal directions, denser clutter with larger obstacles, faster movers in every
+direction. It never feeds training, a stop rule or a choice of design.
+
+    python benchmarks/generalise.py --build              # draw suites/heldout/ (once)
+    python benchmarks/generalise.py --run results/default-run --bug --bug-steps 2000
+    python benchmarks/generalise.py --figure-layouts     # one episode of each family
+
+Per suite: the feasibility bound (the share of episodes where a path may exist; for
+moving fields that of the static part, a looser bound), and per policy Rs, Rc, Rl,
+Rs as a share of the bound and L_dis over the shortest path (episodes it flew to the
+goal). Bounds are cached by the suite file's hash in ``--bounds``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from navjax.xla import configure_cpu  # noqa: E402
+
+configure_cpu()
+
+import numpy as np  # noqa: E402
+
+import navjax  # noqa: E402
+from navjax.classical import bug  # noqa: E402
+from navjax.env import PAPER_SCENES, SUCCESS  # noqa: E402
+from navjax.env.layouts import SCENARIOS as LAYOUT_SCENARIOS  # noqa: E402
+from navjax.evaluation import feasibility as F  # noqa: E402
+from navjax.evaluation import suites  # noqa: E402
+from navjax.xla import machine  # noqa: E402
+
+HELDOUT_DIR = ROOT / "suites" / "heldout"
+HELDOUT_SEED = 7  # eval_key(7): no evaluation elsewhere draws from it
+PATH = {"start": [0.0, -7.0], "goals": [[0.0, 7.0]]}
+MOVERS = {"obstacle_region": [-10.0, 10.0, -5.0, 5.0], "obstacle_direction": "any"}
+
+# Family: (base scenario, overrides). None of these numbers is a training family's.
+HELDOUT = {
+    "wall-tilted": ("wall-clutter", {"layout_tilt": 0.6, "layout_opening": 1.4,
+                                     "layout_offset": 1.5, "num_cylinders": 25, "num_boxes": 25}),
+    "shelves-dense": ("shelves", {"layout_count": 4, "layout_spacing": 2.4,
+                                  "layout_opening": 1.3, "layout_tilt": 0.15, "layout_spread": 6.0}),
+    "corridor-narrow": ("corridor", {"layout_spacing": 2.2, "layout_count": 6,
+                                     "layout_opening": 0.9}),
+    "rooms-turned": ("rooms", {"layout_spacing": 3.4, "layout_opening": 1.0, "layout_tilt": 1.2}),
+    "cup-wide": ("cup-clutter", {"layout_spacing": 5.0, "layout_depth": 2.8, "layout_offset": -0.5,
+                                 "layout_spread": 1.0, "num_cylinders": 20, "num_boxes": 20}),
+    "dead-end-deep": ("dead-end", {"layout_spacing": 1.3, "layout_depth": 4.5,
+                                   "layout_offset": -0.5, "layout_spread": 0.3}),
+    "diagonal-dense": ("density-5", {"start": [-6.5, -6.5], "goals": [[6.5, 6.5]],
+                                     "num_cylinders": 110, "num_boxes": 110,
+                                     "cylinder_radius": 0.2, "box_half_size": 0.15}),
+    "movers-any": ("dynamic-5", {**MOVERS, "num_cylinders": 20, "num_boxes": 20,
+                                 "obstacle_speed": 0.15, "obstacle_speed_max": 0.25}),
+    "shelves-movers-any": ("shelves-movers", {**MOVERS, "layout_count": 2, "layout_spacing": 4.0,
+                                              "num_cylinders": 10, "num_boxes": 10,
+                                              "obstacle_speed": 0.15}),
+    "slanted-shelves-clutter": ("shelves-clutter", {"start": [-7.0, -2.0], "goals": [[7.0, 3.0]],
+                                                    "layout_count": 2, "layout_spacing": 5.0,
+                                                    "num_cylinders": 40, "num_boxes": 40}),
+}  # fmt: skip
+
+
+def build(episodes: int, force: bool) -> list[Path]:
+    """Draw every held-out family's episodes into ``suites/heldout/<family>.npz``."""
+    written = []
+    for name, (base, overrides) in HELDOUT.items():
+        path = HELDOUT_DIR / f"{name}.npz"
+        if path.exists() and not force:
+            raise FileExistsError(f"{path} exists; pass --force to draw it again")
+        suite = suites.draw(base, HELDOUT_SEED, episodes, **overrides)
+        meta = {**suite.meta, "scenario": f"heldout/{name}", "base": base, "overrides": overrides}
+        suites.save(suites.Suite(suite.scenes, suite.params, meta), path)
+        written.append(path)
+        print(f"wrote {path} ({episodes} episodes of {base} with {overrides})", flush=True)
+    return written
+
+
+def _digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+
+
+def bound_of(path: Path, suite, cache: dict) -> dict:
+    """The suite's feasibility (possible and shortest per episode), from the cache when
+    the file is unchanged."""
+    key = f"{path.relative_to(ROOT) if path.is_absolute() else path}:{len(suite)}"
+    digest = _digest(path)
+    hit = cache.get(key)
+    if hit and hit["digest"] == digest:
+        return hit
+    b = F.feasibility(suite.scenes, suite.params, movers="drop")
+    cache[key] = {
+        "digest": digest,
+        "static": b.static.tolist(),
+        "possible": b.possible.tolist(),
+        "shortest": [None if not np.isfinite(x) else float(x) for x in b.shortest],
+    }
+    return cache[key]
+
+
+def row(policy, suite, bound: dict) -> dict:
+    """Rs, Rc, Rl, Rs over the bound and L_dis over the shortest path on one suite."""
+    res = suites.run(policy, suite)
+    outcome = np.asarray(res["outcome"])
+    success = outcome == SUCCESS
+    possible = np.asarray(bound["possible"])
+    shortest = np.array([np.nan if x is None else x for x in bound["shortest"]])
+    both = success & possible & np.isfinite(shortest)
+    ratio = np.asarray(res["path_length"])[both] / shortest[both]
+    rs = 100.0 * float(success.mean())
+    cap = 100.0 * float(possible.mean())
+    return {
+        "Rs": rs,
+        "Rc": 100.0 * float(np.mean(outcome == 2)),
+        "Rl": 100.0 * float(np.mean(outcome == 3)),
+        "of_bound": 100.0 * rs / cap if cap else None,
+        "path_over_shortest": float(ratio.mean()) if ratio.size else None,
+    }
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawTextHelpFormatter
+    )
+    ap.add_argument("--build", action="store_true", help="draw suites/heldout/ and stop")
+    ap.add_argument("--force", action="store_true", help="with --build: draw over old files")
+    ap.add_argument("--episodes", type=int, default=200, help="the first N of each suite")
+    ap.add_argument("--run", action="append", default=[], help="a run or policy folder")
+    ap.add_argument("--bug", action="store_true", help="fly the classical reference too")
+    ap.add_argument("--bug-steps", type=int, default=0, help="and again with this timeout")
+    ap.add_argument("--no-paper", action="store_true", help="the held-out suite alone")
+    ap.add_argument("--bounds", default="results/generalise-bounds.json")
+    ap.add_argument("--out", default="results/generalise.json")
+    ap.add_argument("--figure", default="results/figures/generalise.png")
+    ap.add_argument("--figure-layouts", action="store_true", help="draw the families and stop")
+    args = ap.parse_args(argv)
+    try:
+        if args.build:
+            build(args.episodes, args.force)
+            return 0
+        if args.figure_layouts:
+            return figure_layouts()
+        policies = {Path(r).name: navjax.load_policy(r) for r in args.run}
+        paths = sorted(HELDOUT_DIR.glob("*.npz"))
+        if not paths:
+            raise suites.SuiteError(f"{HELDOUT_DIR} holds no suite; run with --build first")
+        if not args.no_paper:
+            paths += [ROOT / "suites" / f"{s}.npz" for s in PAPER_SCENES]
+        loaded = {p: suites.load(p).first(args.episodes) for p in paths}
+    except (navjax.PolicyError, suites.SuiteError, ValueError, FileExistsError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    record = evaluate_all(loaded, policies, args)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(record, indent=1))
+    print(table(record))
+    figure(record, Path(args.figure))
+    m = record["machine"]
+    print(f"\n{m['cpu']}, {m['cores']} cores, f32 matmul {m['matmul_gflops']} GFLOP/s; "
+          f"wrote {out} and {args.figure}")  # fmt: skip
+    return 0
+
+
+def evaluate_all(loaded: dict, policies: dict, args) -> dict:
+    """Every policy (and the reference) on every suite, with the bounds."""
+    bounds_path = Path(args.bounds)
+    cache = json.loads(bounds_path.read_text()) if bounds_path.exists() else {}
+    t0 = time.perf_counter()
+    rows = []
+    for path, suite in loaded.items():
+        bound = bound_of(path, suite, cache)
+        bounds_path.parent.mkdir(parents=True, exist_ok=True)
+        bounds_path.write_text(json.dumps(cache))
+        entry = {
+            "suite": suite.name,
+            "episodes": len(suite),
+            "moving": not all(bound["static"]),
+            "bound": 100.0 * float(np.mean(bound["possible"])),
+            "policies": {name: row(p, suite, bound) for name, p in policies.items()},
+        }
+        if args.bug:
+            reference = bug(suite.params_for("proposed"))
+            entry["policies"]["bug"] = row(reference, suite, bound)
+            if args.bug_steps:
+                longer = suites.Suite(
+                    suite.scenes, suite.params.replace(max_steps=args.bug_steps), suite.meta
+                )
+                label = f"bug ({args.bug_steps} steps)"
+                entry["policies"][label] = row(bug(longer.params_for("proposed")), longer, bound)
+        rows.append(entry)
+        print(f"{suite.name}: bound {entry['bound']:.1f}%  " + "  ".join(
+            f"{k} {v['Rs']:.1f}" for k, v in entry["policies"].items()), flush=True)  # fmt: skip
+    return {
+        "argv": sys.argv[1:],
+        "rows": rows,
+        "seconds": time.perf_counter() - t0,
+        "machine": machine(),
+    }
+
+
+def _f(x, digits=1) -> str:
+    return "-" if x is None else f"{x:.{digits}f}"
+
+
+def table(record: dict) -> str:
+    """Markdown: a row per suite, per policy Rs (its share of the bound) and L_dis over
+    the shortest path."""
+    names = list(record["rows"][0]["policies"]) if record["rows"] else []
+    head = "| suite | bound (%) |" + "".join(f" {n}: Rs (% of bound) | L/shortest |" for n in names)
+    lines = [head, "| --- | ---: |" + " ---: | ---: |" * len(names)]
+    for r in record["rows"]:
+        bound = _f(r["bound"]) + (" (static part)" if r["moving"] else "")
+        cells = [r["suite"], bound]
+        for n in names:
+            p = r["policies"][n]
+            cells += [f"{p['Rs']:.1f} ({_f(p['of_bound'], 0)})", _f(p["path_over_shortest"], 3)]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def figure(record: dict, path: Path) -> None:
+    """Grouped bars: each policy's Rs per suite, the bound as a black tick."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = record["rows"]
+    names = list(rows[0]["policies"]) if rows else []
+    x = np.arange(len(rows))
+    width = 0.8 / max(1, len(names))
+    fig, ax = plt.subplots(figsize=(max(8, 0.6 * len(rows) + 2), 4))
+    for k, n in enumerate(names):
+        ax.bar(x + (k - (len(names) - 1) / 2) * width, [r["policies"][n]["Rs"] for r in rows],
+               width, label=n)  # fmt: skip
+    ax.scatter(x, [r["bound"] for r in rows], marker="_", s=400, color="black", label="bound")
+    ax.set_xticks(x, [r["suite"].replace("heldout/", "") for r in rows], rotation=60, ha="right")
+    ax.set_ylabel("Rs (%)")
+    ax.set_ylim(0, 105)
+    ax.legend(fontsize=7, ncol=min(4, len(names) + 1), loc="lower left")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def figure_layouts() -> int:
+    """One episode of each structured training family and each held-out family."""
+    import jax
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from navjax.evaluation.plots import draw_scene
+
+    families = {
+        "layouts.png": {n: suites.draw(n, 0, 1) for n in LAYOUT_SCENARIOS
+                        if not n.endswith("-movers")},
+        "heldout.png": {f"heldout/{n}": suites.load(HELDOUT_DIR / f"{n}.npz").first(1)
+                        for n in HELDOUT if (HELDOUT_DIR / f"{n}.npz").exists()},
+    }  # fmt: skip
+    for filename, drawn in families.items():
+        cols = 6 if len(drawn) > 10 else 5
+        rows = -(-len(drawn) // cols)
+        fig, axs = plt.subplots(rows, cols, figsize=(2.6 * cols, 2.7 * rows), squeeze=False)
+        for ax in axs.flat:
+            ax.axis("off")
+        for ax, (name, suite) in zip(axs.flat, drawn.items(), strict=False):
+            one = jax.tree.map(lambda x: np.asarray(x)[0], suite.scenes)
+            draw_scene(ax, one.obstacles)
+            ax.plot(*one.start, "o", color="tab:green", ms=5)
+            ax.plot(*one.goal, "*", color="tab:red", ms=9)
+            ax.set(xlim=(-10, 10), ylim=(-10, 10), aspect="equal", title=name)
+            ax.title.set_fontsize(8)
+        fig.tight_layout()
+        out = ROOT / "results" / "figures" / filename
+        fig.savefig(out, dpi=90)
+        plt.close(fig)
+        print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

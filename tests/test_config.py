@@ -144,6 +144,8 @@ def test_overrides_apply_and_round_trip():
         ("agent.value_max=-600", r"agent.value_min=-500.0 must be < agent.value_max=-600.0"),
         ("agent.crossq=true", r"agent.crossq=True is for agent.algo=sac, not 'td3'"),
         ("agent.critic_layer_norm=true", r"agent.crossq=true batch-renormalises the critics"),
+        ("train.eval_scenario=mix", r"train.eval_scenario='mix' needs env.mix"),
+        ("env.params.layout=maze", r"env.params: train: layout='maze' must be one of \('none'"),
     ],
 )
 def test_bad_values_give_one_line_errors(override, match):

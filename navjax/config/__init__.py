@@ -15,6 +15,7 @@ from navjax.config.checks import resolve_devices, validate
 from navjax.config.files import from_dict, load, to_yaml
 from navjax.config.schema import (
     ALGOS,
+    MIX,
     AgentConfig,
     Config,
     ConfigError,
@@ -28,6 +29,7 @@ from navjax.config.schema import (
 
 __all__ = [
     "ALGOS",
+    "MIX",
     "AgentConfig",
     "Config",
     "ConfigError",

@@ -3,7 +3,7 @@ compiled or written: the first bad key raises `ConfigError` with one line naming
 
 from __future__ import annotations
 
-from navjax.config.schema import _OWN_KEYS, ALGOS, Config, ConfigError, env_overrides
+from navjax.config.schema import _OWN_KEYS, ALGOS, MIX, Config, ConfigError, env_overrides
 
 
 def _require(ok: bool, message: str) -> None:
@@ -123,7 +123,11 @@ def _check_scenes(cfg: Config) -> None:
     from navjax.env.scene_file import is_scene_file
 
     e, t = cfg.env, cfg.train
-    for where, scenario in (("env.scenario", e.scenario), ("train.eval_scenario", t.eval_scenario)):
+    named = [("env.scenario", e.scenario), ("train.eval_scenario", t.eval_scenario)]
+    if t.eval_scenario == MIX:
+        _require(bool(e.mix), f"train.eval_scenario={MIX!r} needs env.mix (the families to draw)")
+        named.pop()
+    for where, scenario in named:
         scene_file = is_scene_file(scenario)
         _require(
             scenario in SCENARIO_NAMES or scene_file,

@@ -8,6 +8,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 ALGOS = ("sac", "td3", "ddpg")
+# train.eval_scenario that evaluates on episodes of the training mix itself.
+MIX = "mix"
 
 
 class ConfigError(ValueError):
@@ -78,7 +80,7 @@ class TrainConfig:
     # Checkpoint every this many chunks (and always at the end); 0: only at the end.
     checkpoint_every: int = 20
     eval_episodes: int = 1000
-    eval_scenario: str = "train"
+    eval_scenario: str = "train"  # or "mix": episodes of the training mix (env.mix)
     eval_seed: int = 1_000_003
     # Held-out evaluation during training: every this many chunks (0: never), the
     # deterministic policy of each seed flies the same heldout_episodes episodes of

@@ -126,10 +126,21 @@ def _call(run, *args):
     return run(*args) if program is None else program(*args)
 
 
-def evaluation_program(policy, scenario: str, width: int, **overrides):
-    """The jitted program that flies ``width`` episodes of ``scenario`` with ``policy``
-    (whose parameters may be `jax.ShapeDtypeStruct`s), and example arguments for it."""
-    env, params = navjax.make_env(scenario, **overrides)
+def _scene(scenario, overrides: dict) -> tuple[NavEnv, EnvParams]:
+    """The environment of a scenario name, scene file, or `EnvParams` given whole (a
+    training mix's: no overrides then)."""
+    if isinstance(scenario, EnvParams):
+        if overrides:
+            raise ValueError("overrides apply to a scenario name, not to params given whole")
+        return NavEnv(), scenario
+    return navjax.make_env(scenario, **overrides)
+
+
+def evaluation_program(policy, scenario, width: int, **overrides):
+    """The jitted program that flies ``width`` episodes of ``scenario`` (a name, a
+    scene file or `EnvParams`) with ``policy`` (whose parameters may be
+    `jax.ShapeDtypeStruct`s), and example arguments for it."""
+    env, params = _scene(scenario, overrides)
     run = _batch_runner(env, int(params.max_steps), False, False)
     keys = jax.random.split(jax.random.key(0), max(1, width))
     return run, (_program_arg(policy), keys, params)
@@ -283,16 +294,17 @@ def _in_batches(scenes, batch: int, run_batch) -> dict[str, np.ndarray]:
 
 def evaluate(
     policy: Callable[[jnp.ndarray], jnp.ndarray],
-    scenario: str,
+    scenario: str | EnvParams,
     key: jax.Array,
     episodes: int = 1000,
     width: int | None = None,
     **overrides,
 ) -> dict:
-    """Metrics of ``policy`` over ``episodes`` fresh episodes of ``scenario``, flown
-    ``width`` at a time (`run_episodes`)."""
-    env, params = navjax.make_env(scenario, **overrides)
+    """Metrics of ``policy`` over ``episodes`` fresh episodes of ``scenario`` (a name, a
+    scene file, or `EnvParams` such as a training mix's), flown ``width`` at a time
+    (`run_episodes`)."""
+    env, params = _scene(scenario, overrides)
     res = run_episodes(policy, env, params, key, episodes, width=width)
     out = metrics(res["outcome"], res["length"], res["path_length"])
-    out["scenario"] = scenario
+    out["scenario"] = scenario if isinstance(scenario, str) else "mix"
     return out

@@ -33,10 +33,25 @@ def compile_ahead(spec: Spec, trainer: Trainer, actor) -> list:
         return []
     policy = Policy(jax.device_put(actor), trainer.agent, cfg.env.state_space, cfg.name)
     try:  # reserved here, so that no evaluation compiles it a second time
-        program = precompile(policy, t.eval_scenario, eval_width(cfg), **spec.eval_overrides)
+        scenario, overrides = _target(spec)
+        program = precompile(policy, scenario, eval_width(cfg), **overrides)
     except Exception:  # the evaluation itself compiles then, and reports failures
         return []
     return [program.future]
+
+
+def _target(spec: Spec) -> tuple:
+    """What the run's evaluations fly: ``(scenario, overrides)``, or the training mix's
+    params themselves for ``train.eval_scenario: mix``."""
+    if spec.cfg.train.eval_scenario == config_lib.MIX:
+        return spec.params.replace(episode=0.0), {}
+    return spec.cfg.train.eval_scenario, spec.eval_overrides
+
+
+def _evaluate(spec: Spec, policy, seed: int, episodes: int) -> dict:
+    scenario, overrides = _target(spec)
+    width = eval_width(spec.cfg)
+    return evaluate(policy, scenario, eval_key(seed), episodes, width=width, **overrides)
 
 
 def eval_width(cfg: config_lib.Config) -> int:
@@ -78,14 +93,7 @@ def heldout(spec: Spec, trainer: Trainer, rs, confirm: bool = False) -> list[dic
     for actor in seed_actors(trainer, rs):
         policy = Policy(jax.device_put(actor), trainer.agent, cfg.env.state_space, cfg.name)
         t0 = time.perf_counter()
-        result = evaluate(
-            policy,
-            t.eval_scenario,
-            eval_key(seed),
-            episodes,
-            width=eval_width(cfg),
-            **spec.eval_overrides,
-        )
+        result = _evaluate(spec, policy, seed, episodes)
         out.append(
             {
                 f"{prefix}_Rs": result["Rs"]["value"],
@@ -148,14 +156,7 @@ def _final_evaluation(spec: Spec, trainer: Trainer, actor, last_chunk, confirmed
     t0 = time.perf_counter()
     chunk_k, result = confirmed or (None, None)
     if chunk_k != last_chunk:
-        result = evaluate(
-            policy,
-            cfg.train.eval_scenario,
-            eval_key(cfg.train.eval_seed),
-            cfg.train.eval_episodes,
-            width=eval_width(cfg),
-            **spec.eval_overrides,
-        )
+        result = _evaluate(spec, policy, cfg.train.eval_seed, cfg.train.eval_episodes)
     result["eval_seed"] = cfg.train.eval_seed
     return {
         "eval_seconds": time.perf_counter() - t0,

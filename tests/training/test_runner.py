@@ -548,6 +548,34 @@ def test_heldout_evaluation_is_logged_and_is_the_policys_own(tmp_path):
 
 
 @pytest.mark.slow
+def test_a_mix_is_evaluated_on_episodes_of_the_mix(tmp_path):
+    """train.eval_scenario: mix draws the held-out and final episodes from the training
+    mix itself (the structured families' layouts included)."""
+    from navjax.evaluate import eval_key, evaluate
+    from navjax.spec import resolve
+
+    cfg = smoke(tmp_path, "train.heldout_every=2", "train.heldout_episodes=10", chunks=2)
+    mix = [{"scenario": "wall-clutter", "weight": 1.0}, {"scenario": "train", "weight": 1.0,
+           "num_cylinders": 8, "num_boxes": 8}]  # fmt: skip
+    cfg = dataclasses.replace(
+        cfg,
+        env=dataclasses.replace(cfg.env, mix=mix, params={}),
+        train=dataclasses.replace(cfg.train, eval_scenario="mix"),
+    )
+    result = training.train(cfg, **quiet())
+    summary = result.summaries[0]
+    assert summary["eval"]["scenario"] == "mix" and summary["eval"]["episodes"] == 10
+    spec = resolve(cfg)
+    again = evaluate(
+        navjax.load_policy(result.run_dir),
+        spec.params.replace(episode=0.0),
+        eval_key(cfg.train.heldout_seed),
+        10,
+    )
+    assert result.records[0][-1]["heldout_Rs"] == again["Rs"]["value"]
+
+
+@pytest.mark.slow
 def test_target_success_and_time_budget_stop_the_run(tmp_path, monkeypatch):
     # Stand-in evaluations: the held-out Rs climbs 40 points a chunk, and the confirming
     # one on fresh episodes says 70% the first time and 90% the second. The stop is the

@@ -1,0 +1,85 @@
+"""benchmarks/generalise.py and suites/heldout/: held out from every training family,
+drawn as recorded, and the table and figure of what it measures."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+
+from navjax import config
+from navjax.env import SCENARIO_NAMES, make_params
+from navjax.env.params import MIX_FIELDS
+from navjax.evaluation import suites
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def gen(load_benchmark):
+    return load_benchmark("generalise")
+
+
+def _family(params) -> dict:
+    """What an episode's family draws from: its `MIX_FIELDS`, and the fields that
+    shape obstacles."""
+    names = (*MIX_FIELDS, "cylinder_radius", "box_half_size", "obstacle_direction")
+    value = lambda v: v if isinstance(v, str) else np.asarray(v).round(5).tolist()  # noqa: E731
+    return {n: value(getattr(params, n)) for n in names}
+
+
+def _training_families() -> list[dict]:
+    """Every named scenario and every family of every shipped config's mix."""
+    out = [_family(make_params(name)) for name in SCENARIO_NAMES]
+    for path in sorted((ROOT / "configs").glob("*.yaml")):
+        cfg = config.load(path)
+        for fam in cfg.env.mix or []:
+            fam = dict(fam)
+            fam.pop("weight", None)
+            out.append(_family(make_params(fam.pop("scenario"), **fam)))
+    return out
+
+
+def test_every_heldout_family_is_one_no_training_mix_draws(gen):
+    trained = _training_families()
+    for name in gen.HELDOUT:
+        suite = suites.load(gen.HELDOUT_DIR / f"{name}.npz")
+        assert _family(suite.params) not in trained, name
+        assert suite.name == f"heldout/{name}" and len(suite) == 200
+
+
+def test_the_stored_episodes_are_the_recorded_draw(gen):
+    for name in ("shelves-dense", "movers-any"):
+        base, overrides = gen.HELDOUT[name]
+        stored = suites.load(gen.HELDOUT_DIR / f"{name}.npz").first(3)
+        again = suites.draw(base, gen.HELDOUT_SEED, 3, **overrides)
+        for a, b in zip(jax.tree.leaves(stored.scenes), jax.tree.leaves(again.scenes), strict=True):
+            np.testing.assert_array_equal(a, b)
+
+
+def test_table_and_figure(gen, tmp_path):
+    record = {
+        "rows": [
+            {"suite": "heldout/cup-wide", "moving": False, "bound": 100.0, "policies": {
+                "a": {"Rs": 40.0, "of_bound": 40.0, "path_over_shortest": 1.2},
+                "bug": {"Rs": 20.0, "of_bound": 20.0, "path_over_shortest": None}}},
+            {"suite": "heldout/movers-any", "moving": True, "bound": 100.0, "policies": {
+                "a": {"Rs": 80.0, "of_bound": 80.0, "path_over_shortest": 1.05},
+                "bug": {"Rs": 10.0, "of_bound": 10.0, "path_over_shortest": 1.5}}},
+        ]
+    }  # fmt: skip
+    text = gen.table(record)
+    assert "| heldout/cup-wide | 100.0 | 40.0 (40) | 1.200 | 20.0 (20) | - |" in text
+    assert "100.0 (static part)" in text
+    gen.figure(record, tmp_path / "g.png")
+    assert (tmp_path / "g.png").stat().st_size > 5_000
+
+
+def test_a_missing_heldout_suite_is_one_line(gen, monkeypatch, tmp_path, capsys):
+    monkeypatch.setattr(gen, "HELDOUT_DIR", tmp_path)
+    assert gen.main(["--no-paper"]) == 2
+    assert capsys.readouterr().err.strip() == (
+        f"error: {tmp_path} holds no suite; run with --build first"
+    )

@@ -51,8 +51,8 @@ MOVERS = {"obstacle_region": [-10.0, 10.0, -5.0, 5.0], "obstacle_direction": "an
 HELDOUT = {
     "wall-tilted": ("wall-clutter", {"layout_tilt": 0.6, "layout_opening": 1.4,
                                      "layout_offset": 1.5, "num_cylinders": 25, "num_boxes": 25}),
-    "shelves-dense": ("shelves", {"layout_count": 4, "layout_spacing": 2.4,
-                                  "layout_opening": 1.3, "layout_tilt": 0.15, "layout_spread": 6.0}),
+    "shelves-dense": ("shelves", {"layout_count": 4, "layout_spacing": 2.4, "layout_opening": 1.3,
+                                  "layout_tilt": 0.15, "layout_spread": 6.0}),
     "corridor-narrow": ("corridor", {"layout_spacing": 2.2, "layout_count": 6,
                                      "layout_opening": 0.9}),
     "rooms-turned": ("rooms", {"layout_spacing": 3.4, "layout_opening": 1.0, "layout_tilt": 1.2}),

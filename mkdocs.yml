@@ -60,6 +60,7 @@ nav:
       - The environment: environment.md
       - Training and configs: training.md
       - Evaluation and suites: evaluation.md
+      - Generalisation: generalisation.md
       - The paper's reproduction: reproduction.md
       - Speed: speed.md
       - Reliability: reliability.md

@@ -13,7 +13,9 @@ direction. It never feeds training, a stop rule or a choice of design.
 Per suite: the feasibility bound (the share of episodes where a path may exist; for
 moving fields that of the static part, a looser bound), and per policy Rs, Rc, Rl,
 Rs as a share of the bound and L_dis over the shortest path (episodes it flew to the
-goal). Bounds are cached by the suite file's hash in ``--bounds``.
+goal). Bounds are cached by the suite file's hash in ``--bounds``. ``--scenarios``
+adds episodes drawn here (``eval_key(--seed)``) of named scenarios: the training
+families, for comparison with the held-out ones.
 """
 
 from __future__ import annotations
@@ -96,8 +98,11 @@ def _digest(path: Path) -> str:
 def bound_of(path: Path, suite, cache: dict) -> dict:
     """The suite's feasibility (possible and shortest per episode), from the cache when
     the file is unchanged."""
-    key = f"{path.relative_to(ROOT) if path.is_absolute() else path}:{len(suite)}"
-    digest = _digest(path)
+    if isinstance(path, str):  # episodes drawn here: keyed by what drew them
+        key, digest = f"{path}:seed{suite.meta['seed']}:{len(suite)}", "drawn"
+    else:
+        key = f"{path.relative_to(ROOT) if path.is_absolute() else path}:{len(suite)}"
+        digest = _digest(path)
     hit = cache.get(key)
     if hit and hit["digest"] == digest:
         return hit
@@ -142,6 +147,10 @@ def main(argv=None) -> int:
     ap.add_argument("--bug", action="store_true", help="fly the classical reference too")
     ap.add_argument("--bug-steps", type=int, default=0, help="and again with this timeout")
     ap.add_argument("--no-paper", action="store_true", help="the held-out suite alone")
+    ap.add_argument(
+        "--scenarios", nargs="*", default=[], help="also episodes drawn here of these scenarios"
+    )
+    ap.add_argument("--seed", type=int, default=0, help="the eval_key seed of drawn episodes")
     ap.add_argument("--bounds", default="results/generalise-bounds.json")
     ap.add_argument("--out", default="results/generalise.json")
     ap.add_argument("--figure", default="results/figures/generalise.png")
@@ -160,6 +169,8 @@ def main(argv=None) -> int:
         if not args.no_paper:
             paths += [ROOT / "suites" / f"{s}.npz" for s in PAPER_SCENES]
         loaded = {p: suites.load(p).first(args.episodes) for p in paths}
+        for name in args.scenarios:
+            loaded[name] = suites.draw(name, args.seed, args.episodes)
     except (navjax.PolicyError, suites.SuiteError, ValueError, FileExistsError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
@@ -167,7 +178,9 @@ def main(argv=None) -> int:
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(record, indent=1))
-    print(table(record))
+    tables = "\n\n".join(table(record, w) for w in ("Rs", "RcRl", "path"))
+    out.with_suffix(".md").write_text(tables + "\n")
+    print(tables)
     figure(record, Path(args.figure))
     m = record["machine"]
     print(f"\n{m['cpu']}, {m['cores']} cores, f32 matmul {m['matmul_gflops']} GFLOP/s; "
@@ -216,19 +229,29 @@ def _f(x, digits=1) -> str:
     return "-" if x is None else f"{x:.{digits}f}"
 
 
-def table(record: dict) -> str:
-    """Markdown: a row per suite, per policy Rs (its share of the bound) and L_dis over
-    the shortest path."""
-    names = list(record["rows"][0]["policies"]) if record["rows"] else []
-    head = "| suite | bound (%) |" + "".join(f" {n}: Rs (% of bound) | L/shortest |" for n in names)
-    lines = [head, "| --- | ---: |" + " ---: | ---: |" * len(names)]
-    for r in record["rows"]:
+def table(record: dict, what: str = "Rs") -> str:
+    """Markdown, a row per suite and a column per policy: ``what`` is "Rs" (its share
+    of the bound in brackets), "RcRl" (Rc / Rl) or "path" (L_dis over the shortest
+    path); the last row is the mean over the held-out families."""
+    rows = record["rows"]
+    names = list(rows[0]["policies"]) if rows else []
+    lines = ["| suite | bound (%) | " + " | ".join(names) + " |",
+             "| --- | ---: |" + " ---: |" * len(names)]  # fmt: skip
+    cell = {
+        "Rs": lambda p: f"{p['Rs']:.1f} ({_f(p['of_bound'], 0)})",
+        "RcRl": lambda p: f"{_f(p.get('Rc'))} / {_f(p.get('Rl'))}",
+        "path": lambda p: _f(p["path_over_shortest"], 3),
+    }[what]
+    for r in rows:
         bound = _f(r["bound"]) + (" (static part)" if r["moving"] else "")
-        cells = [r["suite"], bound]
-        for n in names:
-            p = r["policies"][n]
-            cells += [f"{p['Rs']:.1f} ({_f(p['of_bound'], 0)})", _f(p["path_over_shortest"], 3)]
-        lines.append("| " + " | ".join(cells) + " |")
+        lines.append(f"| {r['suite']} | {bound} | " + " | ".join(
+            cell(r["policies"][n]) for n in names) + " |")  # fmt: skip
+    held = [r for r in rows if r["suite"].startswith("heldout/")]
+    if held and what == "Rs":
+        mean = lambda n, k: float(np.mean([r["policies"][n][k] for r in held]))  # noqa: E731
+        cells = [f"{mean(n, 'Rs'):.1f} ({mean(n, 'of_bound'):.0f})" for n in names]
+        bound = float(np.mean([r["bound"] for r in held]))
+        lines.append(f"| held-out mean | {bound:.1f} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 

@@ -21,7 +21,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from navjax.env import dynamics, geometry, observation, reward, scene
+from navjax.env import dynamics, geodesic, geometry, observation, reward, scene
 from navjax.env.lidar import lidar, sense
 from navjax.env.params import MIX_FIELDS, EnvParams
 from navjax.env.state import EnvState
@@ -115,6 +115,11 @@ class NavEnv:
             path_length=zero,
             misplaced=misplaced,
             body=dynamics.initial_body(pos, yaw, params),
+            geo=(
+                geodesic.distance_field(obstacles, goal, params)
+                if params.reward_distance == "geodesic"
+                else None
+            ),
         )
         return observation.observe(state, params), state
 
@@ -143,6 +148,10 @@ class NavEnv:
 
         d_prev = observation.goal_distance(state)
         d_goal = jnp.linalg.norm(state.goal - pos)
+        way_prev, way = d_prev, d_goal  # what r_dis reads: straight, or around (geodesic)
+        if state.geo is not None:
+            way_prev = geodesic.distance(state.geo, state.pos, state.goal, params)
+            way = geodesic.distance(state.geo, pos, state.goal, params)
         left_field = jnp.any(jnp.abs(pos) > params.field_half_size)
         collision = (clearance < params.collision_clearance) | left_field
         success = (d_goal <= params.goal_radius) & ~collision
@@ -153,8 +162,8 @@ class NavEnv:
         ).astype(jnp.int32)
 
         terms = reward.reward_terms(
-            prev_goal_distance=d_prev,
-            goal_distance=d_goal,
+            prev_goal_distance=way_prev,
+            goal_distance=way,
             success=success,
             collision=collision,
             beam_distances=beams,

@@ -30,6 +30,7 @@ REWARD_SCHEDULES = ("dynamic", "model1", "model2", "fixed")
 OBSTACLE_DIRECTIONS = ("x", "any")
 ABLATIONS = ("beam_angles", "yaw", "deltas")
 DYNAMICS = ("kinematic", "mjx")
+REWARD_DISTANCES = ("euclidean", "geodesic")
 
 _TRAIN_GOALS = ((0.0, 7.0), (0.0, -7.0), (7.0, 0.0), (-7.0, 0.0))
 
@@ -134,6 +135,10 @@ class EnvParams:
       arrival_reward, collision_penalty, near_penalty, warn_penalty: 100, 100, 25, 10.
       near_distance, warn_distance: 0.5 and 0.7 m.
       lin_accel_weight, yaw_accel_weight: eps4, eps5 (ours: 0.02, 0.01).
+      reward_distance (static): the distance r_dis reads, "euclidean" (SPEC 5) or
+        "geodesic", the shortest collision-free way around the static obstacles on a
+        grid of geodesic_cells (static) cells a side (ours: 80, 0.25 m cells;
+        `navjax.env.geodesic`; training only: it never enters the observation).
       episode: the training episode counter E that the schedules read. The learner
         sets it (``params.replace(episode=E)``) inside the compiled loop.
 
@@ -216,6 +221,8 @@ class EnvParams:
     dynamics: str = struct.field(pytree_node=False, default="kinematic")
     substeps: int = struct.field(pytree_node=False, default=20)
     layout_slots: int = struct.field(pytree_node=False, default=0)
+    reward_distance: str = struct.field(pytree_node=False, default="euclidean")
+    geodesic_cells: int = struct.field(pytree_node=False, default=80)
 
     @property
     def may_move(self) -> jnp.ndarray:

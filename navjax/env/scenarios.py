@@ -28,6 +28,7 @@ from navjax.env.params import (
     DYNAMICS,
     MIX_FIELDS,
     OBSTACLE_DIRECTIONS,
+    REWARD_DISTANCES,
     REWARD_SCHEDULES,
     STATE_SPACES,
     EnvParams,
@@ -78,10 +79,12 @@ _CHOICES = {
     "reward_schedule": REWARD_SCHEDULES,
     "obstacle_direction": OBSTACLE_DIRECTIONS,
     "dynamics": DYNAMICS,
+    "reward_distance": REWARD_DISTANCES,
 }
 _COUNTS = ("num_cylinders", "num_boxes", "max_cylinders", "max_boxes")
 _POSITIVE = (
     "field_half_size",
+    "geodesic_cells",
     "cylinder_radius",
     "box_half_size",
     "dt",

@@ -30,6 +30,7 @@ class _StateFields:
     path_length: jnp.ndarray
     misplaced: jnp.ndarray
     body: jnp.ndarray | None
+    geo: jnp.ndarray | None
 
 
 @struct.dataclass
@@ -45,6 +46,8 @@ class EnvState(_StateFields):
     ``"mjx"`` the quadrotor's rigid-body state (13,), MuJoCo's qpos (position, quaternion)
     then qvel (world-frame velocity, body-frame rates), whose planar pose ``pos`` and
     ``yaw`` repeat; v_lin and v_yaw are then the command, not the body's velocity.
+    geo: None, or with ``reward_distance="geodesic"`` the episode's distance field to
+    the goal (n, n) m (`navjax.env.geodesic`).
     """
 
 
@@ -70,12 +73,17 @@ class VecEnvState(_StateFields):
         return jax.tree.map(lambda x, ax: jnp.take(x, i, axis=ax), as_env_state(self), axes)
 
 
-def vmap_axes(obstacles: Obstacles, body: bool = False) -> EnvState:
+def vmap_axes(obstacles: Obstacles, body: bool = False, geo: bool = False) -> EnvState:
     """``jax.vmap`` axes of a batched state in `VecEnvState`'s layout, as an `EnvState`
     tree: 1 for the obstacle arrays (slot-major), 0 for the rest; ``body``: whether the
-    state carries a rigid body (``dynamics="mjx"``)."""
+    state carries a rigid body (``dynamics="mjx"``), ``geo`` a distance field
+    (``reward_distance="geodesic"``)."""
     axes = {f.name: 0 for f in dataclasses.fields(EnvState)}
-    axes.update(body=0 if body else None, obstacles=jax.tree.map(lambda _: 1, obstacles))
+    axes.update(
+        body=0 if body else None,
+        geo=0 if geo else None,
+        obstacles=jax.tree.map(lambda _: 1, obstacles),
+    )
     return EnvState(**axes)
 
 

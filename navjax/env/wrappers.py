@@ -55,7 +55,9 @@ class VecEnv:
     def _reset(self, key, n, params) -> tuple[jnp.ndarray, EnvState]:
         keys = jax.random.split(key, n)
         layout = Obstacles(*(1,) * 7, params.max_cylinders, params.box_slots)
-        axes = vmap_axes(layout, params.dynamics != "kinematic")
+        axes = vmap_axes(
+            layout, params.dynamics != "kinematic", params.reward_distance == "geodesic"
+        )
         return jax.vmap(self.env.reset, in_axes=(0, None), out_axes=(0, axes))(keys, params)
 
     def step(self, key: jax.Array, state: VecEnvState, action: jnp.ndarray, params: EnvParams):
@@ -68,7 +70,7 @@ class VecEnv:
             raise TypeError(f"VecEnv.step takes a VecEnvState, got {type(state).__name__}")
         k_step, k_reset = jax.random.split(key)
         keys = jax.random.split(k_step, self.num_envs)
-        axes = vmap_axes(state.obstacles, state.body is not None)
+        axes = vmap_axes(state.obstacles, state.body is not None, state.geo is not None)
         obs, batched, reward, done, info = jax.vmap(
             self.env.step, in_axes=(0, axes, 0, None), out_axes=(0, axes, 0, 0, 0)
         )(keys, as_env_state(state), action, params)
@@ -79,7 +81,7 @@ class VecEnv:
     def reset_done(self, key, done, obs, state: VecEnvState, params):
         """Replace the environments where ``done`` (num_envs,) with fresh episodes."""
         size, n = self.reset_batch, self.num_envs
-        axes = vmap_axes(state.obstacles, state.body is not None)
+        axes = vmap_axes(state.obstacles, state.body is not None, state.geo is not None)
 
         def pending(carry):
             return jnp.any(carry[0])

@@ -10,8 +10,9 @@ direction. It never feeds training, a stop rule or a choice of design.
     python benchmarks/generalise.py --run results/default-run --bug --bug-steps 2000
     python benchmarks/generalise.py --figure-layouts     # one episode of each family
 
-Per suite: the feasibility bound (the share of episodes where a path may exist; for
-moving fields that of the static part, a looser bound), and per policy Rs, Rc, Rl,
+Per suite: the feasibility bound (the share of episodes where a path may exist that a
+flight can cover before its timeout; for moving fields that of the static part, a
+looser bound), and per policy Rs, Rc, Rl,
 Rs as a share of the bound and L_dis over the shortest path (episodes it flew to the
 goal). Bounds are cached by the suite file's hash in ``--bounds``. ``--scenarios``
 adds episodes drawn here (``eval_key(--seed)``) of named scenarios: the training
@@ -116,12 +117,21 @@ def bound_of(path: Path, suite, cache: dict) -> dict:
     return cache[key]
 
 
+def possible_in_time(bound: dict, params) -> np.ndarray:
+    """(E,) the bound's episodes where a path may exist that a flight can cover before
+    the timeout (`navjax.evaluation.feasibility.Feasibility.in_time`)."""
+    shortest = np.array([np.nan if x is None else x for x in bound["shortest"]])
+    b = F.Feasibility(np.asarray(bound["static"]), np.asarray(bound["possible"]),
+                      np.zeros(len(shortest), bool), shortest, shortest, F.RESOLUTION)  # fmt: skip
+    return b.in_time(params)
+
+
 def row(policy, suite, bound: dict) -> dict:
     """Rs, Rc, Rl, Rs over the bound and L_dis over the shortest path on one suite."""
     res = suites.run(policy, suite)
     outcome = np.asarray(res["outcome"])
     success = outcome == SUCCESS
-    possible = np.asarray(bound["possible"])
+    possible = possible_in_time(bound, suite.params)
     shortest = np.array([np.nan if x is None else x for x in bound["shortest"]])
     both = success & possible & np.isfinite(shortest)
     ratio = np.asarray(res["path_length"])[both] / shortest[both]
@@ -202,7 +212,8 @@ def evaluate_all(loaded: dict, policies: dict, args) -> dict:
             "suite": suite.name,
             "episodes": len(suite),
             "moving": not all(bound["static"]),
-            "bound": 100.0 * float(np.mean(bound["possible"])),
+            "bound": 100.0 * float(np.mean(possible_in_time(bound, suite.params))),
+            "bound_untimed": 100.0 * float(np.mean(bound["possible"])),
             "policies": {name: row(p, suite, bound) for name, p in policies.items()},
         }
         if args.bug:

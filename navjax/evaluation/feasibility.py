@@ -19,6 +19,10 @@ clearance at each cell's centre (`navjax.env.geometry.clearance`, computed in JA
   cells, from the start to the first cell within ``goal_radius`` of the goal, plus the
   exact first segment: an estimate of the shortest path's length, within the grid's
   resolution and at most 8.3% longer than the shortest path through those cells.
+- `in_time`: a flight covers at most ``max_speed * dt * max_steps`` m before its
+  timeout (25 m in the paper's settings). An episode whose ``shortest`` is more than
+  `GRID_EXCESS` times that cannot succeed in time, however it flies; ``possible`` and
+  not that is the tighter upper bound on Rs.
 
 Fields with moving obstacles get no exact bound (a space-time search at the UAV's
 speed limit would give one); their episodes are marked ``static == False``. With
@@ -42,6 +46,9 @@ from navjax.env import EnvParams
 from navjax.env.geometry import Scene, clearance
 
 RESOLUTION = 0.05  # m: 400 x 400 cells over the paper's 20 m field
+# An 8-connected grid path is at most this much longer than the shortest path through
+# the same cells (1 / cos 22.5 degrees).
+GRID_EXCESS = 1.0 / math.cos(math.pi / 8)
 
 
 @dataclasses.dataclass
@@ -57,6 +64,11 @@ class Feasibility:
     shortest: np.ndarray
     straight: np.ndarray
     resolution: float
+
+    def in_time(self, params: EnvParams) -> np.ndarray:
+        """(E,) whether a path may exist that a flight can cover before its timeout."""
+        reach = float(params.max_speed) * float(params.dt) * int(params.max_steps)
+        return self.possible & ~(self.shortest > GRID_EXCESS * reach)
 
     def summary(self) -> dict:
         """Fractions over the static episodes, and the mean ratio of the shortest path

@@ -110,3 +110,20 @@ def test_the_benchmark_writes_its_table_and_record(load_benchmark, tmp_path, cap
     assert "matmul_gflops" in record["machine"]
     assert "| wall | 4 | 100.0 | 100.0 |" in capsys.readouterr().out
     assert bench.main(["--suites", str(tmp_path / "none.npz"), "--out", str(out)]) == 2
+
+
+def test_a_path_longer_than_a_flight_can_cover_is_not_possible_in_time():
+    from navjax.env import make_params
+
+    p = make_params("wall")  # 0.5 m/s x 0.1 s x 500 steps: 25 m before the timeout
+    reach = 25.0 * F.GRID_EXCESS
+    b = F.Feasibility(
+        static=np.ones(4, bool),
+        possible=np.array([True, True, True, False]),
+        certain=np.array([True, True, False, False]),
+        shortest=np.array([20.0, reach + 0.1, reach - 0.1, np.nan]),
+        straight=np.full(4, 13.6),
+        resolution=F.RESOLUTION,
+    )
+    assert b.in_time(p).tolist() == [True, False, True, False]
+    assert b.in_time(p.replace(max_steps=1000)).tolist() == [True, True, True, False]

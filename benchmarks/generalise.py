@@ -38,6 +38,7 @@ configure_cpu()
 import numpy as np  # noqa: E402
 
 import navjax  # noqa: E402
+from navjax import config  # noqa: E402
 from navjax.classical import bug  # noqa: E402
 from navjax.env import PAPER_SCENES, SUCCESS  # noqa: E402
 from navjax.env.layouts import SCENARIOS as LAYOUT_SCENARIOS  # noqa: E402
@@ -161,6 +162,11 @@ def main(argv=None) -> int:
         "--scenarios", nargs="*", default=[], help="also episodes drawn here of these scenarios"
     )
     ap.add_argument("--seed", type=int, default=0, help="the eval_key seed of drawn episodes")
+    ap.add_argument(
+        "--mix",
+        help="only this config's training mix: each policy on its final evaluation's "
+        "episodes (no bound)",
+    )
     ap.add_argument("--bounds", default="results/generalise-bounds.json")
     ap.add_argument("--out", default="results/generalise.json")
     ap.add_argument("--figure", default="results/figures/generalise.png")
@@ -173,6 +179,8 @@ def main(argv=None) -> int:
         if args.figure_layouts:
             return figure_layouts()
         policies = {Path(r).name: navjax.load_policy(r) for r in args.run}
+        if args.mix:
+            return on_mix(args.mix, policies)
         paths = sorted(HELDOUT_DIR.glob("*.npz"))
         if not paths:
             raise suites.SuiteError(f"{HELDOUT_DIR} holds no suite; run with --build first")
@@ -181,7 +189,13 @@ def main(argv=None) -> int:
         loaded = {p: suites.load(p).first(args.episodes) for p in paths}
         for name in args.scenarios:
             loaded[name] = suites.draw(name, args.seed, args.episodes)
-    except (navjax.PolicyError, suites.SuiteError, ValueError, FileExistsError) as err:
+    except (
+        navjax.PolicyError,
+        suites.SuiteError,
+        ValueError,
+        FileExistsError,
+        config.ConfigError,
+    ) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     record = evaluate_all(loaded, policies, args)
@@ -195,6 +209,32 @@ def main(argv=None) -> int:
     m = record["machine"]
     print(f"\n{m['cpu']}, {m['cores']} cores, f32 matmul {m['matmul_gflops']} GFLOP/s; "
           f"wrote {out} and {args.figure}")  # fmt: skip
+    return 0
+
+
+def on_mix(path: str, policies: dict) -> int:
+    """Each policy on a config's training mix: the episodes of its final evaluation
+    (``eval_key(train.eval_seed)``, ``train.eval_episodes`` of them)."""
+    from navjax.evaluation.rollouts import eval_key, evaluate
+    from navjax.spec import resolve
+
+    spec = resolve(config.load(path))
+    if not spec.cfg.env.mix:
+        raise ValueError(f"{path}: env.mix is empty; --mix needs a config with a mix")
+    t = spec.cfg.train
+    lines = [
+        f"| policy | Rs (%) on the mix of {path} | Rc (%) | Rl (%) |",
+        "| --- | ---: | ---: | ---: |",
+    ]
+    for name, policy in policies.items():
+        params = spec.params.replace(episode=0.0, state_space=policy.state_space)
+        r = evaluate(policy, params, eval_key(t.eval_seed), t.eval_episodes, width=200)
+        lines.append(f"| {name} | " + " | ".join(
+            f"{r[k]['value']:.1f} [{r[k]['ci95'][0]:.1f}, {r[k]['ci95'][1]:.1f}]"
+            for k in ("Rs", "Rc", "Rl")) + " |")  # fmt: skip
+    m = machine()
+    print("\n".join(lines))
+    print(f"\n{m['cpu']}, {m['cores']} cores, f32 matmul {m['matmul_gflops']} GFLOP/s")
     return 0
 
 
@@ -266,8 +306,15 @@ def table(record: dict, what: str = "Rs") -> str:
     return "\n".join(lines)
 
 
+def _group(suite: str) -> str:
+    if suite.startswith("heldout/"):
+        return "held out"
+    return "paper suites" if suite in PAPER_SCENES else "training families"
+
+
 def figure(record: dict, path: Path) -> None:
-    """Grouped bars: each policy's Rs per suite, the bound as a black tick."""
+    """Grouped bars: each policy's Rs per suite, the bound as a black tick; the
+    held-out suite, the paper's suites and the training families apart."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -277,15 +324,22 @@ def figure(record: dict, path: Path) -> None:
     names = list(rows[0]["policies"]) if rows else []
     x = np.arange(len(rows))
     width = 0.8 / max(1, len(names))
-    fig, ax = plt.subplots(figsize=(max(8, 0.6 * len(rows) + 2), 4))
+    fig, ax = plt.subplots(figsize=(max(8, 0.6 * len(rows) + 2), 4.6))
     for k, n in enumerate(names):
         ax.bar(x + (k - (len(names) - 1) / 2) * width, [r["policies"][n]["Rs"] for r in rows],
                width, label=n)  # fmt: skip
     ax.scatter(x, [r["bound"] for r in rows], marker="_", s=400, color="black", label="bound")
+    groups = [_group(r["suite"]) for r in rows]
+    for i in range(len(rows)):
+        if i == 0 or groups[i] != groups[i - 1]:
+            if i:
+                ax.axvline(i - 0.5, color="0.6", lw=0.8)
+            ax.text(i - 0.4, 103, groups[i], fontsize=8, va="bottom")
     ax.set_xticks(x, [r["suite"].replace("heldout/", "") for r in rows], rotation=60, ha="right")
     ax.set_ylabel("Rs (%)")
-    ax.set_ylim(0, 105)
-    ax.legend(fontsize=7, ncol=min(4, len(names) + 1), loc="lower left")
+    ax.set_ylim(0, 110)
+    ax.set_xlim(-0.6, len(rows) - 0.4)
+    ax.legend(fontsize=7, ncol=len(names) + 1, loc="lower center", bbox_to_anchor=(0.5, 1.06))
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)

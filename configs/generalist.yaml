@@ -3,10 +3,14 @@
 # and movers (0.05-0.3 m/s), and the structured layouts of navjax.env.layouts (walls,
 # shelves, corridors, rooms, cups and dead ends, with clutter or movers). Its stop rule
 # reads held-out episodes drawn from this same mix (train.eval_scenario: mix), never
-# the held-out suite of suites/heldout/.
+# the held-out suite of suites/heldout/. The distance reward reads the geodesic
+# distance (the way around the static obstacles, navjax.env.geodesic; ours): on the
+# mix it beat the straight line, 39.2% against 34.2% Rs after 2 M steps.
 base: fast.yaml
 name: generalist
 env:
+  params:
+    reward_distance: geodesic
   mix:
     - scenario: train
       weight: 0.2

@@ -202,7 +202,7 @@ def main(argv=None) -> int:
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(record, indent=1))
-    tables = "\n\n".join(table(record, w) for w in ("Rs", "RcRl", "path"))
+    tables = "\n\n".join([summary(record)] + [table(record, w) for w in ("Rs", "RcRl", "path")])
     out.with_suffix(".md").write_text(tables + "\n")
     print(tables)
     figure(record, Path(args.figure))
@@ -310,6 +310,29 @@ def _group(suite: str) -> str:
     if suite.startswith("heldout/"):
         return "held out"
     return "paper suites" if suite in PAPER_SCENES else "training families"
+
+
+def summary(record: dict) -> str:
+    """Markdown, a row per policy: its mean Rs over the held-out suite (and as a share
+    of the bound) and over the paper's suites, and the bounds' means."""
+    groups = {g: [r for r in record["rows"] if _group(r["suite"]) == g]
+              for g in ("held out", "paper suites")}  # fmt: skip
+    names = list(record["rows"][0]["policies"]) if record["rows"] else []
+    lines = ["| policy | held-out suite: mean Rs (% of bound) | paper suites: mean Rs |",
+             "| --- | ---: | ---: |"]  # fmt: skip
+
+    def mean(rows, f):
+        return float(np.mean([f(r) for r in rows])) if rows else float("nan")
+
+    held, paper = groups["held out"], groups["paper suites"]
+    for n in names:
+        rs = mean(held, lambda r, n=n: r["policies"][n]["Rs"])
+        share = mean(held, lambda r, n=n: r["policies"][n]["of_bound"] or 0.0)
+        lines.append(f"| {n} | {rs:.1f} ({share:.0f}) | "
+                     f"{mean(paper, lambda r, n=n: r['policies'][n]['Rs']):.1f} |")  # fmt: skip
+    lines.append(f"| the bound | {mean(held, lambda r: r['bound']):.1f} | "
+                 f"{mean(paper, lambda r: r['bound']):.1f} |")  # fmt: skip
+    return "\n".join(lines)
 
 
 def figure(record: dict, path: Path) -> None:

@@ -75,6 +75,7 @@ def test_table_and_figure(gen, tmp_path):
     assert "| heldout/movers-any | 100.0 (static part) | 80.0 (80) | 10.0 (10) |" in text
     assert "| held-out mean | 100.0 | 60.0 (60) | 15.0 (15) |" in text
     assert "| heldout/cup-wide | 100.0 | 1.200 | - |" in gen.table(record, "path")
+    assert "| a | 60.0 (60) | nan |" in gen.summary(record)  # no paper suite in it
     gen.figure(record, tmp_path / "g.png")
     assert (tmp_path / "g.png").stat().st_size > 5_000
 

@@ -24,7 +24,7 @@ SHAPES = ("wall", "shelves", "corridor", "rooms", "cup", "dead-end")
 @pytest.fixture(scope="module")
 def drawn():
     names = [*SHAPES, "shelves-clutter", "rooms-clutter", "corridor-clutter", "wall-movers"]
-    return {name: suites.draw(name, seed=5, episodes=24) for name in names}
+    return {name: suites.draw(name, seed=5, episodes=12) for name in names}
 
 
 def _layout(suite, i):

@@ -33,6 +33,7 @@ def test_an_open_field_is_flown_straight_to_the_goal():
     assert np.all(res["path_length"] < straight + 0.2)
 
 
+@pytest.mark.slow
 def test_it_finds_the_opening_of_a_wall_given_time(wall):
     res = _fly(wall, bug(wall.params))
     assert np.mean(res["outcome"] == 1) >= 0.9

@@ -48,6 +48,7 @@ def test_an_open_field_is_the_straight_line_within_the_grid():
         assert straight - 0.2 <= d <= 1.09 * straight + 0.2
 
 
+@pytest.mark.slow
 def test_movers_are_left_out_and_a_closed_way_falls_back_to_the_line():
     env, p = navjax.make_env("wall-movers", reward_distance="geodesic")
     _, state = env.reset(jax.random.key(1), p)

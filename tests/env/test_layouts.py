@@ -96,6 +96,7 @@ def test_movers_never_move_the_layout(drawn):
     assert np.all(lay == 0) and np.any(np.asarray(ob.velocity[:, :30]) != 0)
 
 
+@pytest.mark.slow
 def test_a_path_always_exists(drawn):
     for name, suite in drawn.items():
         if name.endswith("-movers"):

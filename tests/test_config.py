@@ -32,8 +32,18 @@ ADDED_OFF = {
 @pytest.mark.parametrize(
     "name",
     [
-        "ours", "sac", "td3", "ddpg", "model1", "model2", "paper", "smoke", "fast", "fast-mjx",
-        "generalist", "navjax",
+        "ours",
+        "sac",
+        "td3",
+        "ddpg",
+        "model1",
+        "model2",
+        "paper",
+        "smoke",
+        "fast",
+        "fast-mjx",
+        "generalist",
+        "navjax",
     ],  # fmt: skip
 )
 def test_shipped_configs_load(name):

@@ -191,7 +191,12 @@ def make_params(scenario: str = "train", **overrides: Any) -> EnvParams:
         if name in values and values[name] < 0:
             raise ValueError(f"{scenario}: {name}={values[name]} must be >= 0")
     rounds = values.pop("placement_rounds", None)
-    values["layout_slots"] = layouts.LAYOUT_SLOTS if values.get("layout", 0) else 0
+    slots = layouts.LAYOUT_SLOTS if values.get("layout", 0) else 0
+    if values.setdefault("layout_slots", slots) != slots:
+        raise ValueError(
+            f"{scenario}: layout_slots={values['layout_slots']} is derived from the layout "
+            f"({slots} here); leave it out"
+        )
     params = EnvParams(**values)
     check_relations(params, scenario)
     needed = required_placement_rounds(params)

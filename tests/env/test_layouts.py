@@ -128,6 +128,7 @@ def test_a_cup_is_a_trap_and_a_closed_wall_has_no_path(drawn):
         ("cup", {"layout_depth": 6.0}, "the cup reaches within"),
         ("wall", {"layout": "maze"}, "layout='maze' must be one of"),
         ("wall", {"layout_tilt": 2.0}, "layout_tilt=2.0 must be in [0, pi/2)"),
+        ("wall", {"layout_slots": 4}, "layout_slots=4 is derived from the layout (10 here)"),
     ],
 )
 def test_bad_layouts_are_named(scenario, overrides, message):

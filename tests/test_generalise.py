@@ -86,3 +86,10 @@ def test_a_missing_heldout_suite_is_one_line(gen, monkeypatch, tmp_path, capsys)
     assert capsys.readouterr().err.strip() == (
         f"error: {tmp_path} holds no suite; run with --build first"
     )
+
+
+def test_turned_goals_keep_their_distance_from_the_start(load_benchmark):
+    directions = load_benchmark("directions")
+    turned = np.asarray(directions.turned_goals("dynamic-3", 90.0))
+    np.testing.assert_allclose(turned, [[-14.0, -7.0]], atol=1e-9)  # (0, 7) about (0, -7)
+    assert len(directions.turned_goals("train", 45.0)) == 4

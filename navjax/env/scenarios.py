@@ -361,12 +361,12 @@ def _with_scene(path, spec: dict, rows: list[dict], params: EnvParams) -> EnvPar
     sizes = [r.get("size", default_size[KINDS[r["kind"]]]) for r in rows]
     lengths = [r.get("half_length", size) for r, size in zip(rows, sizes, strict=True)]
     h = float(params.field_half_size)
-    for r in rows:
-        if max(abs(c) for c in r["center"]) > h:
+    for r, size, length in zip(rows, sizes, lengths, strict=True):
+        reach = math.hypot(size, length) if r["kind"] == "box" else size
+        if max(abs(c) for c in r["center"]) - reach > h:  # a wall may stick out of the field
             i = spec["obstacles"].index(r)
-            raise SceneError(
-                f"{path}: obstacles[{i}].center={r['center']} lies outside the field [-{h}, {h}]^2"
-            )
+            where = f"{path}: obstacles[{i}].center={r['center']}"
+            raise SceneError(f"{where} lies wholly outside the field [-{h}, {h}]^2")
     n = len(rows)
     obstacles = Obstacles.create(
         jnp.asarray(np.array([r["center"] for r in rows], np.float32).reshape(n, 2)),

@@ -16,6 +16,7 @@ from navjax import suite as suite_lib
 from navjax.env import SceneError, make_env, read_scene, write_scene
 from navjax.env.scenarios import PAPER_SCENES
 from navjax.evaluate import eval_key, run_episodes, run_scenes_host
+from navjax.evaluation import suites
 from navjax.spec import resolve
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -60,6 +61,26 @@ def test_a_scene_file_is_a_scenario_that_starts_as_written(tmp_path):
     back = make_env(str(tmp_path / "back.yaml"))[1].scene
     for a, b in zip(jax.tree.leaves(params.scene), jax.tree.leaves(back), strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def test_a_drawn_layout_goes_to_a_scene_file_and_back_as_rectangles(tmp_path):
+    """A wall's rectangles (half_length beside size) survive a scene file and a suite."""
+    suite = suites.draw("wall-clutter", seed=0, episodes=2)
+    scene = suite.scene(0)
+    write_scene(tmp_path / "wall.yaml", scene)
+    assert "half_length" in (tmp_path / "wall.yaml").read_text()
+    back = make_env(str(tmp_path / "wall.yaml"))[1].scene
+    on = np.asarray(scene.obstacles.active)
+    for name in ("center", "size", "half_length", "angle"):  # the same values, cylinders first
+        want = np.asarray(getattr(scene.obstacles, name))[on].ravel()
+        got = np.asarray(getattr(back.obstacles, name)).ravel()
+        assert sorted(want.tolist()) == sorted(got.tolist()), name
+    suites.save(suite, tmp_path / "wall.npz")
+    loaded = suites.load(tmp_path / "wall.npz")
+    np.testing.assert_array_equal(
+        loaded.scenes.obstacles.half_length, suite.scenes.obstacles.half_length
+    )
+    assert loaded.params.layout_slots == suite.params.layout_slots == 10
 
 
 def test_a_scene_file_serves_gymnasium(tmp_path):

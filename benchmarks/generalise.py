@@ -118,13 +118,14 @@ def bound_of(path: Path, suite, cache: dict) -> dict:
     return cache[key]
 
 
+def _shortest(bound: dict) -> np.ndarray:
+    return np.array([np.nan if x is None else x for x in bound["shortest"]])
+
+
 def possible_in_time(bound: dict, params) -> np.ndarray:
     """(E,) the bound's episodes where a path may exist that a flight can cover before
-    the timeout (`navjax.evaluation.feasibility.Feasibility.in_time`)."""
-    shortest = np.array([np.nan if x is None else x for x in bound["shortest"]])
-    b = F.Feasibility(np.asarray(bound["static"]), np.asarray(bound["possible"]),
-                      np.zeros(len(shortest), bool), shortest, shortest, F.RESOLUTION)  # fmt: skip
-    return b.in_time(params)
+    the timeout (`navjax.evaluation.feasibility.in_time`)."""
+    return F.in_time(np.asarray(bound["possible"]), _shortest(bound), params)
 
 
 def row(policy, suite, bound: dict) -> dict:
@@ -133,7 +134,7 @@ def row(policy, suite, bound: dict) -> dict:
     outcome = np.asarray(res["outcome"])
     success = outcome == SUCCESS
     possible = possible_in_time(bound, suite.params)
-    shortest = np.array([np.nan if x is None else x for x in bound["shortest"]])
+    shortest = _shortest(bound)
     both = success & possible & np.isfinite(shortest)
     ratio = np.asarray(res["path_length"])[both] / shortest[both]
     rs = 100.0 * float(success.mean())

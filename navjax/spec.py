@@ -17,6 +17,9 @@ from typing import Any
 from navjax import config as config_lib
 from navjax.env import EnvParams, NavEnv, make_env, make_mixed_env
 
+# EnvParams overrides that shape training's reward only; evaluations leave them out.
+TRAINING_ONLY = ("reward_distance",)
+
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Spec:
@@ -47,7 +50,9 @@ def resolve(cfg: config_lib.Config | Spec) -> Spec:
         cfg=cfg,
         env=env,
         params=params,
-        eval_overrides=overrides,
+        # Evaluations read outcomes: a training-only reward signal would cost every
+        # evaluation episode its start-up work for nothing.
+        eval_overrides={k: v for k, v in overrides.items() if k not in TRAINING_ONLY},
         devices=devices,
         identity=config_lib.program_identity(cfg),
     )

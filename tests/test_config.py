@@ -175,3 +175,11 @@ def test_bad_values_give_one_line_errors(override, match):
 def test_missing_file():
     with pytest.raises(config.ConfigError, match="does not exist"):
         config.load("no/such.yaml")
+
+
+def test_evaluations_leave_out_the_training_only_reward_signal():
+    from navjax.spec import resolve
+
+    spec = resolve(config.load(CONFIGS / "generalist.yaml"))
+    assert spec.params.reward_distance == "geodesic"
+    assert "reward_distance" not in spec.eval_overrides

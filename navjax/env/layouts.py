@@ -185,14 +185,14 @@ def draw(key: jax.Array, params, start: jnp.ndarray, goal: jnp.ndarray) -> Layou
         "rooms": (goal_room[0] + start_room[0], goal_room[1] + start_room[1]),
         "cup": _placed(*_cup(p), (p.layout_offset, side), turns[0]),
     }
-    families["shelves"] = families["wall"]
     which = jnp.asarray(p.layout)
     picked = _arrays([], [], dtype)
     for name, (rects, keeps) in families.items():
         arrays = _arrays(rects, keeps, dtype)
-        picked = jax.tree.map(
-            lambda x, y, n=name: jnp.where(which == LAYOUTS.index(n), y, x), picked, arrays
-        )
+        chosen = which == LAYOUTS.index(name)
+        if name == "wall":  # shelves are walls in rows: one builder serves both
+            chosen |= which == LAYOUTS.index("shelves")
+        picked = jax.tree.map(lambda x, y, c=chosen: jnp.where(c, y, x), picked, arrays)
     (a, b, hu, hv, ang, on), (ka, kb, kon) = picked
     x, y = _rot(a, b, heading)
     kx, ky = _rot(ka, kb, heading)

@@ -67,8 +67,7 @@ class Feasibility:
 
     def in_time(self, params: EnvParams) -> np.ndarray:
         """(E,) whether a path may exist that a flight can cover before its timeout."""
-        reach = float(params.max_speed) * float(params.dt) * int(params.max_steps)
-        return self.possible & ~(self.shortest > GRID_EXCESS * reach)
+        return in_time(self.possible, self.shortest, params)
 
     def summary(self) -> dict:
         """Fractions over the static episodes, and the mean ratio of the shortest path
@@ -88,6 +87,13 @@ class Feasibility:
             # With movers="drop": the static part's bound over the moving episodes.
             "possible_static_part": float(self.possible[~s].mean()) if n < s.size else None,
         }
+
+
+def in_time(possible: np.ndarray, shortest: np.ndarray, params: EnvParams) -> np.ndarray:
+    """(E,) ``possible`` and a ``shortest`` (NaN: not searched) no more than
+    `GRID_EXCESS` times what a flight covers before its timeout."""
+    reach = float(params.max_speed) * float(params.dt) * int(params.max_steps)
+    return np.asarray(possible) & ~(np.asarray(shortest) > GRID_EXCESS * reach)
 
 
 def cell_centres(field_half_size: float, h: float) -> np.ndarray:

@@ -44,7 +44,7 @@ def _target(spec: Spec) -> tuple:
     """What the run's evaluations fly: ``(scenario, overrides)``, or the training mix's
     params themselves for ``train.eval_scenario: mix``."""
     if spec.cfg.train.eval_scenario == config_lib.MIX:
-        return spec.params.replace(episode=0.0), {}
+        return spec.params.replace(episode=0.0, reward_distance="euclidean"), {}
     return spec.cfg.train.eval_scenario, spec.eval_overrides
 
 

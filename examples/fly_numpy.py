@@ -28,9 +28,10 @@ def load_policy(path: str):
     meta = {k.removeprefix("navjax."): v for k, v in raw.items() if k.startswith("navjax.")}
     for k in ("fov", "range_min", "range_max", "max_speed", "max_yaw_rate", "dt"):
         meta[k] = float(meta[k])
-    for k in ("field_half_size", "goal_radius", "collision_clearance"):
-        meta[k] = float(meta[k])
+    for k in ("field_half_size", "goal_radius", "collision_clearance", "memory_decay"):
+        meta[k] = float(meta.get(k, "nan"))
     meta["num_beams"] = int(float(meta["num_beams"]))
+    meta["memory_cells"] = int(float(meta.get("memory_cells", "40")))
     return sess, meta
 
 
@@ -58,11 +59,43 @@ class ObservationBuilder:
     def __init__(self, meta):
         self.meta = meta
         self.theta = beam_angles(meta)
+        # "memory": the read points around the UAV, 12 directions x (1.5, 3, 5) m.
+        phi = np.arange(12) * (2 * math.pi / 12)
+        r = np.array([1.5, 3.0, 5.0])
+        self.offsets = (r[None, :, None] * np.stack([np.cos(phi), np.sin(phi)], -1)[:, None])
+        self.offsets = self.offsets.reshape(-1, 2).astype(np.float32)
         self.reset()
 
     def reset(self):
         self.prev = None  # (scan, yaw, v, yaw rate) of the last call
         self.calls = 0
+        n = self.meta["memory_cells"]
+        self.grid = np.zeros((n, n, 2), np.float32)  # hits, visits
+
+    def _cells(self, points):
+        n, h = self.meta["memory_cells"], np.float32(self.meta["field_half_size"])
+        idx = np.floor((points + h) * np.float32(n / (2 * h))).astype(int)
+        return np.clip(idx, 0, n - 1), np.all((idx >= 0) & (idx < n), axis=-1)
+
+    def memory(self, scan, x, y, yaw) -> np.ndarray:
+        """The memory's 72 entries: fade, mark this scan's hits and the UAV's cell,
+        then read hits and visits at the points around it (outside the field: a hit)."""
+        m, pos = self.meta, np.array([x, y], np.float32)
+        if self.calls > 1:
+            self.grid *= np.float32(m["memory_decay"])
+        ang = np.float32(yaw) + self.theta.astype(np.float32)
+        ends = pos + scan[:, None].astype(np.float32) * np.stack([np.cos(ang), np.sin(ang)], -1)
+        idx, inside = self._cells(ends)
+        hit = inside & (scan < m["range_max"] - 1e-3)
+        self.grid[idx[hit, 0], idx[hit, 1], 0] = 1.0
+        (cx, cy), _ = self._cells(pos)
+        self.grid[cx, cy, 1] = min(self.grid[cx, cy, 1] + np.float32(0.05), 1.0)
+        c, s = np.cos(np.float32(yaw)), np.sin(np.float32(yaw))
+        o = self.offsets
+        world = pos + np.stack([c * o[:, 0] - s * o[:, 1], s * o[:, 0] + c * o[:, 1]], -1)
+        idx, inside = self._cells(world)
+        cells = self.grid[idx[:, 0], idx[:, 1]]
+        return np.concatenate([np.where(inside, cells[:, 0], 1.0), np.where(inside, cells[:, 1], 0.0)])
 
     def __call__(self, scan, x, y, yaw, goal, v, w) -> np.ndarray:
         m = self.meta
@@ -94,6 +127,8 @@ class ObservationBuilder:
         else:  # "proposed": (d_i, theta_i) pairs, yaw, scan changes, yaw change, tail
             pairs = np.stack([scan / r, self.theta / pi], -1).reshape(-1)
             obs = [*pairs, yaw / pi, *(d_scan / r), d_yaw / pi, *tail]
+            if m["state_space"] == "memory":  # then the map-like memory
+                obs += [*self.memory(scan, x, y, yaw)]
         return np.asarray(obs, np.float32)
 
 

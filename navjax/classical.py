@@ -78,8 +78,11 @@ class Bug:
         """Beams (n, B), goal distance (n,) and bearing (n,) from observations."""
         raw = obs * self.scales
         b = self.num_beams
-        beams = raw[..., 0 : 2 * b : 2] if self.state_space == "proposed" else raw[..., :b]
-        return beams, raw[..., -2], raw[..., -1]
+        if self.state_space == "baseline":
+            beams, tail = raw[..., :b], raw[..., b:]
+        else:  # proposed, and memory's proposed part
+            beams, tail = raw[..., 0 : 2 * b : 2], raw[..., : 3 * b + 8]
+        return beams, tail[..., -2], tail[..., -1]
 
     def step(self, carry: dict, obs: jnp.ndarray):
         """Actions (n, 2) and the new memory for observations (n, obs_size)."""

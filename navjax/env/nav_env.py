@@ -21,7 +21,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from navjax.env import dynamics, geodesic, geometry, observation, reward, scene
+from navjax.env import dynamics, geodesic, geometry, memory, observation, reward, scene
 from navjax.env.lidar import lidar, sense
 from navjax.env.params import MIX_FIELDS, EnvParams
 from navjax.env.state import EnvState
@@ -99,6 +99,7 @@ class NavEnv:
         obstacles = start.obstacles
         goal = start.goal
         zero = jnp.zeros((), yaw.dtype)
+        beams = lidar(pos, yaw, obstacles, params)
         state = EnvState(
             pos=pos,
             yaw=yaw,
@@ -109,7 +110,7 @@ class NavEnv:
             v_yaw=zero,
             a_lin=zero,
             a_yaw=zero,
-            beam_distances=lidar(pos, yaw, obstacles, params),
+            beam_distances=beams,
             beam_delta=jnp.zeros(params.num_beams, yaw.dtype),
             yaw_delta=zero,
             path_length=zero,
@@ -119,6 +120,9 @@ class NavEnv:
                 geodesic.distance_field(obstacles, goal, params)
                 if params.reward_distance == "geodesic"
                 else None
+            ),
+            memory=(
+                memory.initial(pos, yaw, beams, params) if params.state_space == "memory" else None
             ),
         )
         return observation.observe(state, params), state
@@ -186,6 +190,10 @@ class NavEnv:
             path_length=state.path_length + flown,
             body=body,
         )
+        if state.memory is not None:
+            new_state = new_state.replace(
+                memory=memory.update(state.memory, pos, yaw, beams, params)
+            )
         info = {
             "outcome": outcome,
             "truncated": timeout,

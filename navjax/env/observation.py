@@ -3,6 +3,8 @@
 ``baseline`` (31): d_1..d_25, v_lin, v_yaw, a_lin, a_yaw, d_goal, beta.
 ``proposed`` (83): d_1, theta_1, ..., d_25, theta_25, alpha | Dd_1..Dd_25, Dalpha |
 v_lin, v_yaw, a_lin, a_yaw, d_goal, beta.
+``memory`` (155, ours): the proposed 83, then the map-like memory's 72 entries
+(`navjax.env.memory`), already in [0, 1] (scale 1).
 
 Normalisation divides each entry by its scale: distances and their changes by
 range_max, angles by pi, velocities by their limits, accelerations by the largest
@@ -13,6 +15,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from navjax.env import memory
 from navjax.env.dynamics import wrap_angle
 from navjax.env.lidar import beam_angles
 from navjax.env.params import EnvParams, observation_size
@@ -47,7 +50,10 @@ def observation_scales(params: EnvParams) -> jnp.ndarray:
     if params.state_space == "baseline":
         return jnp.concatenate([dist, tail])
     pairs = jnp.stack([dist, jnp.full((nb,), jnp.pi)], axis=-1).reshape(-1)
-    return jnp.concatenate([pairs, jnp.array([jnp.pi]), dist, jnp.array([jnp.pi]), tail])
+    proposed = [pairs, jnp.array([jnp.pi]), dist, jnp.array([jnp.pi]), tail]
+    if params.state_space == "memory":
+        proposed.append(jnp.ones(memory.MEMORY_SIZE))
+    return jnp.concatenate(proposed)
 
 
 def observe(state: EnvState, params: EnvParams, normalize: bool = True) -> jnp.ndarray:
@@ -64,7 +70,7 @@ def observe(state: EnvState, params: EnvParams, normalize: bool = True) -> jnp.n
     )
     if params.state_space == "baseline":
         values = jnp.concatenate([state.beam_distances, tail])
-    elif params.state_space == "proposed":
+    elif params.state_space in ("proposed", "memory"):
         off = set(filter(None, params.ablate.split(",")))
         theta = beam_angles(params) * (0.0 if "beam_angles" in off else 1.0)
         yaw = state.yaw * (0.0 if "yaw" in off else 1.0)
@@ -73,6 +79,9 @@ def observe(state: EnvState, params: EnvParams, normalize: bool = True) -> jnp.n
         values = jnp.concatenate(
             [pairs, yaw[None], delta * state.beam_delta, delta * state.yaw_delta[None], tail]
         )
+        if params.state_space == "memory":
+            seen = memory.read(state.memory, state.pos, state.yaw, params)
+            values = jnp.concatenate([values, seen])
     else:
         raise ValueError(f"unknown state_space {params.state_space!r}")
     assert values.shape == (observation_size(params.state_space, params.num_beams),)
@@ -80,13 +89,20 @@ def observe(state: EnvState, params: EnvParams, normalize: bool = True) -> jnp.n
 
 
 def observation_bounds(params: EnvParams) -> tuple[jnp.ndarray, jnp.ndarray]:
-    """Lower and upper bounds of the normalised observation, each (31,) or (83,).
+    """Lower and upper bounds of the normalised observation, each (31,), (83,) or (155,).
 
     Every entry lies in [-1, 1] (distances in [range_min, range_max] / range_max,
-    angles and velocities over their limits), but d_goal, which is over the field's
-    diagonal and may pass 1 slightly on a step that leaves the field: its bound is 1.1.
+    angles and velocities over their limits, the memory in [0, 1]), but d_goal, which
+    is over the field's diagonal and may pass 1 slightly on a step that leaves the
+    field: its bound is 1.1.
     """
     size = observation_size(params.state_space, params.num_beams)
     low = jnp.full((size,), -1.0)
-    high = jnp.ones((size,)).at[-2].set(1.1)
+    high = jnp.ones((size,)).at[goal_index(params)].set(1.1)
     return low, high
+
+
+def goal_index(params: EnvParams) -> int:
+    """The index of d_goal in the observation (beta follows it)."""
+    own = "baseline" if params.state_space == "baseline" else "proposed"
+    return observation_size(own, params.num_beams) - 2

@@ -21,11 +21,12 @@ import numpy as np
 from flax import struct
 
 from navjax.env.layouts import check_layout, keep_outs
+from navjax.env.memory import MEMORY_SIZE
 
 if TYPE_CHECKING:
     from navjax.env.geometry import Scene
 
-STATE_SPACES = ("baseline", "proposed")
+STATE_SPACES = ("baseline", "proposed", "memory")
 REWARD_SCHEDULES = ("dynamic", "model1", "model2", "fixed")
 OBSTACLE_DIRECTIONS = ("x", "any")
 ABLATIONS = ("beam_angles", "yaw", "deltas")
@@ -145,7 +146,10 @@ class EnvParams:
     Static fields (shapes and code paths)
       max_cylinders, max_boxes: obstacle slots; slots [0, max_cylinders) hold
         cylinders and the rest boxes. num_beams: LiDAR beams (25).
-      state_space: "baseline" (31) or "proposed" (83).
+      state_space: "baseline" (31), "proposed" (83), or "memory" (ours: 155, the
+        proposed state then a map-like memory of past LiDAR hits and visits read
+        around the UAV, `navjax.env.memory`); memory_cells: that memory's grid, cells
+        a side (40: 0.5 m cells on the 20 m field).
       ablate: parts of the proposed state to zero, comma-separated from "beam_angles",
         "yaw", "deltas" (ablation studies; the observation keeps its size).
       reward_schedule: "dynamic", "model1", "model2" or "fixed".
@@ -209,6 +213,8 @@ class EnvParams:
     lin_accel_weight: float = 0.02
     yaw_accel_weight: float = 0.01
     episode: float = 0.0
+    # Memory (state_space="memory").
+    memory_decay: float = 0.995
     # Static.
     max_cylinders: int = struct.field(pytree_node=False, default=75)
     max_boxes: int = struct.field(pytree_node=False, default=75)
@@ -223,6 +229,7 @@ class EnvParams:
     layout_slots: int = struct.field(pytree_node=False, default=0)
     reward_distance: str = struct.field(pytree_node=False, default="euclidean")
     geodesic_cells: int = struct.field(pytree_node=False, default=80)
+    memory_cells: int = struct.field(pytree_node=False, default=40)
 
     @property
     def may_move(self) -> jnp.ndarray:
@@ -247,11 +254,14 @@ class EnvParams:
 
 
 def observation_size(state_space: str, num_beams: int = 25) -> int:
-    """Length of the observation vector: 31 (baseline) or 83 (proposed) for 25 beams."""
+    """Length of the observation vector: 31 (baseline), 83 (proposed) or 155 (memory)
+    for 25 beams."""
     if state_space == "baseline":
         return num_beams + 6
     if state_space == "proposed":
         return 2 * num_beams + 1 + num_beams + 1 + 6
+    if state_space == "memory":
+        return observation_size("proposed", num_beams) + MEMORY_SIZE
     raise ValueError(f"state_space={state_space!r} is not one of {STATE_SPACES}")
 
 
@@ -335,14 +345,20 @@ def check_relations(p: EnvParams, scenario: str) -> None:
     bad = [a for a in filter(None, p.ablate.split(",")) if a not in ABLATIONS]
     if bad:
         raise ValueError(f"{scenario}: ablate={p.ablate!r}: {bad[0]!r} is not one of {ABLATIONS}")
-    if p.ablate and p.state_space != "proposed":
-        raise ValueError(f"{scenario}: ablate={p.ablate!r} applies to state_space='proposed' only")
+    if p.ablate and p.state_space == "baseline":
+        raise ValueError(
+            f"{scenario}: ablate={p.ablate!r} applies to the proposed state (and memory's) only"
+        )
     if not 0 <= p.min_active_fraction <= 1:
         raise ValueError(
             f"{scenario}: min_active_fraction={p.min_active_fraction} must be in [0, 1]"
         )
     if not 0 < p.placement_failure_rate < 1:
         raise ValueError(f"{scenario}: placement_failure_rate must be in (0, 1)")
+    if not 0 <= p.memory_decay <= 1:
+        raise ValueError(f"{scenario}: memory_decay={p.memory_decay} must be in [0, 1]")
+    if not 2 <= p.memory_cells <= 400:
+        raise ValueError(f"{scenario}: memory_cells={p.memory_cells} must be in [2, 400]")
     if p.range_min >= p.range_max:
         raise ValueError(f"{scenario}: range_min={p.range_min} must be below range_max")
     if p.num_beams < 2:

@@ -31,6 +31,7 @@ class _StateFields:
     misplaced: jnp.ndarray
     body: jnp.ndarray | None
     geo: jnp.ndarray | None
+    memory: jnp.ndarray | None
 
 
 @struct.dataclass
@@ -47,7 +48,9 @@ class EnvState(_StateFields):
     then qvel (world-frame velocity, body-frame rates), whose planar pose ``pos`` and
     ``yaw`` repeat; v_lin and v_yaw are then the command, not the body's velocity.
     geo: None, or with ``reward_distance="geodesic"`` the episode's distance field to
-    the goal (n, n) m (`navjax.env.geodesic`).
+    the goal (n, n) m (`navjax.env.geodesic`). memory: None, or with
+    ``state_space="memory"`` the grid of past hits and visits (n, n, 2)
+    (`navjax.env.memory`).
     """
 
 
@@ -69,22 +72,32 @@ class VecEnvState(_StateFields):
 
     def env(self, i) -> EnvState:
         """Environment ``i``'s `EnvState` (``i`` may be traced)."""
-        axes = vmap_axes(self.obstacles, self.body is not None)
+        axes = state_axes(self)
         return jax.tree.map(lambda x, ax: jnp.take(x, i, axis=ax), as_env_state(self), axes)
 
 
-def vmap_axes(obstacles: Obstacles, body: bool = False, geo: bool = False) -> EnvState:
+def vmap_axes(
+    obstacles: Obstacles, body: bool = False, geo: bool = False, memory: bool = False
+) -> EnvState:
     """``jax.vmap`` axes of a batched state in `VecEnvState`'s layout, as an `EnvState`
     tree: 1 for the obstacle arrays (slot-major), 0 for the rest; ``body``: whether the
     state carries a rigid body (``dynamics="mjx"``), ``geo`` a distance field
-    (``reward_distance="geodesic"``)."""
+    (``reward_distance="geodesic"``), ``memory`` a memory grid
+    (``state_space="memory"``)."""
     axes = {f.name: 0 for f in dataclasses.fields(EnvState)}
     axes.update(
         body=0 if body else None,
         geo=0 if geo else None,
+        memory=0 if memory else None,
         obstacles=jax.tree.map(lambda _: 1, obstacles),
     )
     return EnvState(**axes)
+
+
+def state_axes(state) -> EnvState:
+    """`vmap_axes` of a batched state (`VecEnvState`, or an `EnvState` tree of one)."""
+    present = (state.body is not None, state.geo is not None, state.memory is not None)
+    return vmap_axes(state.obstacles, *present)
 
 
 def as_env_state(state: VecEnvState) -> EnvState:

@@ -28,7 +28,14 @@ import jax.numpy as jnp
 from navjax.env.geometry import Obstacles
 from navjax.env.nav_env import NavEnv
 from navjax.env.params import EnvParams
-from navjax.env.state import EnvState, VecEnvState, as_env_state, as_vec_env_state, vmap_axes
+from navjax.env.state import (
+    EnvState,
+    VecEnvState,
+    as_env_state,
+    as_vec_env_state,
+    state_axes,
+    vmap_axes,
+)
 
 
 class VecEnv:
@@ -56,7 +63,10 @@ class VecEnv:
         keys = jax.random.split(key, n)
         layout = Obstacles(*(1,) * 7, params.max_cylinders, params.box_slots)
         axes = vmap_axes(
-            layout, params.dynamics != "kinematic", params.reward_distance == "geodesic"
+            layout,
+            params.dynamics != "kinematic",
+            params.reward_distance == "geodesic",
+            params.state_space == "memory",
         )
         return jax.vmap(self.env.reset, in_axes=(0, None), out_axes=(0, axes))(keys, params)
 
@@ -70,7 +80,7 @@ class VecEnv:
             raise TypeError(f"VecEnv.step takes a VecEnvState, got {type(state).__name__}")
         k_step, k_reset = jax.random.split(key)
         keys = jax.random.split(k_step, self.num_envs)
-        axes = vmap_axes(state.obstacles, state.body is not None, state.geo is not None)
+        axes = state_axes(state)
         obs, batched, reward, done, info = jax.vmap(
             self.env.step, in_axes=(0, axes, 0, None), out_axes=(0, axes, 0, 0, 0)
         )(keys, as_env_state(state), action, params)
@@ -81,7 +91,7 @@ class VecEnv:
     def reset_done(self, key, done, obs, state: VecEnvState, params):
         """Replace the environments where ``done`` (num_envs,) with fresh episodes."""
         size, n = self.reset_batch, self.num_envs
-        axes = vmap_axes(state.obstacles, state.body is not None, state.geo is not None)
+        axes = state_axes(state)
 
         def pending(carry):
             return jnp.any(carry[0])

@@ -38,6 +38,8 @@ META_FIELDS = (
     "field_half_size",
     "goal_radius",
     "collision_clearance",
+    "memory_decay",
+    "memory_cells",
 )
 
 

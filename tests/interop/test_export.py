@@ -63,7 +63,7 @@ def test_the_model_says_what_it_expects(exported):
         assert meta[k] == pytest.approx(float(getattr(params, k)))
 
 
-@pytest.mark.parametrize("space", ["proposed", "baseline"])
+@pytest.mark.parametrize("space", ["proposed", "baseline", "memory"])
 def test_the_numpy_observation_is_navjaxs(exported, space):
     """Fed the raw scan, pose, goal and commands of a real flight, the example's
     builder gives navjax's observation at every step."""
@@ -71,6 +71,7 @@ def test_the_numpy_observation_is_navjaxs(exported, space):
     fly = _example()
     _, meta = fly.load_policy(str(path))
     meta = {**meta, "state_space": space}
+    assert meta["memory_cells"] == 40 and meta["memory_decay"] == pytest.approx(0.995)
     env, params = make_env("density-1", state_space=space)
     run_params = params.replace(state_space="proposed")
     obs, state = env.reset(jax.random.key(2), params)

@@ -62,6 +62,7 @@ nav:
       - Evaluation and suites: evaluation.md
       - Generalisation: generalisation.md
       - The paper's reproduction: reproduction.md
+      - The paper's own budget: paper-protocol.md
       - Speed: speed.md
       - Reliability: reliability.md
   - Interoperability:

@@ -1,0 +1,78 @@
+"""benchmarks/paper_protocol.py: exports at training budgets from one vmapped run, the
+exact sign-flip test, the paper's convergence measure and the report."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import navjax
+from navjax import config
+
+
+@pytest.fixture(scope="module")
+def pp(load_benchmark):
+    return load_benchmark("paper_protocol")
+
+
+def test_every_config_is_the_papers_regime(pp):
+    for model in (*pp.MODELS, *pp.WIDE):
+        cfg = config.load(pp.CONFIGS / f"{model}.yaml")
+        assert cfg.env.num_envs == 1 and cfg.agent.buffer_size == 10_000
+        assert cfg.train.updates_per_iter == 1 and cfg.env.episode_budget == 400
+        assert cfg.train.max_episodes == 400
+        wide = model in pp.WIDE
+        assert cfg.agent.hidden == ([256, 256] if wide else [64, 64])
+    assert config.load(pp.CONFIGS / "td3.yaml").agent.algo == "td3"
+    assert config.load(pp.CONFIGS / "ddpg.yaml").env.state_space == "baseline"
+    assert config.load(pp.CONFIGS / "model2.yaml").env.reward_schedule == "model2"
+
+
+def test_the_sign_flip_test_is_exact(pp):
+    assert pp.sign_flip_p([1, 2, 3, 4, 5]) == pytest.approx(1 / 32)
+    assert pp.sign_flip_p([-1, -2, -3, -4, -5]) == pytest.approx(1.0)
+    # Sum 2: of the 8 sign patterns of (1, -1, 2), 3 sum to 2 or more; zeros count twice.
+    assert pp.sign_flip_p([1.0, -1.0, 2.0, 0.0, 0.0]) == pytest.approx(3 / 8)
+
+
+def test_convergence_reads_the_return_curve(pp):
+    # 100 chunks of 4 episodes: returns rise linearly over episodes 0-200, then flat.
+    chunks, done = [], 0
+    for _ in range(100):
+        done += 4
+        r = min(done, 200) * 1.0
+        chunks.append([done, 4, 4 * r])
+    at = pp.convergence({"curve": [chunks], "budgets": [400]})[0]
+    assert 170 <= at <= 215  # 90% of the way from the start to the plateau
+
+
+@pytest.mark.slow
+def test_a_run_exports_every_seed_at_each_budget(pp, tmp_path):
+    small = ["agent.hidden=[8,8]", "agent.batch_size=16", "train.learning_starts=50",
+             "train.iters_per_chunk=100"]  # fmt: skip
+    rec = pp.train_model("sac", [0, 1], [2, 4], tmp_path, small)
+    assert rec["seeds"] == [0, 1] and rec["machine"]["cores"] >= 1
+    for seed in (0, 1):
+        for n in (2, 4):
+            where = pp.export_dir(tmp_path, "sac", seed, n)
+            summary = json.loads((where / "summary.json").read_text())
+            assert summary["episodes"] >= n and summary["seed"] == seed
+            assert navjax.load_policy(where).state_space == "baseline"
+    curve = rec["curve"][0]
+    assert curve[-1][0] >= 4 and sum(c[1] for c in curve) == curve[-1][0]
+
+
+def test_the_report_tests_each_claim(pp):
+    rng = np.random.default_rng(0)
+    results = {}
+    for m, level in (("ours", 90), ("sac", 80)):
+        results[m] = {str(s): {"400": {sc: level + rng.normal() for sc in pp.SCENES}}
+                      for s in range(5)}  # fmt: skip
+    rows = pp.tests(results, "400", pp.CLAIMS)
+    assert [r["claim"] for r in rows] == ["ours > sac"]
+    assert rows[0]["over_seeds"]["p"] == pytest.approx(1 / 32)
+    assert rows[0]["over_scenes"]["p"] == pytest.approx(1 / 1024)
+    text = pp.report(None, results, {})
+    assert "| ours > sac | 5 |" in text and "density-5" in text

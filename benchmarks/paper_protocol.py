@@ -298,6 +298,7 @@ def main(argv=None) -> int:
     ap.add_argument("--suite-episodes", type=int, default=200, help="the first N of each suite")
     ap.add_argument("--report", action="store_true", help="train nothing: evaluate and report")
     ap.add_argument("--out", default="results/paper-protocol")
+    ap.add_argument("--figure", default="results/figures/paper-protocol.png")
     args = ap.parse_args(argv)
     if args.seeds < 1 or min(args.episodes) < 1 or args.suite_episodes < 1:
         ap.error("--seeds, --episodes and --suite-episodes must be >= 1")
@@ -332,7 +333,7 @@ def main(argv=None) -> int:
     results_path.write_text(json.dumps(record, indent=2))
     text = report(out, results, records)
     (out / "results.md").write_text(text)
-    figure(results, ROOT / "results" / "figures" / "paper-protocol.png")
+    figure(results, Path(args.figure))
     print(text)
     return 0
 

@@ -265,5 +265,5 @@ def test_ablated_parts_of_the_proposed_state_are_zero():
     assert np.abs(full[51:77]).max() > 0
     with pytest.raises(ValueError, match="'speed' is not one of"):
         navjax.make_env("train", ablate="speed")
-    with pytest.raises(ValueError, match="proposed' only"):
+    with pytest.raises(ValueError, match="applies to the proposed state"):
         navjax.make_env("train", ablate="yaw", state_space="baseline")

@@ -20,6 +20,7 @@ from navjax.training.errors import Diverged, WriteFailed
 from navjax.training.records import stop_reason
 from navjax.training.run_dir import seed_dir, write_json
 from navjax.training.trainer import Trainer
+from navjax.xla import machine
 
 
 def compile_ahead(spec: Spec, trainer: Trainer, actor) -> list:
@@ -178,7 +179,8 @@ def _say_result(say, cfg, result: dict, who: str) -> None:
 
 def finish(spec: Spec, trainer, run_dir, seeds, rs, records, elapsed, say, confirmed=None) -> list:
     """Export every seed's policy, evaluate it (or take the confirming evaluation of the
-    chunk the run stopped at, which flew the same episodes), and write its summary."""
+    chunk the run stopped at, which flew the same episodes), and write its summary, with
+    the machine and its f32 matmul GFLOP/s, measured once the run's clock has stopped."""
     cfg = spec.cfg
     summaries = []
     for i, (seed, actor) in enumerate(zip(seeds, seed_actors(trainer, rs), strict=True)):
@@ -205,7 +207,10 @@ def finish(spec: Spec, trainer, run_dir, seeds, rs, records, elapsed, say, confi
             summary.update(final)
             _say_result(say, cfg, final["eval"], f"seed {seed}: " if len(seeds) > 1 else "")
         summaries.append(summary)
+    total = elapsed()
+    where = machine()  # about half a second, after the clock: figures come with it
     for i, summary in enumerate(summaries):
-        summary["total_seconds"] = elapsed()
+        summary["total_seconds"] = total
+        summary["machine"] = where
         write_json(seed_dir(run_dir, seeds, i) / "summary.json", summary)
     return summaries

@@ -108,6 +108,7 @@ def test_the_run_folder(reference):
     assert policy(np.zeros(83, np.float32)).shape == (2,)
     summary = json.loads((run / "summary.json").read_text())
     assert summary["chunks"] == CHUNKS and summary["seeds_in_program"] == 1
+    assert summary["machine"]["cores"] >= 1 and summary["machine"]["matmul_gflops"] > 0
     ev = summary["eval"]
     assert ev["episodes"] == 10 and ev["eval_seed"] == 1_000_003
     assert summary["eval_from_confirmation"] is False  # no target stop: its own evaluation

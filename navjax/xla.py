@@ -202,6 +202,14 @@ def configure_cpu() -> bool:
     return bool(extra)
 
 
+@functools.cache
+def _square():
+    """One jitted x @ x for the process: a second measurement compiles nothing new."""
+    import jax
+
+    return jax.jit(lambda x: x @ x)
+
+
 def matmul_gflops(n: int = 2048, repeats: int = 5) -> float:
     """Measured float32 matmul speed of the default device, GFLOP/s: the best of
     ``repeats`` timed (n x n) @ (n x n) products, compilation excluded."""
@@ -211,7 +219,7 @@ def matmul_gflops(n: int = 2048, repeats: int = 5) -> float:
     import jax.numpy as jnp
 
     a = jax.random.normal(jax.random.key(0), (n, n), jnp.float32)
-    f = jax.jit(lambda x: x @ x)
+    f = _square()
     f(a).block_until_ready()
     best = float("inf")
     for _ in range(repeats):

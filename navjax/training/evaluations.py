@@ -208,7 +208,7 @@ def finish(spec: Spec, trainer, run_dir, seeds, rs, records, elapsed, say, confi
             _say_result(say, cfg, final["eval"], f"seed {seed}: " if len(seeds) > 1 else "")
         summaries.append(summary)
     total = elapsed()
-    where = machine()  # about half a second, after the clock: figures come with it
+    where = machine()  # about a second, after the clock: figures come with it
     for i, summary in enumerate(summaries):
         summary["total_seconds"] = total
         summary["machine"] = where

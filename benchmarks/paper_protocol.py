@@ -62,9 +62,7 @@ def export_dir(out: Path, model: str, seed: int, episodes: int) -> Path:
     return out / model / f"seed{seed}" / f"e{episodes}"
 
 
-def train_model(
-    model: str, seeds: list[int], budgets: list[int], out: Path, overrides=()
-) -> dict:
+def train_model(model: str, seeds: list[int], budgets: list[int], out: Path, overrides=()) -> dict:
     """Train ``seeds`` of ``model`` together until every seed passed the last budget;
     export each seed's actor at the end of the chunk where it passed each budget.
     ``overrides``: key=value over the model's config."""
@@ -79,7 +77,8 @@ def train_model(
     steps_cap = cfg.train.total_env_steps
     while any(left.values()):
         rs, raw = chunk(rs)
-        raw = jax.device_get({k: raw[k] for k in ("episode", "episodes", "return_sum", "env_steps")})
+        keep = ("episode", "episodes", "return_sum", "env_steps")
+        raw = jax.device_get({k: raw[k] for k in keep})
         for i, seed in enumerate(seeds):
             done = float(raw["episode"][i])
             curve[i].append([done, int(raw["episodes"][i]), float(raw["return_sum"][i])])
@@ -98,8 +97,9 @@ def train_model(
                     "time_s": time.perf_counter() - t0,
                 }
                 (where / "summary.json").write_text(json.dumps(summary, indent=2))
+                steps, secs = summary["env_steps"], summary["time_s"]
                 print(f"{model} seed {seed}: exported at {done:.0f} episodes "
-                      f"({summary['env_steps']:,} steps, {summary['time_s']:.0f} s)", flush=True)  # fmt: skip
+                      f"({steps:,} steps, {secs:.0f} s)", flush=True)  # fmt: skip
         if int(np.min(raw["env_steps"])) >= steps_cap:
             print(f"{model}: {steps_cap:,} env steps before every budget; stopped", flush=True)
             break
@@ -238,7 +238,8 @@ def report(out: Path, results: dict, records: dict) -> str:
                 )
             lines.append("")
     lines += ["## Training", "", "| model | seeds | seconds | episodes to convergence "
-              "(return curve), per seed | the paper's reading |", "| --- | ---: | ---: | --- | ---: |"]  # fmt: skip
+              "(return curve), per seed | the paper's reading |",
+              "| --- | ---: | ---: | --- | ---: |"]  # fmt: skip
     for model in [*MODELS, *WIDE]:
         rec = records.get(model)
         if rec is None:
@@ -247,7 +248,8 @@ def report(out: Path, results: dict, records: dict) -> str:
         lines.append(f"| {model} | {len(rec['seeds'])} | {rec['train_seconds']:.0f} | {conv} | "
                      f"{PAPER_CONVERGENCE.get(model, '-')} |")  # fmt: skip
     m = next(iter(records.values()))["machine"] if records else machine()
-    lines += ["", f"Machine: {m['cpu']}, {m['cores']} cores, f32 matmul {m.get('matmul_gflops')} GFLOP/s"]
+    speed = m.get("matmul_gflops")
+    lines += ["", f"Machine: {m['cpu']}, {m['cores']} cores, f32 matmul {speed} GFLOP/s"]
     return "\n".join(lines) + "\n"
 
 
@@ -257,8 +259,11 @@ def figure(results: dict, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    panels = (("density-5", [SCENES.index("density-5")]), ("dynamic-5", [SCENES.index("dynamic-5")]),
-              ("mean of the ten scenes", list(range(len(SCENES)))))  # fmt: skip
+    panels = (
+        ("density-5", [SCENES.index("density-5")]),
+        ("dynamic-5", [SCENES.index("dynamic-5")]),
+        ("mean of the ten scenes", list(range(len(SCENES)))),
+    )
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.8), sharey=True)
     for ax, (title, cols) in zip(axes, panels, strict=True):
         for model in [*MODELS, *WIDE]:

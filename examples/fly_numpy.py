@@ -62,7 +62,7 @@ class ObservationBuilder:
         # "memory": the read points around the UAV, 12 directions x (1.5, 3, 5) m.
         phi = np.arange(12) * (2 * math.pi / 12)
         r = np.array([1.5, 3.0, 5.0])
-        self.offsets = (r[None, :, None] * np.stack([np.cos(phi), np.sin(phi)], -1)[:, None])
+        self.offsets = r[None, :, None] * np.stack([np.cos(phi), np.sin(phi)], -1)[:, None]
         self.offsets = self.offsets.reshape(-1, 2).astype(np.float32)
         self.reset()
 
@@ -95,7 +95,8 @@ class ObservationBuilder:
         world = pos + np.stack([c * o[:, 0] - s * o[:, 1], s * o[:, 0] + c * o[:, 1]], -1)
         idx, inside = self._cells(world)
         cells = self.grid[idx[:, 0], idx[:, 1]]
-        return np.concatenate([np.where(inside, cells[:, 0], 1.0), np.where(inside, cells[:, 1], 0.0)])
+        hits, visits = np.where(inside, cells[:, 0], 1.0), np.where(inside, cells[:, 1], 0.0)
+        return np.concatenate([hits, visits])
 
     def __call__(self, scan, x, y, yaw, goal, v, w) -> np.ndarray:
         m = self.meta

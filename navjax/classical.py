@@ -37,7 +37,7 @@ from flax import struct
 from navjax.env import EnvParams
 from navjax.env.dynamics import wrap_angle
 from navjax.env.lidar import beam_angles
-from navjax.env.observation import observation_scales
+from navjax.env.observation import goal_index, observation_scales
 
 GO, FOLLOW = 0, 1
 # Fields that `bug` sets from the params, not from its numbers.
@@ -78,11 +78,9 @@ class Bug:
         """Beams (n, B), goal distance (n,) and bearing (n,) from observations."""
         raw = obs * self.scales
         b = self.num_beams
-        if self.state_space == "baseline":
-            beams, tail = raw[..., :b], raw[..., b:]
-        else:  # proposed, and memory's proposed part
-            beams, tail = raw[..., 0 : 2 * b : 2], raw[..., : 3 * b + 8]
-        return beams, tail[..., -2], tail[..., -1]
+        beams = raw[..., :b] if self.state_space == "baseline" else raw[..., 0 : 2 * b : 2]
+        g = goal_index(self.state_space, b)
+        return beams, raw[..., g], raw[..., g + 1]
 
     def step(self, carry: dict, obs: jnp.ndarray):
         """Actions (n, 2) and the new memory for observations (n, obs_size)."""

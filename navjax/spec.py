@@ -21,6 +21,12 @@ from navjax.env import EnvParams, NavEnv, make_env, make_mixed_env
 TRAINING_ONLY = ("reward_distance",)
 
 
+def without_training_only(params: EnvParams) -> EnvParams:
+    """``params`` with every `TRAINING_ONLY` field at its default, as evaluations fly."""
+    defaults = {f.name: f.default for f in dataclasses.fields(EnvParams) if f.name in TRAINING_ONLY}
+    return params.replace(**defaults)
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class Spec:
     """A resolved config. ``cfg`` keeps the settings as written (the run folder stores

@@ -98,11 +98,12 @@ def observation_bounds(params: EnvParams) -> tuple[jnp.ndarray, jnp.ndarray]:
     """
     size = observation_size(params.state_space, params.num_beams)
     low = jnp.full((size,), -1.0)
-    high = jnp.ones((size,)).at[goal_index(params)].set(1.1)
+    high = jnp.ones((size,)).at[goal_index(params.state_space, params.num_beams)].set(1.1)
     return low, high
 
 
-def goal_index(params: EnvParams) -> int:
-    """The index of d_goal in the observation (beta follows it)."""
-    own = "baseline" if params.state_space == "baseline" else "proposed"
-    return observation_size(own, params.num_beams) - 2
+def goal_index(state_space: str, num_beams: int) -> int:
+    """The index of d_goal in the observation (beta follows it): the memory comes after
+    the proposed state's tail."""
+    own = "baseline" if state_space == "baseline" else "proposed"
+    return observation_size(own, num_beams) - 2

@@ -14,7 +14,7 @@ from navjax import config as config_lib
 from navjax import storage
 from navjax.evaluation.rollouts import BATCH, eval_key, evaluate, precompile
 from navjax.policy import Policy, PolicyError, save_policy
-from navjax.spec import Spec
+from navjax.spec import Spec, without_training_only
 from navjax.training.compiled import num_chunks
 from navjax.training.errors import Diverged, WriteFailed
 from navjax.training.records import stop_reason
@@ -45,7 +45,7 @@ def _target(spec: Spec) -> tuple:
     """What the run's evaluations fly: ``(scenario, overrides)``, or the training mix's
     params themselves for ``train.eval_scenario: mix``."""
     if spec.cfg.train.eval_scenario == config_lib.MIX:
-        return spec.params.replace(episode=0.0, reward_distance="euclidean"), {}
+        return without_training_only(spec.params.replace(episode=0.0)), {}
     return spec.cfg.train.eval_scenario, spec.eval_overrides
 
 

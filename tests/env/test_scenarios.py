@@ -65,7 +65,7 @@ def test_overrides():
     [
         ({"scenario": "density-9"}, "unknown scenario 'density-9'; valid: train, density-1"),
         ({"num_obstacles": 3}, "unknown parameter 'num_obstacles'.*valid: .*num_boxes"),
-        ({"state_space": "full"}, r"state_space='full'.*one of \('baseline', 'proposed', 'memory'\)"),
+        ({"state_space": "full"}, r"state_space='full'.*one of \('baseline', 'proposed', 'mem"),
         ({"reward_schedule": "greedy"}, "reward_schedule='greedy'.*one of"),
         ({"num_cylinders": -1}, "num_cylinders=-1 must be >= 0"),
         ({"num_boxes": 1.5}, "num_boxes=1.5.*integer"),

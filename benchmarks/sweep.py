@@ -30,6 +30,7 @@ import numpy as np  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 import navjax  # noqa: E402
+from navjax import cluster  # noqa: E402
 from navjax.env import COLLISION, SUCCESS, TIMEOUT  # noqa: E402
 from navjax.env.scenarios import (  # noqa: E402
     DENSITY_OBSTACLES,
@@ -100,25 +101,29 @@ def read_csv(path: Path) -> list[dict]:
     return rows
 
 
-def evaluate_all(todo, args, grid_episodes):
-    """Evaluate every (run, policy, scene) of ``todo``; returns the CSV rows and the
-    trajectories flown for the figures."""
+def evaluate_run(run, settings: dict, trajectories: bool, advance=None) -> tuple[list, dict]:
+    """Evaluate one run on every scene of the sweep; returns its CSV rows and, with
+    ``trajectories``, the flights drawn in the figures. ``settings``: episodes,
+    grid_episodes, seed, dynamics, fine. ``advance(text)`` is called before each scene."""
     rows = []
     traj_scenes = {"density-3", "density-5", "dynamic-3", "dynamic-5"}
-    trajectories: dict = {}
-    bar = tqdm(todo, unit="scene")
-    for run, policy, (name, family, n_obs, speed, kw) in bar:
-        model = model_name(run, policy)
-        if args.dynamics != "kinematic":
-            model = f"{model} ({args.dynamics})"
-        bar.set_description(f"{model} {name}")
+    flown: dict = {}
+    policy = navjax.load_policy(run)
+    model = model_name(Path(run), policy)
+    if settings["dynamics"] != "kinematic":
+        model = f"{model} ({settings['dynamics']})"
+    for name, family, n_obs, speed, kw in scenes(settings["fine"]):
+        if advance:
+            advance(f"{model} {name}")
         kw = dict(kw)
         scenario = kw.pop("scenario")
         env, params = navjax.make_env(
-            scenario, state_space=policy.state_space, dynamics=args.dynamics, **kw
+            scenario, state_space=policy.state_space, dynamics=settings["dynamics"], **kw
         )
-        episodes = args.episodes if family in ("density", "dynamic") else grid_episodes
-        res = run_episodes(policy, env, params, eval_key(args.seed), episodes)
+        paper = family in ("density", "dynamic")
+        episodes = settings["episodes"] if paper else settings["grid_episodes"]
+        key = eval_key(settings["seed"])
+        res = run_episodes(policy, env, params, key, episodes)
         m = metrics(res["outcome"], res["length"], res["path_length"])
         row = dict(
             run=str(run),
@@ -136,12 +141,52 @@ def evaluate_all(todo, args, grid_episodes):
             row[k] = m[k]["value"]
             row[f"{k}_lo"], row[f"{k}_hi"] = m[k]["ci95"]
         rows.append(row)
-        if name in traj_scenes and (model, name) not in trajectories:
-            tr = run_episodes(
-                policy, env, params, eval_key(args.seed), 100, trajectories=True, same_scene=True
-            )
-            trajectories[(model, name)] = (tr, params)
+        if trajectories and name in traj_scenes:
+            tr = run_episodes(policy, env, params, key, 100, trajectories=True, same_scene=True)
+            flown[(model, name)] = (tr, params)
+    return rows, flown
 
+
+def evaluate_all(runs, policies, args, grid_episodes):
+    """Evaluate every run on every scene (on Ray with ``args.ray``, a task per run);
+    returns the CSV rows and the trajectories of each model's first run."""
+    settings = dict(
+        episodes=args.episodes,
+        grid_episodes=grid_episodes,
+        seed=args.seed,
+        dynamics=args.dynamics,
+        fine=not args.no_grid,
+    )
+    firsts = {}
+    for run in runs:
+        firsts.setdefault(model_name(run, policies[run]), run)
+    first = set(firsts.values())
+    if args.ray:
+        tasks = [
+            cluster.Task(
+                evaluate_run,
+                (str(run.resolve()), settings, run in first),
+                name=f"sweep {run}",
+                num_cpus=args.task_cpus,
+            )
+            for run in runs
+        ]
+        landed = lambda i, _: print(f"swept {runs[i]}", flush=True)  # noqa: E731
+        shards = cluster.run(tasks, ray=args.ray, on_result=landed)
+        for run, (rows, _) in zip(runs, shards, strict=True):
+            for row in rows:
+                row["run"] = str(run)  # as given, not the task's absolute path
+    else:
+        bar = tqdm(total=len(runs) * len(scenes(settings["fine"])), unit="scene")
+
+        def advance(text):
+            bar.set_description(text)
+            bar.update()
+
+        shards = [evaluate_run(run, settings, run in first, advance) for run in runs]
+        bar.close()
+    rows = [row for shard, _ in shards for row in shard]
+    trajectories = {k: v for _, flown in shards for k, v in flown.items()}
     return rows, trajectories
 
 
@@ -165,6 +210,17 @@ def main(argv=None) -> None:
     )
     ap.add_argument("--out", default="results")
     ap.add_argument(
+        "--ray",
+        nargs="?",
+        const=cluster.LOCAL,
+        metavar="ADDRESS",
+        help="evaluate each run as a Ray task: on a Ray started here without ADDRESS, else "
+        "on the cluster at ADDRESS ('auto': the one `ray start` set up on this node)",
+    )
+    ap.add_argument(
+        "--task-cpus", type=float, default=1.0, help="CPUs each evaluation task asks of Ray"
+    )
+    ap.add_argument(
         "--from-csv",
         action="store_true",
         help="rebuild tables and figures (not trajectories) from --out/sweep.csv; no evaluation",
@@ -181,10 +237,10 @@ def main(argv=None) -> None:
     grid_episodes = args.grid_episodes or args.episodes
 
     runs = [Path(r) for r in args.runs]
-    todo = []
+    pairs = 0
     if not args.from_csv:
         policies = {r: navjax.load_policy(r) for r in runs}
-        todo = [(r, policies[r], s) for r in runs for s in scenes(not args.no_grid)]
+        pairs = len(runs) * len(scenes(not args.no_grid))
     rows = []
     trajectories: dict = {}
     t0 = time.perf_counter()
@@ -194,7 +250,12 @@ def main(argv=None) -> None:
     if args.from_csv:
         rows = [r for r in read_csv(csv_path) if r["run"] in set(map(str, runs))]
     else:
-        rows, trajectories = evaluate_all(todo, args, grid_episodes)
+        try:
+            rows, trajectories = evaluate_all(runs, policies, args, grid_episodes)
+        except (cluster.TaskError, cluster.ClusterError) as err:
+            raise SystemExit(f"error: {err}") from None
+        finally:
+            cluster.shutdown()
     elapsed = time.perf_counter() - t0
     if args.merge:
         ours = set(map(str, runs))
@@ -278,7 +339,7 @@ def main(argv=None) -> None:
             )
         if series:
             plots.success_curve(series, fig_dir / f"success_vs_{key}.png", xlabel)
-    what = f"read {len(rows)}" if args.from_csv else f"evaluated {len(todo)}"
+    what = f"read {len(rows)}" if args.from_csv else f"evaluated {pairs}"
     print(
         f"{what} (run, scene) pairs in {elapsed:.0f} s; wrote "
         f"{'' if args.from_csv else f'{out}/sweep.csv, '}{out}/tables.md, {fig_dir}/"

@@ -257,6 +257,20 @@ def main(argv=None) -> int:
         "each file's runs shown as LABEL, into one table, record and figure",
     )
     ap.add_argument("--work", help="run folders here (default: a temporary folder)")
+    ap.add_argument(
+        "--ray",
+        nargs="?",
+        const="local",
+        metavar="ADDRESS",
+        help="each run a Ray task: on a Ray started here without ADDRESS, else on the "
+        "cluster at ADDRESS (then --work must be a folder every node shares)",
+    )
+    ap.add_argument(
+        "--task-cpus",
+        type=float,
+        default=float(os.cpu_count() or 1),
+        help="CPUs each run asks of Ray (default: this machine's, %(default)s)",
+    )
     ap.add_argument("--out", default=str(ROOT / "results" / "speed" / "time_to_success.json"))
     ap.add_argument("--figure", default=str(ROOT / "results" / "figures" / "time_to_success.png"))
     args = ap.parse_args(argv)
@@ -278,6 +292,7 @@ def main(argv=None) -> int:
     if args.merge:
         return merge(args.merge, Path(args.out), Path(args.figure), argv)
 
+    from navjax import cluster
     from navjax.xla import configure_cpu, machine
 
     configure_cpu()
@@ -295,23 +310,38 @@ def main(argv=None) -> int:
         tmp.write_text(json.dumps(record, indent=2))
         tmp.replace(out)
 
-    rows = []
+    # Alternate configs seed by seed, so that a drift of the machine hits all alike.
+    jobs = [(config, seed, label, extra) for seed in args.seeds for config, label, extra in runs]
+    landed: dict[int, dict] = {}
+
+    def done(i: int, row: dict) -> None:
+        landed[i] = row
+        write([landed[k] for k in sorted(landed)])
+        reached = ", ".join(f"{lv}% at {_seconds(row['seconds_to'][str(lv)])}" for lv in LEVELS)
+        print(
+            f"{_label(row)} seed {row['seed']}: {reached}; stopped by "
+            f"{row['stopped_by']} after {row['wall_s']:.0f} s",
+            flush=True,
+        )
+
     with tempfile.TemporaryDirectory(prefix="navjax-tts-") as tmp:
-        work = Path(args.work or tmp)
-        # Alternate configs seed by seed, so that a drift of the machine hits all alike.
-        for seed in args.seeds:
-            for config, label, extra in runs:
-                row = run_one(config, seed, work, args, label, extra)
-                rows.append(row)
-                write(rows)
-                reached = ", ".join(
-                    f"{lv}% at {_seconds(row['seconds_to'][str(lv)])}" for lv in LEVELS
-                )
-                print(
-                    f"{_label(row)} seed {seed}: {reached}; stopped by "
-                    f"{row['stopped_by']} after {row['wall_s']:.0f} s",
-                    flush=True,
-                )
+        work = Path(args.work or tmp).resolve()
+        tasks = [
+            cluster.Task(
+                run_one,
+                (config, seed, work, args, label, extra),
+                name=f"{label or Path(config).stem} seed {seed}",
+                num_cpus=args.task_cpus,
+            )
+            for config, seed, label, extra in jobs
+        ]
+        try:
+            rows = cluster.run(tasks, ray=args.ray, on_result=done)
+        except (cluster.TaskError, cluster.ClusterError) as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 1
+        finally:
+            cluster.shutdown()
     md = table(rows)
     print(md)
     write(rows, md)

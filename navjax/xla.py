@@ -181,20 +181,27 @@ def configure_cache() -> str | None:
     return str(folder)
 
 
+def backend_started() -> bool:
+    """Whether JAX's backend has started in this process (its XLA flags are then read);
+    True where that cannot be told."""
+    if "jax" not in sys.modules:
+        return False
+    try:
+        from jax._src import xla_bridge
+
+        return bool(xla_bridge.backends_are_initialized())
+    except (ImportError, AttributeError):
+        return True
+
+
 def configure_cpu() -> bool:
     """Append navjax's CPU flags to XLA_FLAGS and turn on the compilation cache.
     Returns whether any flag was added."""
     configure_cache()
     if os.environ.get("NAVJAX_XLA_DEFAULTS", "1") == "0":
         return False
-    if "jax" in sys.modules:
-        try:
-            from jax._src import xla_bridge
-
-            if xla_bridge.backends_are_initialized():
-                return False
-        except (ImportError, AttributeError):
-            return False
+    if backend_started():
+        return False
     flags = os.environ.get("XLA_FLAGS", "")
     extra = [f for f in cpu_flags() if f.split("=")[0] not in flags]
     if extra:

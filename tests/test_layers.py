@@ -13,6 +13,7 @@ LAYERS = {
     "navjax.xla": 0,
     "navjax.ahead": 0,
     "navjax.storage": 0,
+    "navjax.cluster": 0,
     "navjax.env": 1,
     "navjax.mjx": 1,
     "navjax.agents": 2,

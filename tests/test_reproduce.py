@@ -1,15 +1,21 @@
 """The reproduction script on a tiny budget: policies written and loadable, a model
 interrupted mid-training continues from its checkpoint to the same policies, and a
-second call skips what is done."""
+second call skips what is done; on Ray the same policies, a killed worker's training
+continues from its checkpoint, and the results folder takes one reproduction at a time."""
 
 import json
+import os
+import signal
+import sys
+import threading
+import time
 
 import jax
 import numpy as np
 import pytest
 
 import navjax
-from navjax import training
+from navjax import cluster, training
 from navjax.training import checkpoint
 
 pytestmark = pytest.mark.slow
@@ -103,3 +109,93 @@ def test_second_call_skips_what_is_done(reproduce, straight, capsys):
     assert "ours: all 2 seeds done, skipped" in printed
     log = json.loads((out / "reproduce.json").read_text())
     assert log["machine"]["cores"] >= 1 and "ours" not in log["models"]
+
+
+class ChunkLog(training.Sink):
+    """Each chunk a process trains, as a line "pid chunk" of ``path``, a second apart
+    (time for a test to kill the process mid-run)."""
+
+    def __init__(self, path):
+        self.path = path
+
+    def chunk(self, run, records):
+        with open(self.path, "a") as f:
+            f.write(f"{os.getpid()} {records[0]['chunk']}\n")
+        time.sleep(1.0)
+
+
+@pytest.fixture(scope="module")
+def ray_local():
+    pytest.importorskip("ray")
+    cluster.connect(cluster.LOCAL, num_cpus=2)
+    yield cluster.LOCAL
+    cluster.shutdown()
+
+
+def same_policies(a, b):
+    for seed in (0, 1):
+        ref, run = (o / "policies" / f"ours-seed{seed}" for o in (a, b))
+        for x, y in zip(actor_leaves(ref), actor_leaves(run), strict=True):
+            np.testing.assert_array_equal(x, y)
+        assert records(run) == records(ref)
+
+
+def test_on_ray_the_policies_of_a_local_run(reproduce, straight, tmp_path, capsys):
+    out, work = tmp_path / "results", tmp_path / "work"
+    args = ["--models", "ours", "--seeds", "2", "--out", str(out), "--no-sweep", "--ray"]
+    assert reproduce.main([*args, "--work-dir", str(work), *TINY]) == 0
+    assert "ours: 2 seeds trained in" in capsys.readouterr().out
+    same_policies(straight[0], out)
+    assert json.loads((out / "reproduce.json").read_text())["models"]["ours"]["seeds"] == [0, 1]
+
+
+def test_on_ray_a_killed_training_continues_from_its_checkpoint(
+    reproduce, straight, ray_local, tmp_path
+):
+    out, work, log = tmp_path / "results", tmp_path / "work", tmp_path / "chunks.txt"
+
+    def kill_after_a_checkpoint():
+        deadline = time.monotonic() + 240
+        while time.monotonic() < deadline:
+            if (work / "ours").is_dir() and checkpoint.steps(work / "ours"):
+                holder = json.loads((work / "ours" / training.LOCK_FILE).read_text())
+                os.kill(holder["pid"], signal.SIGKILL)
+                return
+            time.sleep(0.05)
+
+    killer = threading.Thread(target=kill_after_a_checkpoint, daemon=True)
+    killer.start()
+    task = cluster.Task(
+        reproduce.train_seeds,
+        ("ours", [0, 1], out, TINY, work, 1),
+        dict(sinks=[ChunkLog(log)], progress=False),
+        name="ours",
+        num_cpus=2,
+    )
+    cluster.run([task], ray=ray_local)
+    killer.join()
+    lines = [tuple(map(int, line.split())) for line in log.read_text().splitlines()]
+    pids = list(dict.fromkeys(pid for pid, _ in lines))
+    assert len(pids) == 2, lines  # killed once, retried once
+    second = [chunk for pid, chunk in lines if pid == pids[1]]
+    assert second[0] > 1 and second == list(range(second[0], 5))  # from the checkpoint on
+    same_policies(straight[0], out)
+
+
+def test_a_second_reproduction_on_one_folder_is_refused(reproduce, tmp_path, capsys):
+    out = tmp_path / "results"
+    out.mkdir()
+    with training.RunLock(out):
+        code = reproduce.main(["--models", "ours", "--out", str(out), "--no-sweep", *TINY])
+    assert code == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: ") and "in use by process" in err and "\n" not in err
+
+
+def test_a_bad_override_stops_before_anything_trains(reproduce, tmp_path, capsys):
+    out = tmp_path / "results"
+    code = reproduce.main(["--models", "ours", "--out", str(out), "--ray", "agent.algo=ppo"])
+    assert code == 2 and not (out / "policies").exists()
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: ours: ") and "algo" in err and "\n" not in err
+    assert "ray" not in sys.modules or not sys.modules["ray"].is_initialized()

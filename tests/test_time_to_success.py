@@ -28,19 +28,48 @@ def test_table_gives_median_and_range_and_counts_misses(load_benchmark, tmp_path
     assert (tmp_path / "f.png").read_bytes()[:4] == b"\x89PNG"
 
 
-@pytest.mark.slow
-def test_a_real_run_is_timed_from_the_command_start(load_benchmark, tmp_path):
-    tts = load_benchmark("time_to_success")
+def smoke_args(tts, tmp_path, *extra):
     smoke = str(tts.ROOT / "configs" / "smoke.yaml")
-    out, fig = tmp_path / "t.json", tmp_path / "t.png"
     args = ["--configs", smoke, "--seeds", "0", "--heldout-every", "2"]
-    args += ["--heldout-episodes", "10", "--target", "0", "--warm-cache"]
-    assert tts.main([*args, "--out", str(out), "--figure", str(fig)]) == 0
-    record = json.loads(out.read_text())
+    args += ["--heldout-episodes", "10", "--target", "0", "--warm-cache", *extra]
+    return [*args, "--out", str(tmp_path / "t.json"), "--figure", str(tmp_path / "t.png")]
+
+
+@pytest.fixture(scope="module")
+def local_record(load_benchmark, tmp_path_factory):
+    tts = load_benchmark("time_to_success")
+    tmp = tmp_path_factory.mktemp("tts")
+    assert tts.main(smoke_args(tts, tmp)) == 0
+    return json.loads((tmp / "t.json").read_text()), tmp
+
+
+@pytest.mark.slow
+def test_a_real_run_is_timed_from_the_command_start(local_record):
+    record, tmp = local_record
     assert record["machine"]["matmul_gflops"] > 0 and "--seeds 0" in record["command"]
     (r,) = record["rows"]
-    chunks = config.load(smoke).train.total_env_steps // 400
+    chunks = config.load(r["config"]).train.total_env_steps // 400
     assert len(r["heldout_curve"]) == chunks // 2 and r["stopped_by"] == "steps"
     times = [c[0] for c in r["heldout_curve"]]
     assert r["startup_s"] > 0 and times == sorted(times) and times[-1] < r["wall_s"]
-    assert fig.stat().st_size > 1000
+    assert (tmp / "t.png").stat().st_size > 1000
+
+
+@pytest.mark.slow
+def test_on_ray_the_same_run(load_benchmark, local_record, tmp_path):
+    pytest.importorskip("ray")
+    tts = load_benchmark("time_to_success")
+    assert tts.main(smoke_args(tts, tmp_path, "--ray", "--task-cpus", "2")) == 0
+    (here,) = local_record[0]["rows"]
+    (there,) = json.loads((tmp_path / "t.json").read_text())["rows"]
+    assert there["final_Rs"] == here["final_Rs"] and there["env_steps_to"] == here["env_steps_to"]
+    assert [c[1:] for c in there["heldout_curve"]] == [c[1:] for c in here["heldout_curve"]]
+
+
+@pytest.mark.slow
+def test_on_ray_a_run_that_fails_is_one_line(load_benchmark, tmp_path, capsys):
+    pytest.importorskip("ray")
+    tts = load_benchmark("time_to_success")
+    assert tts.main(smoke_args(tts, tmp_path, "--ray", "--set", "agent.algo=ppo")) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: smoke seed 0: smoke-seed0 exited 2")

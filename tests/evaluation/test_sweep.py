@@ -27,21 +27,44 @@ def two_policies(tmp_path_factory):
     return runs
 
 
-def test_one_program_per_scene_family(load_benchmark, two_policies, tmp_path):
+def sweep_args(runs, out, *extra):
+    return ["--runs", *map(str, runs), "--episodes", "20", "--no-grid", "--out", str(out), *extra]
+
+
+def read_rows(out):
+    with (out / "sweep.csv").open() as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.fixture(scope="module")
+def local_sweep(load_benchmark, two_policies, tmp_path_factory):
     sweep = load_benchmark("sweep")
     before = TRACES["run_episodes"]
-    out = tmp_path / "out"
-    sweep.main(
-        ["--runs", *map(str, two_policies), "--episodes", "20", "--no-grid", "--out", str(out)]
-    )
+    out = tmp_path_factory.mktemp("sweep")
+    sweep.main(sweep_args(two_policies, out))
+    return out, TRACES["run_episodes"] - before
+
+
+def test_one_program_per_scene_family(two_policies, local_sweep):
+    out, traces = local_sweep
     # Two families (density: 150 + 150 slots, dynamic: 15 + 15), each evaluated in one
     # program and flown for the trajectory figures in another: four, for both policies.
-    assert TRACES["run_episodes"] - before == 4
-    with (out / "sweep.csv").open() as f:
-        rows = list(csv.DictReader(f))
+    assert traces == 4
+    rows = read_rows(out)
     assert sorted((r["run"], r["scene"]) for r in rows) == sorted(
         (str(p), s) for p in two_policies for s in PAPER_SCENES
     )
     assert all(int(r["episodes"]) == 20 for r in rows)
     assert "den 1" in (out / "tables.md").read_text()
     assert (out / "figures" / "trajectories_smoke_dynamic-5.png").stat().st_size > 1000
+
+
+def test_on_ray_the_rows_of_a_local_sweep(load_benchmark, two_policies, local_sweep, tmp_path):
+    pytest.importorskip("ray")
+    sweep = load_benchmark("sweep")
+    out = tmp_path / "out"
+    sweep.main(sweep_args(two_policies, out, "--ray", "--task-cpus", "1"))
+    assert read_rows(out) == read_rows(local_sweep[0])  # every figure, the run as given
+    assert (out / "tables.md").read_text() == (local_sweep[0] / "tables.md").read_text()
+    figures = sorted(p.name for p in (out / "figures").iterdir())
+    assert figures == sorted(p.name for p in (local_sweep[0] / "figures").iterdir())

@@ -1,36 +1,59 @@
-"""Training over several processes (hosts, or several GPUs each with its own process).
+"""``python -m navjax.distributed``: one run over several processes (hosts, or several
+GPUs each with its own process).
 
-Every process runs the same data-parallel program (`navjax.training.Trainer` with
-``train.devices=0``: all devices of all processes); JAX's distributed runtime connects
-them and the gradient averages cross processes. Each process steps the environments
-and holds the replay of its own devices. Process 0 prints the progress and exports the
-policy; there is no run folder, checkpoint or resume in this mode (use
-`navjax.training.train` on one host for those).
+Every process runs the same data-parallel program (``train.devices=0``: all devices of
+all processes); JAX's distributed runtime connects them and the gradient averages
+cross processes. Each process steps the environments and holds the replay of its own
+devices. The run folder is that of ``python -m navjax.train``: process 0 makes it,
+holds its lock, prints the progress and writes the records, held-out evaluations,
+policies and summaries; every process checkpoints its own share in it (``<run>`` for
+process 0, ``<run>/process<i>`` for the others) and restores it on ``--resume``. The
+folder must be one that every process sees (a shared file system; on one host, any).
 
     # on each of N hosts (or N processes of one host), with its own --process-id:
     python -m navjax.distributed --coordinator HOST0:5511 --num-processes N \\
-        --process-id I --out policies/run [key=value ...]
+        --process-id I [--config C] [key=value ...]
+    # after a failure, every process again with:
+    python -m navjax.distributed ... --process-id I --resume runs/fast
 
-On CPUs the processes exchange gradients through gloo.
+On CPUs the processes exchange gradients through gloo. A process that dies stops the
+others, each with one line. The command runs its process as a child and watches it:
+JAX's runtime ends a process whose coordinator (process 0) is gone with a C++ report
+of its own, which the command replaces by its line.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import re
+import shutil
+import signal
+import subprocess
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import jax
-import numpy as np
-
-from navjax import config as config_lib
-from navjax.policy import save_policy
-from navjax.training.distributed import check_coordinator, initialize, local_value, train
+if TYPE_CHECKING:
+    from navjax.training.distributed import check_coordinator, initialize, local_value, train
 
 __all__ = ["check_coordinator", "initialize", "local_value", "main", "train"]
 
+# Set in the child that does the work (the command itself is its watcher).
+WORKER = "NAVJAX_DISTRIBUTED_WORKER"
+# A line of the C++ runtime's log (glog): level, date, time, thread, file:line.
+_RUNTIME_LOG = re.compile(rb"^([IWEF])\d{4} \d\d:\d\d:\d\d\.\d+\s+\d+ \S+:\d+\]")
 
-def main(argv: list[str] | None = None) -> int:
+
+def __getattr__(name: str):  # the library's names, imported only when asked for
+    if name in ("check_coordinator", "initialize", "local_value", "train"):
+        from navjax.training import distributed
+
+        return getattr(distributed, name)
+    raise AttributeError(name)
+
+
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="python -m navjax.distributed", description=__doc__.split("\n\n")[0]
     )
@@ -41,11 +64,106 @@ def main(argv: list[str] | None = None) -> int:
         "--timeout", type=int, default=300, help="seconds to wait for the other processes"
     )
     ap.add_argument("--config", help="YAML config (default: configs/fast.yaml's values)")
+    ap.add_argument("--run-dir", help="the run folder (default: a new <run_dir>/<name>)")
+    ap.add_argument("--resume", metavar="RUN_DIR", help="continue an interrupted run")
     ap.add_argument("--chunks", type=int, help="chunks to train (default: the config's)")
-    ap.add_argument("--out", help="process 0 exports the policy here")
-    ap.add_argument("--arrays", help="process 0 writes the actor and summaries here (.npz)")
+    ap.add_argument("--out", help="process 0 also copies the policy here")
+    ap.add_argument("--arrays", help="process 0 writes the actor and the records here (.npz)")
+    ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     ap.add_argument("overrides", nargs="*", help="key=value overrides")
-    args = ap.parse_args(argv)
+    return ap
+
+
+def _config(args, config_lib):
+    if args.resume:
+        if args.config or args.overrides or args.chunks or args.run_dir:
+            raise config_lib.ConfigError("--resume takes the run's own config: no overrides")
+        saved = Path(args.resume) / "config.yaml"
+        if not saved.is_file():
+            raise config_lib.ConfigError(f"--resume {args.resume!r}: no config.yaml in it")
+        return config_lib.load(saved)
+    extra = ["train.devices=0"]
+    if args.chunks is not None:
+        if args.chunks < 1:
+            raise config_lib.ConfigError(f"--chunks {args.chunks} must be >= 1")
+        base = config_lib.load(args.config, args.overrides)
+        steps = args.chunks * base.env.num_envs * base.train.iters_per_chunk
+        extra.append(f"train.total_env_steps={steps}")
+    cfg = config_lib.load(args.config, [*args.overrides, *extra])
+    config_lib.resolve_devices(cfg)
+    return cfg
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = _parser().parse_args(argv)
+    if os.environ.get(WORKER) == "1":
+        return _work(args)
+    return _watch(argv, args)
+
+
+def _watch(argv: list[str], args) -> int:
+    """Run this process's work in a child and pass on what it prints; where JAX's
+    runtime ends it with its own report, print one line instead."""
+    cmd = [sys.executable, "-m", "navjax.distributed", *argv]
+    child = subprocess.Popen(
+        cmd, env={**os.environ, WORKER: "1"}, stderr=subprocess.PIPE, preexec_fn=_die_with_parent
+    )
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the child; it checkpoints
+    signal.signal(signal.SIGTERM, lambda *_: child.send_signal(signal.SIGTERM))
+    runtime_failed = False
+    pending = b""
+    while chunk := os.read(child.stderr.fileno(), 65536):
+        pending += chunk
+        *lines, pending = re.split(rb"(?<=[\r\n])", pending)
+        for line in lines:
+            level = _RUNTIME_LOG.match(line)
+            runtime_failed |= bool(level and level.group(1) in b"EF")
+            if not (runtime_failed or level):
+                sys.stderr.buffer.write(line)
+                sys.stderr.flush()
+    if pending and not runtime_failed:
+        sys.stderr.buffer.write(pending)
+    code = child.wait()
+    if code != 0 and runtime_failed:
+        run = args.resume or args.run_dir or "the run folder"
+        print(
+            f"error: process {args.process_id}: lost the other processes (JAX's runtime "
+            f"stopped this one: its coordinator or a peer is gone); continue with --resume "
+            f"{run} on every process",
+            file=sys.stderr,
+        )
+        return 5
+    if code < 0:
+        name = signal.Signals(-code).name
+        run = args.resume or args.run_dir or "the run folder"
+        print(
+            f"error: process {args.process_id}: ended by {name}; continue with --resume "
+            f"{run} on every process",
+            file=sys.stderr,
+        )
+        return 128 - code
+    return code
+
+
+def _die_with_parent() -> None:
+    """In the child, before it starts: end it when the command ends (Linux), so that
+    killing the command stops its work too."""
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
+def _work(args) -> int:
+    import jax
+
+    from navjax import config as config_lib
+    from navjax.training import RunError, processes
+    from navjax.training.distributed import check_coordinator, initialize, train
+
     if not 0 <= args.process_id < args.num_processes:
         print(
             f"error: --process-id {args.process_id} must be in [0, {args.num_processes})",
@@ -64,28 +182,55 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: cannot join the processes at {args.coordinator}: {first}", file=sys.stderr)
         return 2
     try:
-        cfg = config_lib.load(args.config, ["train.devices=0", *args.overrides])
-        config_lib.resolve_devices(cfg)
-    except config_lib.ConfigError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
-    actor, summaries = train(cfg, args.chunks)
-    if jax.process_index() == 0:
-        _write(args, cfg, actor, summaries)
+        cfg = _config(args, config_lib)
+        result = train(
+            cfg,
+            run_dir=args.resume or args.run_dir,
+            resume=bool(args.resume),
+            progress=not args.no_progress,
+        )
+        if jax.process_index() == 0:
+            _write(args, result)
+    except (RunError, config_lib.ConfigError) as err:
+        _leave(str(err), getattr(err, "exit_code", 2))
+    except Exception as err:
+        if not processes.peer_lost(err):
+            raise
+        first = (str(err).strip().splitlines() or [type(err).__name__])[0][:200]
+        _leave(f"process {args.process_id}: lost the other processes ({first})", 5)
     jax.distributed.shutdown()
     return 0
 
 
-def _write(args, cfg, actor, summaries) -> None:
-    """Process 0's outputs: the actor and the summaries as arrays, and the policy."""
+def _leave(message: str, code: int) -> None:
+    """One line, and out at once: the others may wait on this process in a collective,
+    and the runtime's shutdown would wait for them (then abort with its own report)."""
+    print(f"error: {message}", file=sys.stderr, flush=True)
+    sys.stdout.flush()
+    os._exit(code)
+
+
+def _write(args, result) -> None:
+    """Process 0's extra outputs: the actor and the records as arrays, a policy copy."""
+    import jax
+    import numpy as np
+
+    from navjax import config as config_lib
+    from navjax.training.evaluations import seed_actors
+    from navjax.training.loop import compiled
+
+    policy = result.run_dir / "policy"
     if args.arrays:
+        trainer = compiled.programs(config_lib.load(result.run_dir / "config.yaml"))[0]
+        actor = seed_actors(trainer, result.state)[0]
         flat = {jax.tree_util.keystr(p): v for p, v in jax.tree_util.tree_leaves_with_path(actor)}
-        for key in summaries[0]:
-            if key != "first_nonfinite":
-                flat[f"summary/{key}"] = np.stack([s[key] for s in summaries])
+        for key, value in result.records[0][0].items():
+            if isinstance(value, int | float) and not isinstance(value, bool):
+                column = [r.get(key) for r in result.records[0]]
+                flat[f"summary/{key}"] = np.array([np.nan if v is None else v for v in column])
         np.savez(args.arrays, **flat)
     if args.out:
-        save_policy(Path(args.out), cfg, actor)
+        shutil.copytree(policy, args.out, dirs_exist_ok=True)
         print(f"wrote {args.out}")
 
 

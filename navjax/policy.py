@@ -24,7 +24,7 @@ from flax import struct
 
 from navjax import config as config_lib
 from navjax.agents import make_agent
-from navjax.storage import contained, describe
+from navjax.storage import checkpointer, contained, describe
 
 
 class PolicyError(RuntimeError):
@@ -65,11 +65,9 @@ def save_policy(directory: str | Path, cfg: config_lib.Config, actor_params: Any
         raise PolicyError(f"the actor holds NaN or infinite values (in {bad}); not exported")
     directory = Path(directory).absolute()
     directory.mkdir(parents=True, exist_ok=True)
-    import orbax.checkpoint as ocp  # here, not at import: 0.2 s that loading a package need not pay
-
     try:
         with contained():
-            ckpt = ocp.Checkpointer(ocp.StandardCheckpointHandler())
+            ckpt = checkpointer()  # orbax imported here: 0.2 s that a package import skips
             ckpt.save(directory / "actor", params, force=True)
     except OSError:
         raise
@@ -138,9 +136,7 @@ def _read_config(path: Path) -> tuple[config_lib.Config, Path]:
 
 def _restore(actor_dir: Path, template, cfg: config_lib.Config):
     """The actor's parameters, checked against the shapes its config gives them."""
-    import orbax.checkpoint as ocp
-
-    ckpt = ocp.Checkpointer(ocp.StandardCheckpointHandler())
+    ckpt = checkpointer()
     try:
         with contained():
             stored = ckpt.metadata(actor_dir.absolute())

@@ -71,10 +71,23 @@ def contained():
         sys.unraisablehook, threading.excepthook = unraisable, excepthook
 
 
-def checkpointer():
+def checkpointer(pytree: bool = False):
+    """An orbax checkpointer (of the standard handler, or with ``pytree`` the PyTree
+    handler, which restores parts). With several processes (`jax.distributed`) it
+    reads and writes for this process alone: each keeps its own files, and none waits
+    at orbax's barriers for the others."""
+    import jax
     import orbax.checkpoint as ocp
 
-    return ocp.Checkpointer(ocp.StandardCheckpointHandler())
+    kind = ocp.PyTreeCheckpointHandler if pytree else ocp.StandardCheckpointHandler
+    if jax.process_count() == 1:
+        return ocp.Checkpointer(kind())
+    alone = ocp.options.MultiprocessingOptions(
+        primary_host=None,
+        active_processes={jax.process_index()},
+        barrier_sync_key_prefix=f"navjax-process{jax.process_index()}",
+    )
+    return ocp.Checkpointer(kind(multiprocessing_options=alone), multiprocessing_options=alone)
 
 
 # tensorstore's "...: Failed to write 51059 bytes to file 16: File too large

@@ -128,8 +128,11 @@ def save(run_dir: str | Path, step: int, state: Any, meta: dict, keep: int = 2) 
         if tmp.exists():
             shutil.rmtree(tmp)
         tmp.mkdir()
-        with storage.contained():
-            storage.checkpointer().save(tmp / STATE, state)
+        if jax.process_count() > 1:  # this process's share, as numpy (orbax saves the whole)
+            _save_npy(tmp / STATE, state)
+        else:
+            with storage.contained():
+                storage.checkpointer().save(tmp / STATE, state)
         manifest = {
             "format": FORMAT,
             "step": int(step),
@@ -153,6 +156,34 @@ def save(run_dir: str | Path, step: int, state: Any, meta: dict, keep: int = 2) 
     for old in steps(run_dir)[:-keep] if keep else []:
         shutil.rmtree(root / str(old), ignore_errors=True)
     return final
+
+
+# One run over several processes: each checkpoints its own share of the state, which
+# orbax (made to write one global state from all processes together) does not do. The
+# share goes to one .npy file per leaf (no pickle), in the order of LEAVES.
+LEAVES = "leaves.json"
+
+
+def _save_npy(folder: Path, state: Any) -> None:
+    folder.mkdir()
+    paths = []
+    for i, (path, leaf) in enumerate(jax.tree_util.tree_leaves_with_path(state)):
+        np.save(folder / f"{i}.npy", np.asarray(leaf), allow_pickle=False)
+        paths.append(jax.tree_util.keystr(path))
+    storage.write_json_atomic(folder / LEAVES, paths)
+
+
+def _read(folder: Path, item: Any) -> Any:
+    """A checkpoint's state, as orbax or `_save_npy` wrote it, in ``item``'s structure."""
+    if not (folder / LEAVES).is_file():
+        return storage.checkpointer().restore(folder, item)
+    paths = json.loads((folder / LEAVES).read_text())
+    leaves, treedef = jax.tree_util.tree_flatten_with_path(item)
+    if paths != [jax.tree_util.keystr(p) for p, _ in leaves]:
+        raise ValueError("its leaves are not those of this state")
+    return treedef.unflatten(
+        [np.load(folder / f"{i}.npy", allow_pickle=False) for i in range(len(leaves))]
+    )
 
 
 def _remove_stale_tmp(root: Path) -> None:
@@ -219,8 +250,10 @@ def restore(
     template: Any,
     identity: dict | None = None,
     on_skip: Callable[[str], None] | None = None,
+    at_most: int | None = None,
 ) -> Restored:
-    """Restore the newest usable checkpoint of ``run_dir`` into ``template``'s structure.
+    """Restore the newest usable checkpoint of ``run_dir`` (of chunk ``at_most`` or
+    before, where given) into ``template``'s structure.
 
     ``template`` may be abstract (``jax.eval_shape`` of the initial state). With
     ``identity``, a checkpoint whose manifest records another identity is refused.
@@ -242,9 +275,7 @@ def restore(
             )
         return abstract
 
-    return _newest_usable(
-        run_dir, fit, lambda folder, item: storage.checkpointer().restore(folder, item), on_skip
-    )
+    return _newest_usable(run_dir, fit, _read, on_skip, at_most)
 
 
 def restore_part(
@@ -286,18 +317,18 @@ def restore_part(
             restore_args=ocp.checkpoint_utils.construct_restore_args(item),
             partial_restore=True,
         )
-        return ocp.Checkpointer(ocp.PyTreeCheckpointHandler()).restore(folder, args=args)
+        return storage.checkpointer(pytree=True).restore(folder, args=args)
 
     return _newest_usable(run_dir, fit, read, on_skip)
 
 
-def _newest_usable(run_dir, fit, read, on_skip) -> Restored:
+def _newest_usable(run_dir, fit, read, on_skip, at_most: int | None = None) -> Restored:
     """The newest checkpoint whose manifest ``fit(step, meta)`` accepts (returning what
     ``read(state_folder, it)`` restores, or raising CheckpointMismatch) and whose files
     match the manifest; torn or corrupt ones are skipped, each with a line to
     ``on_skip``."""
     root = checkpoint_dir(run_dir)
-    found = steps(run_dir)
+    found = [k for k in steps(run_dir) if at_most is None or k <= at_most]
     if not found:
         raise CheckpointError(f"no checkpoints in {str(root)!r}")
     skipped: list[str] = []

@@ -1,21 +1,21 @@
 """Several processes as one run: joining JAX's distributed runtime (`initialize`, after
-`check_coordinator` has found process 0 listening), and `train`, the data-parallel
-program over all devices of all processes, whose gradient averages cross processes.
-Each process steps its own environments and holds its own devices' replay; there is no
-run folder here. The command is `navjax.distributed`.
+`check_coordinator` has found process 0 listening), and `train`, the run loop over all
+devices of all processes, whose gradient averages cross processes. Each process steps
+its own environments and holds its own devices' replay; process 0 writes the run
+folder. The command is `navjax.distributed`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
-from typing import Any
 
 import jax
 import numpy as np
 
 from navjax import config as config_lib
-from navjax.spec import resolve
-from navjax.training.trainer import Trainer
+from navjax.training import loop
+from navjax.training.loop import RunResult
 
 
 def initialize(coordinator: str, num_processes: int, process_id: int, timeout: int = 300) -> None:
@@ -65,29 +65,10 @@ def local_value(x: jax.Array) -> np.ndarray:
     return np.asarray(x.addressable_shards[0].data)
 
 
-def train(cfg: config_lib.Config, chunks: int | None = None, say=print) -> tuple[Any, list]:
-    """Train ``cfg`` over all devices of all processes for ``chunks`` chunks (default:
-    the config's total_env_steps); returns the learner's actor parameters (numpy) and
-    the per-chunk summaries (numpy), the same in every process."""
-    trainer = Trainer(resolve(cfg))
-    total = trainer.num_chunks if chunks is None else chunks
-    shard = trainer.sharding(batch_axes=0)
-    init = jax.jit(trainer.init, out_shardings=shard)
-    chunk = jax.jit(trainer.chunk, donate_argnums=0)
-    t0 = time.perf_counter()
-    rs = init(jax.random.key(cfg.seed))
-    summaries = []
-    for k in range(1, total + 1):
-        rs, summary = chunk(rs)
-        summary = jax.tree.map(local_value, summary)
-        summaries.append(summary)
-        if jax.process_index() == 0:
-            rate = 100.0 * summary["successes"] / max(1, summary["episodes"])
-            say(
-                f"chunk {k}/{total}: {int(summary['env_steps']):,} env steps, "
-                f"success {rate:.0f}% of {int(summary['episodes'])} episodes, "
-                f"{time.perf_counter() - t0:.0f} s"
-            )
-    # Each device's copy of the learner is the same; take this process's first one.
-    agent = trainer.replica(jax.tree.map(local_value, rs.agent))
-    return trainer.agent.actor_params(agent), summaries
+def train(cfg: config_lib.Config, **kwargs) -> RunResult:
+    """Train ``cfg`` over all devices of all processes: `navjax.training.train` with
+    ``train.devices=0``, called by every process alike (the same config and arguments;
+    a folder visible to every process as ``run_dir``). Process 0 writes the run
+    folder; each process checkpoints its own share (`navjax.training.processes`)."""
+    cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, devices=0))
+    return loop.train(cfg, **kwargs)

@@ -15,6 +15,7 @@ from navjax import storage
 from navjax.evaluation.rollouts import BATCH, eval_key, evaluate, precompile
 from navjax.policy import Policy, PolicyError, save_policy
 from navjax.spec import Spec, without_training_only
+from navjax.training import processes
 from navjax.training.compiled import num_chunks
 from navjax.training.errors import Diverged, WriteFailed
 from navjax.training.records import stop_reason
@@ -70,7 +71,7 @@ def eval_width(cfg: config_lib.Config) -> int:
 def seed_actors(trainer: Trainer, rs) -> list:
     """Each seed's actor parameters (numpy) from a vmapped training state, indexed on
     the host: no program per leaf and seed."""
-    agents = jax.device_get(rs.agent)
+    agents = processes.learner_on_host(rs.agent)
     n = jax.tree.leaves(agents)[0].shape[0]
     return [
         trainer.agent.actor_params(trainer.replica(jax.tree.map(lambda x, i=i: x[i], agents)))

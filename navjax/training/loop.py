@@ -27,7 +27,7 @@ from navjax import ahead as ahead_lib
 from navjax import config as config_lib
 from navjax import storage
 from navjax.spec import Spec, resolve
-from navjax.training import checkpoint, compiled, evaluations, records
+from navjax.training import checkpoint, compiled, evaluations, processes, records
 from navjax.training import run_dir as run_dir_lib
 from navjax.training.errors import (
     BadInput,
@@ -101,12 +101,16 @@ def train(
         n = 1 if seeds is None else len(seeds)
         abstract = jax.eval_shape(init, jnp.asarray(seeds or [cfg.seed]))
         start = learner_from(init_from, abstract, n, say, warn)
-    run_dir = run_dir_lib.prepare(cfg, run_dir, resume)
-    lock = run_dir_lib.RunLock(run_dir).acquire()
+    if processes.several():
+        run_dir, lock = processes.open_run_dir(cfg, run_dir, resume)
+    else:
+        run_dir = run_dir_lib.prepare(cfg, run_dir, resume)
+        lock = run_dir_lib.RunLock(run_dir).acquire()
     try:
         if lock.took_over and lock.took_over.get("pid") not in (None, os.getpid()):
+            where = str(lock.path.parent)
             warn(
-                f"took over the lock of process {lock.took_over['pid']} on {str(run_dir)!r}, "
+                f"took over the lock of process {lock.took_over['pid']} on {where!r}, "
                 "which is no longer running"
             )
         return _run(spec, run_dir, seeds, resume, sinks, progress, say, warn, init_from, start)
@@ -127,14 +131,19 @@ def _run(
         init_from = read_init_from(run_dir)
     else:
         seeds = [cfg.seed] if seeds is None else seeds
-        run_dir_lib.write_run_files(run_dir, cfg, seeds, init_from)
+        if processes.lead():
+            run_dir_lib.write_run_files(run_dir, cfg, seeds, init_from)
+    if not processes.lead():  # process 0 speaks and writes for all
+        say, sinks = (lambda msg: None), []
     loop = _Loop(spec, run_dir, seeds, say)
     loop.start(resume, warn, init_from, start)
-    if loop.finished() and loop.summaries_written():
+    if loop.finished() and processes.agree(loop.summaries_written()):
         say(f"run {str(run_dir)!r} is complete (chunk {loop.done} of {loop.total}); nothing to do")
         summaries = run_dir_lib.read_summaries(run_dir, seeds)
         return RunResult(run_dir, seeds, loop.rs, loop.records, summaries)
     loop.train(list(default_sinks(progress) if sinks is None else sinks))
+    if not processes.lead():
+        return RunResult(run_dir, seeds, loop.rs, loop.records, [])
     summaries = evaluations.finish(
         spec, loop.trainer, run_dir, seeds, loop.rs, loop.records, loop.elapsed, say, loop.confirmed
     )
@@ -160,6 +169,10 @@ class _Loop:
         self.iters, self.n_envs = cfg.train.iters_per_chunk, cfg.env.num_envs
         self.per_chunk = self.n_envs * self.iters
         self.identity = {"config": spec.identity, "seeds": seeds}
+        # Where this process's checkpoints go; with several, each keeps its own share.
+        self.own = processes.own_dir(run_dir)
+        if processes.several():
+            self.identity["processes"] = [processes.index(), processes.count()]
         self.t_start = time.perf_counter()
         self.prior = 0.0  # seconds trained before this process (a resume)
         self.done = 0
@@ -176,7 +189,9 @@ class _Loop:
         return self.prior + time.perf_counter() - self.t_start
 
     def finished(self) -> bool:
-        return records.stop_reason(self.cfg, self.records, self.done, self.total) is not None
+        """Whether a stop rule holds (process 0's answer, with several processes)."""
+        done = records.stop_reason(self.cfg, self.records, self.done, self.total) is not None
+        return processes.agree(done) if processes.several() else done
 
     def summaries_written(self) -> bool:
         return all(
@@ -197,15 +212,17 @@ class _Loop:
         seeds_array = jnp.asarray(seeds)
         home = compiled.home(self.trainer)
         shapes = jax.eval_shape(self.init, seeds_array)
-        stored = resume and bool(checkpoint.steps(run_dir))
+        found = checkpoint.steps(self.own) if resume else []
+        newest = processes.common_step(found) if processes.several() else max(found, default=None)
+        stored = newest is not None
         # Compilation starts here, in threads (navjax.ahead): the init of a fresh run and
         # the chunk side by side, while this thread restores a checkpoint.
         first_state = None if stored else compiled.compiled_ahead(self.init, seeds_array)
-        goes_on = not stored or records.goes_on(cfg, run_dir, self.total)
+        goes_on = not stored or records.goes_on(cfg, self.own, self.total)
         abstract = ahead_lib.abstract(shapes, home)
         self.run_chunk = compiled.compiled_ahead(self.chunk, abstract) if goes_on else self.chunk
         if stored:
-            self._restore(shapes, warn)
+            self._restore(shapes, home, warn, newest)
         elif resume:
             self.say(f"no checkpoint in {str(run_dir)!r} yet: starting from the beginning")
         if self.rs is None:
@@ -223,12 +240,23 @@ class _Loop:
             self.actor0 = evaluations.seed_actors(self.trainer, self.rs)[0]
         self.saved_at = self.done if resume and self.done else None
 
-    def _restore(self, shapes, warn) -> None:
+    def _restore(self, shapes, home, warn, newest: int) -> None:
+        several = processes.several()
+        template = processes.local_template(shapes, home) if several else shapes
         try:
-            restored = checkpoint.restore(self.run_dir, shapes, self.identity, on_skip=warn)
+            restored = checkpoint.restore(
+                self.own, template, self.identity, on_skip=warn, at_most=newest
+            )
         except checkpoint.CheckpointError as err:
             raise BadInput(str(err)) from None
-        self.rs, self.done = restored.state, restored.step
+        if several and processes.gather(restored.step).min() != restored.step:
+            raise BadInput(
+                f"the processes hold no complete checkpoint in common (this one: chunk "
+                f"{restored.step}); start the run again"
+            )
+        state = restored.state
+        self.rs = processes.from_local_share(state, shapes, home) if several else state
+        self.done = restored.step
         self.records = [list(r) for r in restored.meta["records"]]
         self.prior = float(restored.meta["elapsed_s"])
         self.say(f"resuming after chunk {self.done} of {self.total}")
@@ -243,8 +271,9 @@ class _Loop:
             "elapsed_s": self.records[0][-1]["time_s"] if self.records[0] else self.elapsed(),
             "navjax": run_dir_lib.version(),
         }
+        state = processes.local_share(self.rs) if processes.several() else self.rs
         try:
-            checkpoint.save(self.run_dir, k, self.rs, meta, keep=KEEP_CHECKPOINTS)
+            checkpoint.save(self.own, k, state, meta, keep=KEEP_CHECKPOINTS)
         except checkpoint.CheckpointWriteError as err:
             raise WriteFailed(f"{err}; {last_good(self.run_dir, self.saved_at)}") from None
         self.saved_at = k
@@ -275,6 +304,10 @@ class _Loop:
                 sink.close(info)
             opened = []
             raise self._interrupted() from None
+        except (jax.errors.JaxRuntimeError, ValueError) as err:
+            if not (processes.several() and processes.peer_lost(err)):
+                raise
+            raise processes.lost(err, self.done + 1, run_dir, self.saved_at) from None
         except OSError as err:
             name = getattr(err, "filename", None) or str(run_dir)
             raise WriteFailed(
@@ -307,7 +340,7 @@ class _Loop:
         if self.actor0 is not None:
             self.ahead = evaluations.compile_ahead(self.spec, self.trainer, self.actor0)
             self.actor0 = None
-        raw = jax.device_get(raw)
+        raw = processes.summary_on_host(raw)
         dt = time.perf_counter() - t0
         k = self.done + 1
         self._check_finite(raw.pop("first_nonfinite"), raw, k)

@@ -1,15 +1,21 @@
 """Data parallel over devices and over processes: two processes of one CPU device each
 (connected by JAX's distributed runtime, gloo collectives) train what one process of
-two devices trains, to float tolerance."""
+two devices trains, to float tolerance; they share a run folder, and when one dies the
+other stops in one line, and a resume of both ends as the uninterrupted run does."""
 
+import json
 import os
 import socket
 import subprocess
 import sys
+import time
 from pathlib import Path
 
+import jax
 import numpy as np
 import pytest
+
+import navjax
 
 ROOT = Path(__file__).resolve().parents[2]
 SMOKE = str(ROOT / "configs" / "smoke.yaml")
@@ -31,7 +37,8 @@ def launch(process_id, num_processes, port, devices, out):
     }
     cmd = [sys.executable, "-m", "navjax.distributed", "--coordinator", f"localhost:{port}"]
     cmd += ["--num-processes", str(num_processes), "--process-id", str(process_id)]
-    cmd += ["--config", SMOKE, "--chunks", str(CHUNKS), "--arrays", str(out)]
+    cmd += ["--config", SMOKE, "--chunks", str(CHUNKS), "--arrays", str(out), "--no-progress"]
+    cmd += ["--run-dir", str(out.with_suffix(""))]
     return subprocess.Popen(
         cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
     )
@@ -62,11 +69,13 @@ def runs(tmp_path_factory):
 def test_two_processes_train_what_one_process_of_two_devices_trains(runs):
     one, two, outs = runs
     assert sorted(one) == sorted(two)
-    assert f"chunk {CHUNKS}/{CHUNKS}" in outs[1] and "chunk" not in outs[2]  # 1 is quiet
+    assert "done in" in outs[1] and "run:" not in outs[2]  # process 1 is quiet
     np.testing.assert_array_equal(one["summary/env_steps"], two["summary/env_steps"])
     np.testing.assert_array_equal(one["summary/updates"], two["summary/updates"])
     assert one["summary/updates"][-1] > 0
     for key in one:
+        if "time" in key or "per_s" in key:  # seconds differ from run to run
+            continue
         np.testing.assert_allclose(two[key], one[key], rtol=1e-4, atol=1e-5, err_msg=key)
 
 
@@ -84,3 +93,129 @@ def test_a_coordinator_that_cannot_be_reached_is_one_line(args, match):
     out = subprocess.run([*cmd, *args], cwd=ROOT, capture_output=True, text=True, timeout=120)
     lines = out.stderr.strip().splitlines()
     assert out.returncode == 2 and len(lines) == 1 and match in lines[0], out.stderr
+
+
+# A run folder over two processes: 6 chunks, a checkpoint every 2, held-out every 2.
+FOLDER_RUN = [
+    "--config",
+    SMOKE,
+    "--no-progress",
+    "train.total_env_steps=2400",
+    "train.heldout_every=2",
+    "train.heldout_episodes=10",
+]
+
+
+def start(process_id, port, *args):
+    env = {
+        **{k: v for k, v in os.environ.items() if k != "JAX_NUM_CPU_DEVICES"},
+        "XLA_FLAGS": "--xla_force_host_platform_device_count=1",
+        "JAX_PLATFORMS": "cpu",
+    }
+    cmd = [sys.executable, "-m", "navjax.distributed", "--coordinator", f"localhost:{port}"]
+    cmd += ["--num-processes", "2", "--process-id", str(process_id), *args]
+    return subprocess.Popen(
+        cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+
+
+def both(*args, kill=None, run=None):
+    """The two processes of one run; with ``kill`` (a process id), its worker is killed
+    once both have a checkpoint after the run's first one. (returncode, stdout, stderr)
+    of each."""
+    port = free_port()
+    procs = [start(i, port, *args) for i in (0, 1)]
+    if kill is not None:
+        first = min(_steps(run), default=0)
+        deadline = time.monotonic() + 300
+        while time.monotonic() < deadline:
+            if (
+                min(_steps(run), default=0) > first
+                and min(_steps(run / "process1"), default=0) > first
+            ):
+                lock = run / (".lock" if kill == 0 else "process1/.lock")
+                os.kill(json.loads(lock.read_text())["pid"], 9)
+                break
+            time.sleep(0.05)
+    out = []
+    for p in procs:
+        o, e = p.communicate(timeout=400)
+        out.append((p.returncode, o, e))
+    return out
+
+
+def _steps(folder):
+    root = folder / "checkpoints"
+    return sorted(int(p.name) for p in root.iterdir() if p.name.isdigit()) if root.is_dir() else []
+
+
+def untimed(run):
+    lines = (run / "metrics.jsonl").read_text().splitlines()
+    return [
+        {
+            k: v
+            for k, v in json.loads(x).items()
+            if "time" not in k and "per_s" not in k and "_at_s" not in k
+        }
+        for x in lines
+    ]
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory):
+    run = tmp_path_factory.mktemp("folders") / "straight"
+    results = both(*FOLDER_RUN, "--run-dir", str(run))
+    for code, _, err in results:
+        assert code == 0, err[-3000:]
+    return run, results
+
+
+@pytest.mark.slow
+def test_two_processes_share_one_run_folder(uninterrupted):
+    run, ((_, out0, _), (_, out1, _)) = uninterrupted
+    assert "done in" in out0 and "run:" not in out1  # process 0 speaks for both
+    records = untimed(run)
+    assert [r["chunk"] for r in records] == [1, 2, 3, 4, 5, 6]
+    assert all("heldout_Rs" in r for r in records[1::2])
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["chunks"] == 6 and summary["stopped_by"] == "steps" and "eval" in summary
+    policy = navjax.load_policy(run)
+    assert policy(np.zeros(83, np.float32)).shape == (2,)
+    assert _steps(run) == [4, 6] and _steps(run / "process1") == [4, 6]  # each its own share
+    assert not (run / "process1" / "summary.json").exists()
+
+
+@pytest.mark.slow
+def test_a_process_that_dies_stops_the_other_and_a_resume_ends_as_the_straight_run(
+    uninterrupted, tmp_path
+):
+    straight = uninterrupted[0]
+    run = tmp_path / "run"
+    # Process 1 dies: process 0 finds its peer gone in a collective.
+    (c0, _, e0), (c1, _, _) = both(*FOLDER_RUN, "--run-dir", str(run), kill=1, run=run)
+    assert c0 == 5 and c1 == 137, e0
+    (line,) = e0.strip().splitlines()
+    assert line.startswith("error: process 0: lost the other processes in chunk ")
+    assert f"continue with --resume {run} on every process" in line
+    # Resumed, then process 0 (the coordinator) dies: JAX's runtime ends process 1,
+    # whose command says so in one line instead of the runtime's report.
+    (c0, _, _), (c1, _, e1) = both("--resume", str(run), "--no-progress", kill=0, run=run)
+    assert c1 == 5 and c0 == 137, e1
+    # (after the warning that it took over the lock its killed worker left)
+    (line,) = [x for x in e1.strip().splitlines() if not x.startswith("warning: took over")]
+    assert line.startswith("error: process 1: lost the other processes")
+    # Resumed again, to the end: the run of the uninterrupted one, bit for bit.
+    for code, _, err in both("--resume", str(run), "--no-progress"):
+        assert code == 0, err[-3000:]
+    a, b = (jax.tree.leaves(navjax.load_policy(r).params) for r in (straight, run))
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(x, y)
+    assert untimed(run) == untimed(straight)
+
+
+@pytest.mark.slow
+def test_a_folder_in_use_or_not_empty_is_one_line_for_each(uninterrupted):
+    run = uninterrupted[0]
+    for code, _, err in both(*FOLDER_RUN, "--run-dir", str(run)):
+        lines = err.strip().splitlines()
+        assert code == 2 and len(lines) == 1 and "is not empty" in lines[0], err

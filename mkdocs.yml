@@ -65,6 +65,7 @@ nav:
       - The paper's own budget: paper-protocol.md
       - Speed: speed.md
       - Reliability: reliability.md
+      - Many machines: cluster.md
   - Interoperability:
       - Gymnasium: gymnasium.md
       - Peers (SB3, SBX): peers.md

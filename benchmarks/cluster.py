@@ -18,7 +18,6 @@ f32 matmul GFLOP/s.
 from __future__ import annotations
 
 import argparse
-import filecmp
 import json
 import os
 import subprocess
@@ -75,8 +74,21 @@ def differences(a: Path, b: Path) -> list[str]:
 
 
 def _rows(path: Path, folder: Path) -> list[str]:
-    """The lines of a sweep.csv, each run named relative to its results folder."""
-    return path.read_text().replace(str(folder), "<results>").splitlines()
+    """The header and the sorted rows of a sweep.csv (the order of the runs given is
+    not part of the result), each run named relative to its results folder."""
+    header, *rows = path.read_text().replace(str(folder), "<results>").splitlines()
+    return [header, *sorted(rows)]
+
+
+def all_differences(work: Path) -> list[str]:
+    """What differs between the outputs of the plain run, the Ray run and the sweeps."""
+    diff = differences(work / "plain", work / "ray")
+    for folder in ("sweep1", "sweep2"):
+        if _rows(work / "ray" / "sweep.csv", work / "ray") != _rows(
+            work / folder / "sweep.csv", work / "ray"
+        ):
+            diff.append(f"{folder}/sweep.csv")
+    return diff
 
 
 def _untimed(path: Path) -> list[dict]:
@@ -94,7 +106,19 @@ def main(argv=None) -> int:
     ap.add_argument("--set", nargs="*", default=[], help="overrides for every model")
     ap.add_argument("--out", default=str(ROOT / "results" / "speed" / "cluster.json"))
     ap.add_argument("--keep", help="keep the results folders here (default: a temporary one)")
+    ap.add_argument(
+        "--recheck",
+        metavar="KEPT",
+        help="compare nothing new: check the outputs of a run kept with --keep and write "
+        "what differs into --out's record",
+    )
     args = ap.parse_args(argv)
+    if args.recheck:
+        record = json.loads(Path(args.out).read_text())
+        record["differences"] = all_differences(Path(args.recheck))
+        Path(args.out).write_text(json.dumps(record, indent=2))
+        print(f"differences: {record['differences'] or 'none'}; wrote {args.out}")
+        return 1 if record["differences"] else 0
 
     from navjax.xla import configure_cpu, machine
 
@@ -110,10 +134,7 @@ def main(argv=None) -> int:
         cores = float(info["cores"])
         t["sweep_1_worker"] = sweep(runs, work / "sweep1", work / "cache-s1", args, cores)
         t["sweep_2_workers"] = sweep(runs, work / "sweep2", work / "cache-s2", args, cores / 2)
-        diff = differences(plain, on_ray)
-        for folder in ("sweep1", "sweep2"):
-            if not filecmp.cmp(on_ray / "sweep.csv", work / folder / "sweep.csv", shallow=False):
-                diff.append(f"{folder}/sweep.csv")
+        diff = all_differences(work)
         logs = {k: json.loads((work / k / "reproduce.json").read_text()) for k in ("plain", "ray")}
     table = "\n".join(
         [

@@ -157,7 +157,7 @@ def parse(argv=None) -> argparse.Namespace:
 
 
 def cluster_options(ap: argparse.ArgumentParser) -> None:
-    """--ray [ADDRESS] and --task-cpus, shared by the scripts that run on Ray."""
+    """--ray [ADDRESS], --task-cpus and --sweep-task-cpus."""
     ap.add_argument(
         "--ray",
         nargs="?",
@@ -171,6 +171,13 @@ def cluster_options(ap: argparse.ArgumentParser) -> None:
         type=float,
         default=float(os.cpu_count() or 1),
         help="CPUs each training task asks of Ray (default: this machine's, %(default)s)",
+    )
+    ap.add_argument(
+        "--sweep-task-cpus",
+        type=float,
+        default=1.0,
+        help="CPUs each policy's sweep asks of Ray (default %(default)s: on 2 cores two "
+        "sweeps at once beat one at a time; docs/cluster.md)",
     )
 
 
@@ -314,7 +321,7 @@ def run_sweep(args, out: Path) -> float:
             "--out",
             str(out),
             *(["--no-grid"] if args.no_grid else []),
-            *(["--ray", args.ray, "--task-cpus", str(args.task_cpus)] if args.ray else []),
+            *(["--ray", args.ray, "--task-cpus", str(args.sweep_task_cpus)] if args.ray else []),
         ]
     )
     return time.perf_counter() - t0

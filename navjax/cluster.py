@@ -188,7 +188,7 @@ def _run_ray(tasks: list[Task], address: str, num_cpus, on_result) -> list:
     ray = connect(address, num_cpus)
     from ray import exceptions as rex
 
-    died = (rex.WorkerCrashedError, rex.NodeDiedError, rex.LocalRayletDiedError, rex.RaySystemError)
+    died = (rex.WorkerCrashedError, rex.NodeDiedError, rex.LocalRayletDiedError)
     remote = ray.remote(_call)
     # On this machine, the workers compile as the driver does, whatever set its flags.
     flags = os.environ.get("XLA_FLAGS", "") if address == LOCAL else None
@@ -211,6 +211,8 @@ def _run_ray(tasks: list[Task], address: str, num_cpus, on_result) -> list:
                 raise TaskError(tasks[i], err.cause or err) from None
             except died as err:
                 raise TaskError(tasks[i], err, worker_died=True) from None
+            except rex.RayError as err:  # Ray could not run it (its arguments, its setup)
+                raise TaskError(tasks[i], err) from None
             if on_result:
                 on_result(i, results[i])
     finally:

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import shutil
 import sys
 import tempfile
@@ -157,21 +156,8 @@ def parse(argv=None) -> argparse.Namespace:
 
 
 def cluster_options(ap: argparse.ArgumentParser) -> None:
-    """--ray [ADDRESS], --task-cpus and --sweep-task-cpus."""
-    ap.add_argument(
-        "--ray",
-        nargs="?",
-        const=cluster.LOCAL,
-        metavar="ADDRESS",
-        help="run the programs as Ray tasks: on a Ray started here without ADDRESS, else "
-        "on the cluster at ADDRESS ('auto': the one `ray start` set up on this node)",
-    )
-    ap.add_argument(
-        "--task-cpus",
-        type=float,
-        default=float(os.cpu_count() or 1),
-        help="CPUs each training task asks of Ray (default: this machine's, %(default)s)",
-    )
+    """--ray [ADDRESS], --task-cpus (a model's training) and --sweep-task-cpus."""
+    cluster.add_options(ap, "each model's training, then each policy's sweep,")
     ap.add_argument(
         "--sweep-task-cpus",
         type=float,

@@ -209,17 +209,7 @@ def main(argv=None) -> None:
         help="the UAV's dynamics (mjx: the rigid-body quadrotor; its models are marked so)",
     )
     ap.add_argument("--out", default="results")
-    ap.add_argument(
-        "--ray",
-        nargs="?",
-        const=cluster.LOCAL,
-        metavar="ADDRESS",
-        help="evaluate each run as a Ray task: on a Ray started here without ADDRESS, else "
-        "on the cluster at ADDRESS ('auto': the one `ray start` set up on this node)",
-    )
-    ap.add_argument(
-        "--task-cpus", type=float, default=1.0, help="CPUs each evaluation task asks of Ray"
-    )
+    cluster.add_options(ap, "each run's evaluation", task_cpus=1.0)
     ap.add_argument(
         "--from-csv",
         action="store_true",

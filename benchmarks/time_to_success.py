@@ -35,6 +35,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from navjax import cluster
+
 ROOT = Path(__file__).resolve().parents[1]
 LEVELS = (90, 95)
 
@@ -257,20 +259,7 @@ def main(argv=None) -> int:
         "each file's runs shown as LABEL, into one table, record and figure",
     )
     ap.add_argument("--work", help="run folders here (default: a temporary folder)")
-    ap.add_argument(
-        "--ray",
-        nargs="?",
-        const="local",
-        metavar="ADDRESS",
-        help="each run a Ray task: on a Ray started here without ADDRESS, else on the "
-        "cluster at ADDRESS (then --work must be a folder every node shares)",
-    )
-    ap.add_argument(
-        "--task-cpus",
-        type=float,
-        default=float(os.cpu_count() or 1),
-        help="CPUs each run asks of Ray (default: this machine's, %(default)s)",
-    )
+    cluster.add_options(ap, "each run (a process of its own)")
     ap.add_argument("--out", default=str(ROOT / "results" / "speed" / "time_to_success.json"))
     ap.add_argument("--figure", default=str(ROOT / "results" / "figures" / "time_to_success.png"))
     args = ap.parse_args(argv)
@@ -292,7 +281,6 @@ def main(argv=None) -> int:
     if args.merge:
         return merge(args.merge, Path(args.out), Path(args.figure), argv)
 
-    from navjax import cluster
     from navjax.xla import configure_cpu, machine
 
     configure_cpu()

@@ -71,6 +71,26 @@ class RayMissing(ClusterError):
     """``ray`` was asked for and is not installed."""
 
 
+def add_options(ap, task: str, task_cpus: float | None = None) -> None:
+    """``--ray [ADDRESS]`` and ``--task-cpus`` on a script's parser (argparse): ``task``
+    says what one Ray task is; ``task_cpus`` is the default CPUs it asks for (None:
+    this machine's)."""
+    ap.add_argument(
+        "--ray",
+        nargs="?",
+        const=LOCAL,
+        metavar="ADDRESS",
+        help=f"{task} as a Ray task: on a Ray started here without ADDRESS, else on the "
+        "cluster at ADDRESS ('auto': the one `ray start` set up on this node)",
+    )
+    ap.add_argument(
+        "--task-cpus",
+        type=float,
+        default=float(task_cpus or os.cpu_count() or 1),
+        help="CPUs each task asks of Ray (default %(default)s)",
+    )
+
+
 def _first_line(err: BaseException) -> str:
     lines = str(err).strip().splitlines()
     return lines[0][:300] if lines else ""

@@ -60,6 +60,17 @@ def load_benchmark():
     return load
 
 
+@pytest.fixture(scope="module")
+def ray_local():
+    """A Ray of 2 CPUs started on this machine for the test module."""
+    pytest.importorskip("ray")
+    from navjax import cluster
+
+    cluster.connect(cluster.LOCAL, num_cpus=2)
+    yield cluster.LOCAL
+    cluster.shutdown()
+
+
 # The longest modules first: xdist hands modules to whichever worker is free, and a long
 # module started last leaves the other core idle until it ends.
 LONGEST_FIRST = [

@@ -15,14 +15,6 @@ from navjax import cluster
 pytestmark = pytest.mark.slow
 
 
-@pytest.fixture(scope="module")
-def ray_local():
-    pytest.importorskip("ray")
-    cluster.connect(cluster.LOCAL, num_cpus=2)
-    yield cluster.LOCAL
-    cluster.shutdown()
-
-
 def square(x):
     return x * x
 

@@ -124,14 +124,6 @@ class ChunkLog(training.Sink):
         time.sleep(1.0)
 
 
-@pytest.fixture(scope="module")
-def ray_local():
-    pytest.importorskip("ray")
-    cluster.connect(cluster.LOCAL, num_cpus=2)
-    yield cluster.LOCAL
-    cluster.shutdown()
-
-
 def same_policies(a, b):
     for seed in (0, 1):
         ref, run = (o / "policies" / f"ours-seed{seed}" for o in (a, b))

@@ -219,3 +219,15 @@ def test_a_folder_in_use_or_not_empty_is_one_line_for_each(uninterrupted):
     for code, _, err in both(*FOLDER_RUN, "--run-dir", str(run)):
         lines = err.strip().splitlines()
         assert code == 2 and len(lines) == 1 and "is not empty" in lines[0], err
+
+
+@pytest.mark.slow
+def test_a_stop_rule_is_process_0s_decision_for_both(tmp_path):
+    # A time budget: each process measures its own clock, process 0's verdict holds.
+    run = tmp_path / "budget"
+    for code, _, err in both(*FOLDER_RUN, "train.time_budget_s=0.01", "--run-dir", str(run)):
+        assert code == 0, err[-3000:]
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["stopped_by"] == "time_budget" and summary["chunks"] < 6
+    # Both stopped after the same chunk, and checkpointed it.
+    assert _steps(run)[-1] == _steps(run / "process1")[-1] == summary["chunks"]

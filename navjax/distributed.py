@@ -96,7 +96,7 @@ def _config(args, config_lib):
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    args = _parser().parse_args(argv)
+    args = _parser().parse_intermixed_args(argv)
     if os.environ.get(WORKER) == "1":
         return _work(args)
     return _watch(argv, args)

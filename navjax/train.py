@@ -80,7 +80,7 @@ def _config(args) -> config_lib.Config:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
+    args = _parser().parse_intermixed_args(argv)
     try:
         cfg = _config(args)
     except config_lib.ConfigError as err:

@@ -178,7 +178,7 @@ def _work(args) -> int:
     try:
         initialize(args.coordinator, args.num_processes, args.process_id, args.timeout)
     except Exception as err:  # unreachable coordinator, a port in use, a timeout
-        first = (str(err).strip().splitlines() or [type(err).__name__])[0][:300]
+        first = processes.first_line(err, 300)
         print(f"error: cannot join the processes at {args.coordinator}: {first}", file=sys.stderr)
         return 2
     try:
@@ -190,13 +190,13 @@ def _work(args) -> int:
             progress=not args.no_progress,
         )
         if jax.process_index() == 0:
-            _write(args, result)
+            _write(args, cfg, result)
     except (RunError, config_lib.ConfigError) as err:
         _leave(str(err), getattr(err, "exit_code", 2))
     except Exception as err:
         if not processes.peer_lost(err):
             raise
-        first = (str(err).strip().splitlines() or [type(err).__name__])[0][:200]
+        first = processes.first_line(err)
         _leave(f"process {args.process_id}: lost the other processes ({first})", 5)
     jax.distributed.shutdown()
     return 0
@@ -210,18 +210,17 @@ def _leave(message: str, code: int) -> None:
     os._exit(code)
 
 
-def _write(args, result) -> None:
+def _write(args, cfg, result) -> None:
     """Process 0's extra outputs: the actor and the records as arrays, a policy copy."""
     import jax
     import numpy as np
 
-    from navjax import config as config_lib
+    from navjax.training import compiled
     from navjax.training.evaluations import seed_actors
-    from navjax.training.loop import compiled
 
     policy = result.run_dir / "policy"
     if args.arrays:
-        trainer = compiled.programs(config_lib.load(result.run_dir / "config.yaml"))[0]
+        trainer = compiled.programs(cfg)[0]  # the run's own, compiled already
         actor = seed_actors(trainer, result.state)[0]
         flat = {jax.tree_util.keystr(p): v for p, v in jax.tree_util.tree_leaves_with_path(actor)}
         for key, value in result.records[0][0].items():

@@ -71,7 +71,7 @@ def eval_width(cfg: config_lib.Config) -> int:
 def seed_actors(trainer: Trainer, rs) -> list:
     """Each seed's actor parameters (numpy) from a vmapped training state, indexed on
     the host: no program per leaf and seed."""
-    agents = processes.learner_on_host(rs.agent)
+    agents = processes.on_host(rs.agent)
     n = jax.tree.leaves(agents)[0].shape[0]
     return [
         trainer.agent.actor_params(trainer.replica(jax.tree.map(lambda x, i=i: x[i], agents)))

@@ -340,7 +340,7 @@ class _Loop:
         if self.actor0 is not None:
             self.ahead = evaluations.compile_ahead(self.spec, self.trainer, self.actor0)
             self.actor0 = None
-        raw = processes.summary_on_host(raw)
+        raw = processes.on_host(raw)
         dt = time.perf_counter() - t0
         k = self.done + 1
         self._check_finite(raw.pop("first_nonfinite"), raw, k)

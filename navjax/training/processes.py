@@ -127,20 +127,18 @@ def from_local_share(local: Any, shapes: Any, sharding: jax.sharding.Sharding) -
     )
 
 
-def learner_on_host(tree: Any) -> Any:
-    """A replicated part of the state (the learner: every device holds the same copy)
-    on the host: the whole of it with one process, this process's first share with
-    several (the only part it can read)."""
-    if not several():
-        return jax.device_get(tree)
-    return jax.tree.map(lambda x: np.asarray(_by_device_axis(x)[0].data), tree)
-
-
-def summary_on_host(tree: Any) -> Any:
-    """A chunk's summary (the same value on every device) on the host."""
+def on_host(tree: Any) -> Any:
+    """A part of the state that every device holds alike (the learner, a chunk's
+    summary) on the host: the whole of it with one process, this process's first copy
+    with several (the only one it can read)."""
     if not several():
         return jax.device_get(tree)
     return jax.tree.map(lambda x: np.asarray(x.addressable_shards[0].data), tree)
+
+
+def first_line(err: BaseException, limit: int = 200) -> str:
+    """The first line of an error's message (its type's name where it has none)."""
+    return (str(err).strip().splitlines() or [type(err).__name__])[0][:limit]
 
 
 class PeerLost(RunError):
@@ -161,7 +159,7 @@ def peer_lost(err: BaseException) -> bool:
 
 
 def lost(err: Exception, chunk: int, run_dir: Path, saved_at: int | None) -> PeerLost:
-    first = (str(err).strip().splitlines() or [type(err).__name__])[0][:200]
+    first = first_line(err)
     where = (
         "no checkpoint was written yet"
         if saved_at is None

@@ -10,8 +10,11 @@ policy files are all written through here.
 
 from __future__ import annotations
 
+import atexit
 import contextlib
+import functools
 import gc
+import inspect
 import json
 import logging
 import os
@@ -46,6 +49,27 @@ class _OrbaxFutures(logging.Filter):
 logging.getLogger("asyncio").addFilter(_OrbaxFutures())
 
 
+def _close_abandoned() -> None:
+    """Close orbax's coroutines that a failed write created and never started.
+
+    Some are still referenced when the write fails and are collected only in the
+    interpreter's teardown, where Python prints that they were "never awaited" (past
+    any warnings filter). Closed here, at exit, they go without a word."""
+    gc.collect()
+    for obj in gc.get_objects():
+        if (
+            inspect.iscoroutine(obj)
+            and inspect.getcoroutinestate(obj) == inspect.CORO_CREATED
+            and f"{os.sep}orbax{os.sep}" in obj.cr_code.co_filename
+        ):
+            obj.close()
+
+
+@functools.cache
+def _close_at_exit() -> None:
+    atexit.register(_close_abandoned)
+
+
 @contextlib.contextmanager
 def contained():
     """Run orbax with its failures kept to the exception it raises.
@@ -65,6 +89,7 @@ def contained():
         yield
     except BaseException:
         gc.collect()  # abandoned coroutines are collected (and silenced) here
+        _close_at_exit()
         raise
     finally:
         absl.setLevel(level)

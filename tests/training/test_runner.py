@@ -412,6 +412,39 @@ def test_a_write_error_that_hides_its_cause_is_named_by_a_probe(tmp_path):
     assert not list(checkpoint.checkpoint_dir(tmp_path).iterdir())  # probe and torn save gone
 
 
+_ABANDONED = """
+import sys
+sys.path.insert(0, sys.argv[1])
+from orbax_like import write_fragment  # a module under a folder named orbax
+from navjax import storage
+
+held = []  # still referenced at exit, as orbax's event loop can hold them
+try:
+    with storage.contained():
+        held.append(write_fragment())
+        raise OSError(27, "File too large")
+except OSError as err:
+    print(err)
+"""
+
+
+def test_a_failed_writes_abandoned_coroutines_say_nothing_at_exit(tmp_path):
+    import subprocess
+    import sys
+
+    (tmp_path / "orbax").mkdir()
+    (tmp_path / "orbax" / "orbax_like.py").write_text("async def write_fragment():\n    pass\n")
+    cmd = [sys.executable, "-c", _ABANDONED, str(tmp_path / "orbax")]
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0 and out.stdout.strip() == "[Errno 27] File too large", out
+    assert out.stderr == "", out.stderr
+    # Without the failure inside storage.contained, Python's warning is printed: the
+    # test sees the case it is meant to see.
+    plain = _ABANDONED.replace("with storage.contained():", "if True:")
+    out = subprocess.run([*cmd[:2], plain, cmd[3]], capture_output=True, text=True, timeout=60)
+    assert "was never awaited" in out.stderr, out
+
+
 def test_the_lock_refuses_a_second_process_and_a_stale_one_is_taken_over(tmp_path):
     cfg = smoke(tmp_path, chunks=1)
     run = tmp_path / "smoke"

@@ -1,0 +1,48 @@
+"""benchmarks/compile_flags.py: XLA option sets against compile time and trained bits."""
+
+import json
+
+import pytest
+
+
+@pytest.fixture(scope="module")
+def bench(load_benchmark):
+    return load_benchmark("compile_flags")
+
+
+def test_option_sets_are_spelt_as_xla_flags(bench):
+    assert bench.normalise("") == ""
+    assert bench.normalise("xla_a=1  --xla_b=2") == "--xla_a=1 --xla_b=2"
+
+
+def test_rounds_are_summarised_and_bits_compared(bench):
+    run = {"init_compile_s": 1.0, "chunk_compile_s": 4.0, "chunk_trace_lower_s": 1.0}
+    runs = [
+        {**run, "chunk_s": [1.0, 2.0, 4.0], "kernels": 9, "state_sha256": "a"},
+        {**run, "chunk_compile_s": 6.0, "chunk_s": [1.0, 3.0, 3.0], "kernels": 9,
+         "state_sha256": "a"},
+    ]  # fmt: skip
+    s = bench.summarise(runs, "a")
+    assert s["chunk_compile_s"] == [5.0, 4.0, 6.0]
+    assert s["later_chunk_s"] == [3.0, 3.0, 3.0]  # the first chunk left out
+    assert s["same_bits"] and s["deterministic"]
+    assert not bench.summarise(runs, "b")["same_bits"]
+    assert bench.summarise([*runs, {"error": "exited 1: x"}], "a") == {"error": "exited 1: x"}
+
+
+@pytest.mark.slow
+def test_the_benchmark_compares_option_sets_in_processes_of_their_own(bench, tmp_path, capsys):
+    out = tmp_path / "flags.json"
+    args = ["--config", "configs/smoke.yaml", "--rounds", "1", "--chunks", "2", "--out", str(out)]
+    flags = ["--flags", "xla_backend_optimization_level=1", "xla_no_such_option=1"]
+    assert bench.main([*args, *flags]) == 0
+    record = json.loads(out.read_text())
+    own, level1, bad = (record["sets"][k] for k in ("", "--xla_backend_optimization_level=1",
+                                                    "--xla_no_such_option=1"))  # fmt: skip
+    assert own["same_bits"] and own["kernels"] > 100 and own["chunk_compile_s"][0] > 0
+    assert "chunk_compile_s" in level1 and isinstance(level1["same_bits"], bool)
+    assert list(bad) == ["error"]  # one line, naming the option
+    assert bad["error"].endswith(": Unknown flag in XLA_FLAGS: --xla_no_such_option=1")
+    assert record["machine"]["matmul_gflops"] > 0
+    table = capsys.readouterr().out
+    assert "| (none: navjax's own) |" in table and "python benchmarks/compile_flags.py" in table

@@ -91,3 +91,48 @@ LONGEST_FIRST = [
 def pytest_collection_modifyitems(config, items):
     rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
     items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
+
+
+# NAVJAX_TEST_COMPILE_REPORT=FOLDER: each pytest process writes there, per test module,
+# its seconds and how many of them JAX spent tracing, lowering, compiling and loading
+# programs from the compilation cache (benchmarks/suite_time.py adds them up). Child
+# processes that tests start are not counted.
+_REPORT = os.environ.get("NAVJAX_TEST_COMPILE_REPORT")
+if _REPORT:
+    import collections
+    import json
+    import time
+
+    from jax import monitoring
+
+    _EVENTS = {  # JAX's event: (its seconds, its count)
+        "/jax/core/compile/jaxpr_trace_duration": ("trace_s", "traces"),
+        "/jax/core/compile/jaxpr_to_mlir_module_duration": ("lower_s", "lowerings"),
+        "/jax/core/compile/backend_compile_duration": ("compile_s", "compiles"),
+        "/jax/compilation_cache/cache_retrieval_time_sec": ("cache_load_s", "cache_loads"),
+    }
+    _by_module: dict = collections.defaultdict(collections.Counter)
+    _current = ["(collection)"]
+
+    def _on_event(event: str, seconds: float, **_) -> None:
+        if event in _EVENTS:
+            total, count = _EVENTS[event]
+            _by_module[_current[0]][total] += seconds
+            _by_module[_current[0]][count] += 1
+
+    monitoring.register_event_duration_secs_listener(_on_event)
+
+    @pytest.hookimpl(hookwrapper=True)
+    def pytest_runtest_protocol(item, nextitem):
+        _current[0] = item.nodeid.split("::")[0]
+        t0 = time.perf_counter()
+        yield
+        _by_module[_current[0]]["wall_s"] += time.perf_counter() - t0
+        _by_module[_current[0]]["tests"] += 1
+
+    def pytest_sessionfinish(session):
+        if _by_module:
+            os.makedirs(_REPORT, exist_ok=True)
+            path = os.path.join(_REPORT, f"process-{os.getpid()}.json")
+            with open(path, "w") as f:
+                json.dump(_by_module, f, indent=1)

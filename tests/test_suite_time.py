@@ -1,0 +1,55 @@
+"""benchmarks/suite_time.py: the suite's seconds by module, and JAX's share of them."""
+
+import json
+
+import pytest
+
+
+@pytest.fixture(scope="module")
+def bench(load_benchmark):
+    return load_benchmark("suite_time")
+
+
+def test_the_processes_reports_add_up_by_module(bench, tmp_path):
+    a = {"tests/a.py": {"wall_s": 10.0, "compile_s": 6.0, "tests": 2}}
+    b = {"tests/a.py": {"wall_s": 5.0, "trace_s": 1.0, "tests": 1}, "tests/b.py": {"wall_s": 2.0}}
+    (tmp_path / "process-1.json").write_text(json.dumps(a))
+    (tmp_path / "process-2.json").write_text(json.dumps(b))
+    modules = bench.merge(tmp_path)
+    assert modules["tests/a.py"] == {"wall_s": 15.0, "compile_s": 6.0, "trace_s": 1.0, "tests": 3}
+    total = bench.totals(modules)
+    assert total["wall_s"] == 17.0 and total["tests"] == 3 and total["lower_s"] == 0.0
+    record = {
+        "modules": modules,
+        "totals": total,
+        "marker": "not slow",
+        "paths": [],
+        "warm": False,
+        "pytest": {"last_line": "3 passed in 9s", "seconds": 9.5},
+        "machine": {"cpu": "cpu", "cores": 2, "matmul_gflops": 100.0},
+    }
+    text = bench.table(record, top=1)
+    assert "| `tests/a.py` | 3 | 15.0 | 1.0 | 0.0 | 6.0 | 0.0 | 47% |" in text
+    assert "tests/b.py" not in text  # beyond --top
+    assert '`python -m pytest -m "not slow"` (3 passed in 9s; 10 s, empty cache)' in text
+
+
+@pytest.mark.slow
+def test_a_run_reports_each_module_and_its_compilation(bench, tmp_path, capsys):
+    out = tmp_path / "suite.json"
+    test = "tests/env/test_dynamics.py"
+    assert bench.main(["--marker", "not slow", "--out", str(out), "--", test]) == 0
+    record = json.loads(out.read_text())
+    module = record["modules"][test]
+    assert module["tests"] >= 5 and module["compiles"] >= 1
+    assert 0 < module["compile_s"] < module["wall_s"]
+    assert record["pytest"]["returncode"] == 0 and record["machine"]["matmul_gflops"] > 0
+    assert f"| `{test}` |" in capsys.readouterr().out
+
+
+@pytest.mark.slow  # a pytest of its own
+def test_a_failing_selection_is_one_line(bench, tmp_path, capsys):
+    assert bench.main(["--out", str(tmp_path / "x.json"), "--", "tests/no_such_file.py"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: pytest exited 4: ") and "\n" not in err
+    assert not (tmp_path / "x.json").exists()

@@ -33,14 +33,16 @@ def test_rounds_are_summarised_and_bits_compared(bench):
 @pytest.mark.slow
 def test_the_benchmark_compares_option_sets_in_processes_of_their_own(bench, tmp_path, capsys):
     out = tmp_path / "flags.json"
-    args = ["--config", "configs/smoke.yaml", "--rounds", "1", "--chunks", "2", "--out", str(out)]
-    flags = ["--flags", "xla_backend_optimization_level=1", "xla_no_such_option=1"]
+    args = ["--config", "configs/smoke.yaml", "--rounds", "2", "--chunks", "2", "--out", str(out)]
+    # navjax's own set is always run (the reference); one set XLA does not know.
+    flags = ["--flags", "xla_no_such_option=1"]
     assert bench.main([*args, *flags]) == 0
     record = json.loads(out.read_text())
-    own, level1, bad = (record["sets"][k] for k in ("", "--xla_backend_optimization_level=1",
-                                                    "--xla_no_such_option=1"))  # fmt: skip
-    assert own["same_bits"] and own["kernels"] > 100 and own["chunk_compile_s"][0] > 0
-    assert "chunk_compile_s" in level1 and isinstance(level1["same_bits"], bool)
+    own, bad = record["sets"][""], record["sets"]["--xla_no_such_option=1"]
+    # Two processes with the same options train the same state, bit for bit.
+    assert own["deterministic"] and own["same_bits"] and own["kernels"] > 100
+    assert len(record["runs"][""]) == 2 and len(record["runs"]["--xla_no_such_option=1"]) == 1
+    assert 0 < own["init_compile_s"][0] and 0 < own["chunk_compile_s"][0]
     assert list(bad) == ["error"]  # one line, naming the option
     assert bad["error"].endswith(": Unknown flag in XLA_FLAGS: --xla_no_such_option=1")
     assert record["machine"]["matmul_gflops"] > 0

@@ -39,6 +39,9 @@ agent:
   critic_bins: 0            # ours: >= 2 for distributional (HL-Gauss) critics
   value_min: -500.0         # the histogram's range, in return units
   value_max: 1500.0
+  gru: 0                    # ours: > 0 for a recurrent learner, a GRU of this many units
+  seq_len: 16               # with gru: trained positions per sampled sequence
+  burn_in: 8                # with gru: steps unrolled first, without gradient
 train:
   total_env_steps: 2000000  # at most
   max_episodes: 0

@@ -8,6 +8,9 @@ one at ``runs/<name>/policy/``.
     action = policy(obs)          # deterministic (mean) action in [-1, 1]^2
     policy.state_space            # "proposed": the observation it expects
 
+A recurrent policy (``agent.gru`` > 0) is a `RecurrentPolicy`: it acts through
+``step(carry, obs)`` from ``initial_carry(n)``, as the rollouts drive it.
+
 `Policy` is a pytree whose only leaves are the actor's parameters, so ``jax.jit`` of a
 function taking a policy compiles once for every policy of the same architecture.
 """
@@ -41,6 +44,35 @@ class Policy:
     def __call__(self, obs):
         """Deterministic action(s) in [-1, 1]^2 for observation(s) (..., obs_size)."""
         return self.agent.policy(self.params, obs)
+
+
+@struct.dataclass
+class RecurrentPolicy(Policy):
+    """A policy with memory (``agent.gru`` > 0): an episode's steps go through
+    ``step`` in order, from ``initial_carry``.
+
+        carry = policy.initial_carry(n)           # n episodes
+        action, carry = policy.step(carry, obs)   # obs (n, obs_size)
+    """
+
+    def __call__(self, obs):
+        raise TypeError(
+            "a recurrent policy remembers: call policy.step(carry, obs) from "
+            "policy.initial_carry(n), one step of an episode after the other"
+        )
+
+    def initial_carry(self, n: int):
+        return self.agent.initial_carry(n)
+
+    def step(self, carry, obs):
+        return self.agent.policy_step(self.params, carry, obs)
+
+
+def make_policy(params: Any, agent: Any, state_space: str, name: str = "") -> Policy:
+    """The `Policy` of an agent's actor parameters: a `RecurrentPolicy` where the
+    agent is recurrent."""
+    kind = RecurrentPolicy if getattr(agent, "recurrent", False) else Policy
+    return kind(params=params, agent=agent, state_space=state_space, name=name)
 
 
 def nonfinite_leaf(params: Any) -> str | None:
@@ -108,7 +140,7 @@ def load_policy(run_dir: str | Path) -> Policy:
         )
     # Device arrays, as a trained actor's: programs taking a policy compile once for both.
     params = jax.device_put(params)
-    return Policy(params=params, agent=agent, state_space=cfg.env.state_space, name=cfg.name)
+    return make_policy(params, agent, cfg.env.state_space, cfg.name)
 
 
 def _read_config(path: Path) -> tuple[config_lib.Config, Path]:

@@ -1,9 +1,11 @@
-"""The learners: SAC, TD3 and DDPG as pure functions over struct-dataclass states."""
+"""The learners: SAC, TD3, DDPG and a recurrent SAC as pure functions over
+struct-dataclass states."""
 
 from __future__ import annotations
 
 from navjax.agents.common import Agent, Transition
 from navjax.agents.ddpg import DDPG
+from navjax.agents.recurrent import RecurrentSAC
 from navjax.agents.sac import SAC
 from navjax.agents.td3 import TD3
 
@@ -22,6 +24,17 @@ def make_agent(cfg, axis_name: str | None = None) -> Agent:
         critic_layer_norm=cfg.critic_layer_norm,
         axis_name=axis_name,
     )
+    if cfg.algo == "sac" and cfg.gru:
+        return RecurrentSAC(
+            units=cfg.gru,
+            seq_len=cfg.seq_len,
+            burn_in=cfg.burn_in,
+            n_step=cfg.n_step,
+            alpha_lr=cfg.alpha_lr,
+            init_alpha=cfg.init_alpha,
+            target_entropy=cfg.target_entropy,
+            **common,
+        )
     if cfg.algo == "sac":
         return SAC(
             alpha_lr=cfg.alpha_lr,
@@ -46,4 +59,4 @@ def make_agent(cfg, axis_name: str | None = None) -> Agent:
     raise ValueError(f"agent.algo={cfg.algo!r} must be one of ('sac', 'td3', 'ddpg')")
 
 
-__all__ = ["DDPG", "SAC", "TD3", "Agent", "Transition", "make_agent"]
+__all__ = ["DDPG", "SAC", "TD3", "RecurrentSAC", "Agent", "Transition", "make_agent"]

@@ -1,4 +1,4 @@
-"""Flax networks shared by the learners: MLP torsos, actors and twin critics.
+"""Flax networks shared by the learners: MLP torsos, actors, twin critics and a GRU.
 
 Every network is the same MLP (hidden sizes from the config, ReLU, optionally a
 LayerNorm before each ReLU, ``agent.critic_layer_norm``, or a batch renormalisation, which
@@ -126,6 +126,18 @@ def sample_tanh_gaussian(mean, log_std, key):
     log_prob = -0.5 * (((u - mean) / std) ** 2 + 2 * log_std + jnp.log(2 * jnp.pi))
     log_prob -= 2.0 * (jnp.log(2.0) - u - jax.nn.softplus(-2.0 * u))
     return jnp.tanh(u), log_prob.sum(axis=-1)
+
+
+class GRUEncoder(nn.Module):
+    """One step of a recurrent torso: a Dense layer with ReLU, then a GRU cell of
+    ``units``; returns (carry, features), the two the same array (..., units)."""
+
+    units: int
+
+    @nn.compact
+    def __call__(self, carry, obs):
+        x = nn.relu(nn.Dense(self.units, name="embed")(obs))
+        return nn.GRUCell(self.units, name="cell")(carry, x)
 
 
 class Critics(nn.Module):

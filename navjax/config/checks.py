@@ -60,6 +60,7 @@ def _check_agent(cfg: Config) -> None:
     )
     _require(1 <= a.n_step <= 64, f"agent.n_step={a.n_step} must be in [1, 64]")
     _check_sac_only(cfg)
+    _check_recurrent(cfg)
     _require(a.policy_delay >= 1, f"agent.policy_delay={a.policy_delay} must be >= 1")
     for name in ("target_noise", "noise_clip", "explore_noise"):
         value = getattr(a, name)
@@ -84,6 +85,37 @@ def _check_sac_only(cfg: Config) -> None:
     _require(
         a.value_min < a.value_max,
         f"agent.value_min={a.value_min} must be < agent.value_max={a.value_max}",
+    )
+
+
+def _check_recurrent(cfg: Config) -> None:
+    a = cfg.agent
+    _require(a.gru >= 0, f"agent.gru={a.gru} must be >= 0 (0: feed-forward)")
+    if not a.gru:
+        return
+    _require(a.algo == "sac", f"agent.gru={a.gru} is for agent.algo=sac, not {a.algo!r}")
+    for name, off in (("crossq", "false"), ("critic_bins", "0")):
+        _require(
+            not getattr(a, name),
+            f"agent.gru={a.gru} takes scalar critics with targets: set agent.{name}={off}",
+        )
+    _require(a.seq_len >= 1, f"agent.seq_len={a.seq_len} must be >= 1")
+    _require(a.burn_in >= 0, f"agent.burn_in={a.burn_in} must be >= 0")
+    _require(
+        a.batch_size >= a.seq_len,
+        f"agent.batch_size={a.batch_size} must be >= agent.seq_len={a.seq_len} "
+        "(a batch is batch_size // seq_len sequences)",
+    )
+    length = a.burn_in + a.seq_len + a.n_step - 1
+    per_env = a.buffer_size // max(cfg.env.num_envs, 1)
+    _require(
+        per_env >= length,
+        f"agent.buffer_size={a.buffer_size} holds {per_env} steps per environment, fewer "
+        f"than a sampled sequence's {length} (burn_in + seq_len + n_step - 1)",
+    )
+    _require(
+        cfg.train.devices == 1,
+        f"agent.gru={a.gru} trains on one device: set train.devices=1",
     )
 
 

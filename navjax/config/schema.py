@@ -66,6 +66,13 @@ class AgentConfig:
     critic_bins: int = 0
     value_min: float = -500.0
     value_max: float = 1500.0
+    # ours, SAC only: a recurrent learner (navjax.agents.recurrent), a GRU of this many
+    # units that the actor and the critics read; 0: feed-forward.
+    gru: int = 0
+    # With gru: positions trained per sampled sequence, and steps unrolled before them
+    # without gradient from the hidden state stored in the replay.
+    seq_len: int = 16
+    burn_in: int = 8
 
 
 @dataclass

@@ -59,7 +59,14 @@ def _quiet_jax2onnx():
 
 
 def to_onnx_model(policy: Policy, scenario: str = "train"):
-    """The ONNX ModelProto of ``policy``'s deterministic action, with a dynamic batch."""
+    """The ONNX ModelProto of ``policy``'s deterministic action, with a dynamic batch.
+    A recurrent policy raises `ExportError`: its action depends on a hidden state that
+    this graph of one observation has no input for."""
+    if hasattr(policy, "initial_carry"):
+        raise ExportError(
+            f"{policy.name or 'the policy'} is recurrent (agent.gru={policy.agent.units}): "
+            "ONNX export takes feed-forward policies"
+        )
     to_onnx = _quiet_jax2onnx()
     _, params = navjax.make_env(scenario, state_space=policy.state_space)
     size = int(params.observation_size)

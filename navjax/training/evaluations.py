@@ -13,7 +13,7 @@ import jax
 from navjax import config as config_lib
 from navjax import storage
 from navjax.evaluation.rollouts import BATCH, eval_key, evaluate, precompile
-from navjax.policy import Policy, PolicyError, save_policy
+from navjax.policy import PolicyError, make_policy, save_policy
 from navjax.spec import Spec, without_training_only
 from navjax.training import processes
 from navjax.training.compiled import num_chunks
@@ -33,7 +33,7 @@ def compile_ahead(spec: Spec, trainer: Trainer, actor) -> list:
     t = cfg.train
     if not (t.eval_episodes or t.heldout_every):
         return []
-    policy = Policy(jax.device_put(actor), trainer.agent, cfg.env.state_space, cfg.name)
+    policy = make_policy(jax.device_put(actor), trainer.agent, cfg.env.state_space, cfg.name)
     try:  # reserved here, so that no evaluation compiles it a second time
         scenario, overrides = _target(spec)
         program = precompile(policy, scenario, eval_width(cfg), **overrides)
@@ -93,7 +93,7 @@ def heldout(spec: Spec, trainer: Trainer, rs, confirm: bool = False) -> list[dic
     )
     out = []
     for actor in seed_actors(trainer, rs):
-        policy = Policy(jax.device_put(actor), trainer.agent, cfg.env.state_space, cfg.name)
+        policy = make_policy(jax.device_put(actor), trainer.agent, cfg.env.state_space, cfg.name)
         t0 = time.perf_counter()
         result = _evaluate(spec, policy, seed, episodes)
         out.append(
@@ -154,7 +154,7 @@ def _final_evaluation(spec: Spec, trainer: Trainer, actor, last_chunk, confirmed
     else a fresh evaluation."""
     cfg = spec.cfg
     # A Policy, as load_policy gives: evaluations of loaded policies share this program.
-    policy = Policy(jax.device_put(actor), trainer.agent, cfg.env.state_space, cfg.name)
+    policy = make_policy(jax.device_put(actor), trainer.agent, cfg.env.state_space, cfg.name)
     t0 = time.perf_counter()
     chunk_k, result = confirmed or (None, None)
     if chunk_k != last_chunk:

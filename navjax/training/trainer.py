@@ -27,6 +27,7 @@ from flax import struct
 from navjax import config as config_lib
 from navjax import xla
 from navjax.agents import Transition, make_agent
+from navjax.agents.recurrent import Step
 from navjax.env import COLLISION, SUCCESS, TIMEOUT, VecEnv, VecEnvState
 from navjax.env.reward import reward_coefficients
 from navjax.spec import Spec, resolve
@@ -54,6 +55,9 @@ class RunnerState:
     # With n-step returns, each environment's last n transitions (leading axis n, oldest
     # first); None (no arrays) for one-step returns.
     window: Any = None
+    # A recurrent learner's hidden state of each environment and whether its
+    # observation begins an episode ({"carry", "first"}); None for the others.
+    memory: Any = None
 
 
 class Trainer:
@@ -80,12 +84,25 @@ class Trainer:
         self.venv = VecEnv(self.env, self.local_envs)
         self.agent = make_agent(a, axis_name=self.axis)
         self.obs_size = self.params.observation_size
-        self.buffer = fbx.make_item_buffer(
-            max_length=math.ceil(a.buffer_size / self.devices),
-            min_length=a.batch_size // self.devices,
-            sample_batch_size=a.batch_size // self.devices,
-            add_batches=True,
-        )
+        # A recurrent learner samples sequences of each environment's steps in order.
+        self.recurrent = getattr(self.agent, "recurrent", False)
+        if self.recurrent:
+            length = self.agent.sequence_length
+            self.buffer = fbx.make_trajectory_buffer(
+                add_batch_size=self.local_envs,
+                sample_batch_size=a.batch_size // a.seq_len,
+                sample_sequence_length=length,
+                period=1,
+                min_length_time_axis=length,
+                max_length_time_axis=a.buffer_size // self.local_envs,
+            )
+        else:
+            self.buffer = fbx.make_item_buffer(
+                max_length=math.ceil(a.buffer_size / self.devices),
+                min_length=a.batch_size // self.devices,
+                sample_batch_size=a.batch_size // self.devices,
+                add_batches=True,
+            )
         self.num_iters = math.ceil(t.total_env_steps / cfg.env.num_envs)
         self.num_chunks = math.ceil(self.num_iters / t.iters_per_chunk)
 
@@ -113,8 +130,20 @@ class Trainer:
             terminal=jnp.zeros(()),
             discount=jnp.zeros(()) if n_step > 1 else None,
         )
-        window = None
-        if n_step > 1:
+        window = memory = None
+        if self.recurrent:
+            example = Step(
+                obs=example.obs,
+                action=example.action,
+                reward=example.reward,
+                next_obs=example.next_obs,
+                terminal=example.terminal,
+                done=jnp.zeros(()),
+                first=jnp.zeros(()),
+                carry=self.agent.initial_carry(1)[0],
+            )
+            memory = {"carry": self.agent.initial_carry(n), "first": jnp.ones(n)}
+        elif n_step > 1:
             step = {**example._asdict(), "done": jnp.zeros(())}
             del step["discount"]
             window = jax.tree.map(lambda x: jnp.zeros((n_step, n, *x.shape), x.dtype), step)
@@ -133,6 +162,7 @@ class Trainer:
             ep_return=jnp.zeros(n),
             ep_length=jnp.zeros(n, jnp.int32),
             window=window,
+            memory=memory,
         )
 
     # One iteration ------------------------------------------------------------------
@@ -162,7 +192,13 @@ class Trainer:
         key, k_act, k_random, k_step, k_update = jax.random.split(
             jax.random.wrap_key_data(rs.key), 5
         )
-        explore = self.agent.act(rs.agent, rs.obs, k_act)
+        memory = rs.memory
+        if self.recurrent:
+            explore, carry = self.agent.act(
+                rs.agent, memory["carry"], rs.obs, memory["first"], k_act
+            )
+        else:
+            explore = self.agent.act(rs.agent, rs.obs, k_act)
         random = xla.uniform(k_random, explore.shape, minval=-1.0, maxval=1.0)
         action = jnp.where(rs.env_steps < t.learning_starts, random, explore)
         params = self.params.replace(episode=rs.episode)
@@ -170,7 +206,16 @@ class Trainer:
         terminal = (done & ~info["truncated"]).astype(jnp.float32)
         transition = Transition(rs.obs, action, reward, info["next_obs"], terminal)
         window = rs.window
-        if self.cfg.agent.n_step > 1:
+        if self.recurrent:
+            step = Step(
+                *transition[:5],
+                done=done.astype(jnp.float32),
+                first=memory["first"],
+                carry=memory["carry"],
+            )
+            buffer = self.buffer.add(rs.buffer, jax.tree.map(lambda x: x[:, None], step))
+            memory = {"carry": carry, "first": done.astype(jnp.float32)}
+        elif self.cfg.agent.n_step > 1:
             window, transition = self._n_step(window, transition, done)
             # The window is full from the n-th iteration on. Before, the write does not
             # count: the buffer's index stays, and the next write overwrites it (a
@@ -215,6 +260,7 @@ class Trainer:
             ep_return=jnp.where(done, 0.0, ep_return),
             ep_length=jnp.where(done, 0, ep_length),
             window=window,
+            memory=memory,
         )
         return rs, {**stats, **upd, "updated": ready}
 

@@ -24,33 +24,36 @@ def test_n_step_targets_stop_at_an_episodes_end():
     value = jnp.array([10.0, 20.0, 30.0, 40.0])[:, None]
     done = jnp.array([0.0, 1.0, 0.0, 0.0])[:, None]
     # A timeout at position 1: the targets bootstrap from its next observation's value.
-    timeout = agent._targets(reward, jnp.zeros_like(done), done, value)[:, 0]
+    targets = jax.jit(agent._targets)
+    timeout = targets(reward, jnp.zeros_like(done), done, value)[:, 0]
     np.testing.assert_allclose(
         timeout, [1 + 0.5 * 2 + 0.25 * 20, 2 + 0.5 * 20, 3 + 0.5 * 4 + 0.25 * 40]
     )
     # A collision there: no bootstrap past it.
-    crash = agent._targets(reward, done, done, value)[:, 0]
+    crash = targets(reward, done, done, value)[:, 0]
     np.testing.assert_allclose(crash, [1 + 0.5 * 2, 2, 3 + 0.5 * 4 + 0.25 * 40])
 
 
 def test_an_episode_start_forgets_what_came_before():
     agent = RecurrentSAC(units=8, seq_len=4, burn_in=0)
-    state = agent.init(jax.random.key(0), OBS)
+    state = jax.jit(agent.init, static_argnums=1)(jax.random.key(0), OBS)
     enc = state.critic["encoder"]
     obs = jax.random.normal(jax.random.key(1), (5, 2, OBS))
     carries = jax.random.normal(jax.random.key(2), (2, 2, 8))
     first = jnp.zeros((5, 2)).at[2].set(1.0)
-    a, b = (agent._unroll(enc, c, obs, first) for c in carries)
+    unroll = jax.jit(agent._unroll)
+    a, b = (unroll(enc, c, obs, first) for c in carries)
     # Before the episode's start the states differ with where they came from; from it on
     # they do not.
     assert np.abs(a[:2] - b[:2]).min() > 0
     np.testing.assert_array_equal(a[2:], b[2:])
     # The policy remembers: the same observation after other ones acts otherwise.
     params = agent.actor_params(state)
+    step = jax.jit(agent.policy_step)
     c0 = agent.initial_carry(2)
-    _, c1 = agent.policy_step(params, c0, obs[0])
-    fresh, _ = agent.policy_step(params, c0, obs[1])
-    later, _ = agent.policy_step(params, c1, obs[1])
+    _, c1 = step(params, c0, obs[0])
+    fresh, _ = step(params, c0, obs[1])
+    later, _ = step(params, c1, obs[1])
     assert np.abs(np.asarray(fresh - later)).max() > 1e-4
 
 
@@ -72,8 +75,8 @@ def sequence_batch(agent, n=8, seed=0):
 
 def test_updates_fit_a_fixed_batch_of_sequences():
     agent = RecurrentSAC(units=8, seq_len=4, burn_in=2, n_step=2, hidden=(32, 32), critic_lr=1e-3)
-    state = agent.init(jax.random.key(0), OBS)
-    batch = sequence_batch(agent)
+    state = jax.jit(agent.init, static_argnums=1)(jax.random.key(0), OBS)
+    batch = jax.jit(sequence_batch, static_argnums=0)(agent)
 
     @jax.jit
     def run(state):
@@ -128,31 +131,32 @@ def reference(tmp_path_factory):
     return training.train(smoke(tmp_path_factory.mktemp("gru")), **quiet())
 
 
-def test_the_replay_holds_each_steps_hidden_state(tmp_path):
-    """What the trainer stores, checked without updates (the torso stays the initial
-    one): before each step the torso's state after the step before, reset where an
-    episode began; the episode's first flag; the true next observation."""
-    from navjax.training.trainer import make_train
+def test_the_replay_holds_each_steps_hidden_state(reference):
+    """What the trainer stores: before each step the torso's state after the step
+    before, reset where an episode began; the episode's first flag; the true next
+    observation. The hidden states are checked before the first update (the torso is
+    still the initial one then), in the run's own compiled program."""
+    from navjax.training import compiled
 
-    trainer = make_train(smoke(tmp_path, "train.learning_starts=100000", "env.params.max_steps=20"))
-    rs = jax.jit(trainer.init)(jax.random.key(0))
-    encoder = rs.agent.critic["encoder"]
-    rs, _ = jax.jit(trainer.chunk)(rs)
-    exp, n = rs.buffer.experience, int(rs.buffer.current_index)
-    assert n == 50 and int(rs.agent.steps) == 0
-    agent = trainer.agent
-    first, done = np.asarray(exp.first[:, :n]), np.asarray(exp.done[:, :n])
-    np.testing.assert_array_equal(first[:, 0], 1.0)
-    np.testing.assert_array_equal(first[:, 1:], done[:, :-1])
-    assert done.sum() > 0
+    trainer, init, chunk = compiled.programs(smoke(reference.run_dir.parent))
+    rs = jax.device_put(init(jnp.asarray([0])), compiled.home(trainer))
+    encoder = jax.tree.map(lambda x: np.asarray(x[0]), rs.agent.critic["encoder"])
+    rs = jax.tree.map(lambda x: np.asarray(x[0]), compiled.compiled_ahead(chunk, rs)(rs)[0])
+    exp, agent = rs.buffer.experience, trainer.agent
+    n = 200 // 8 + 1  # the steps acted before the first update (learning_starts 200)
     after = agent._read(encoder, exp.carry[:, : n - 1], exp.obs[:, : n - 1], exp.first[:, : n - 1])
     np.testing.assert_allclose(after, exp.carry[:, 1:n], rtol=1e-5, atol=1e-6)
-    last = agent._read(encoder, exp.carry[:, n - 1], exp.obs[:, n - 1], exp.first[:, n - 1])
-    np.testing.assert_allclose(last, rs.memory["carry"], rtol=1e-5, atol=1e-6)
-    np.testing.assert_array_equal(rs.memory["first"], done[:, -1])
+    assert np.abs(exp.carry[:, n + 1] - exp.carry[:, 1]).max() > 0
+    # The flags, over the whole run.
+    full = jax.tree.map(lambda x: np.asarray(x[0]), reference.state)
+    exp, n = full.buffer.experience, int(full.buffer.current_index)
+    first, done = exp.first[:, :n], exp.done[:, :n]
+    assert n == 200 and done.sum() > 0
+    np.testing.assert_array_equal(first[:, 0], 1.0)
+    np.testing.assert_array_equal(first[:, 1:], done[:, :-1])
+    np.testing.assert_array_equal(full.memory["first"], done[:, -1])
     cont = done[:, :-1] == 0
-    next_obs, obs = np.asarray(exp.next_obs[:, : n - 1]), np.asarray(exp.obs[:, 1:n])
-    np.testing.assert_array_equal(next_obs[cont], obs[cont])
+    np.testing.assert_array_equal(exp.next_obs[:, : n - 1][cont], exp.obs[:, 1:n][cont])
 
 
 def test_the_run_exports_a_policy_that_remembers(reference):

@@ -10,7 +10,7 @@ from navjax.env import (
     make_env,
     make_mixed_env,
 )
-from navjax.policy import Policy, PolicyError, load_policy
+from navjax.policy import Policy, PolicyError, RecurrentPolicy, load_policy
 
 __all__ = [
     "EnvParams",
@@ -19,6 +19,7 @@ __all__ = [
     "Obstacles",
     "Policy",
     "PolicyError",
+    "RecurrentPolicy",
     "VecEnv",
     "VecEnvState",
     "load_policy",

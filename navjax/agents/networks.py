@@ -137,7 +137,28 @@ class GRUEncoder(nn.Module):
     @nn.compact
     def __call__(self, carry, obs):
         x = nn.relu(nn.Dense(self.units, name="embed")(obs))
-        return nn.GRUCell(self.units, name="cell")(carry, x)
+        cell = nn.GRUCell(self.units, name="cell", recurrent_kernel_init=orthogonal)
+        return cell(carry, x)
+
+
+def orthogonal(key, shape, dtype=jnp.float32):
+    """An orthogonal matrix (semi-orthogonal if not square) drawn uniformly: the polar
+    factor of a Gaussian one, by Newton-Schulz iterations. Flax's own orthogonal
+    initialiser takes a QR decomposition, a LAPACK call on the CPU, which deadlocked
+    XLA's CPU runtime inside the large vmapped init of the generalist's mix (jax 0.10.2:
+    the init never finished, using no CPU); matrix products alone do not."""
+    x = jax.random.normal(key, shape, jnp.float32)
+    tall = shape[-2] >= shape[-1]
+    y = x if tall else x.T
+    # Singular values in (0, 1] after this scaling; each step maps s -> 1.5 s - 0.5 s^3,
+    # which takes them to 1 (a small one grows by half a step, so 80 steps reach 1e-13).
+    y = y / jnp.linalg.norm(y)
+
+    def step(_, y):
+        return 1.5 * y - 0.5 * y @ (y.T @ y)
+
+    y = jax.lax.fori_loop(0, 80, step, y)
+    return (y if tall else y.T).astype(dtype)
 
 
 class Critics(nn.Module):

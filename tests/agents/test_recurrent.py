@@ -1,6 +1,7 @@
 """The recurrent SAC (``agent.gru``): its n-step targets, resets inside an unroll, its
 updates, and a run of it: the replay's stored hidden states, resume, export, refusals."""
 
+import re
 from pathlib import Path
 
 import jax
@@ -213,3 +214,29 @@ def test_bad_recurrent_settings_are_one_line(tmp_path, override, message):
 
     with pytest.raises(config.ConfigError, match=message):
         resolve(smoke(tmp_path, override))
+
+
+def test_the_torsos_init_is_orthogonal_without_a_lapack_call():
+    """The GRU's recurrent kernels are orthogonal, made by matrix products alone: a QR
+    (flax's orthogonal initialiser, a LAPACK call on the CPU) deadlocked XLA's CPU
+    runtime inside the generalist's vmapped init."""
+    import flax.linen as nn
+
+    from navjax.agents.networks import orthogonal
+
+    for shape in [(16, 16), (12, 4), (4, 12)]:
+        q = np.asarray(jax.jit(orthogonal, static_argnums=1)(jax.random.key(3), shape))
+        gram = q.T @ q if shape[0] >= shape[1] else q @ q.T
+        np.testing.assert_allclose(gram, np.eye(min(shape)), atol=1e-5)
+    agent = RecurrentSAC(units=8)
+    state = jax.jit(agent.init, static_argnums=1)(jax.random.key(0), OBS)
+    kernel = np.asarray(state.critic["encoder"]["params"]["cell"]["hn"]["kernel"])
+    np.testing.assert_allclose(kernel.T @ kernel, np.eye(8), atol=1e-5)
+
+    def lapack_calls(f, *args):
+        text = jax.jit(f, static_argnums=1).lower(*args).compile().as_text()
+        return re.findall(r'custom_call_target="[^"]*lapack[^"]*"', text)
+
+    assert lapack_calls(agent.init, jax.random.key(0), OBS) == []
+    # The check can see one: flax's initialiser compiles to a LAPACK call here.
+    assert lapack_calls(nn.initializers.orthogonal(), jax.random.key(0), (8, 8))

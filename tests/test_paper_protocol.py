@@ -76,3 +76,26 @@ def test_the_report_tests_each_claim(pp):
     assert rows[0]["over_scenes"]["p"] == pytest.approx(1 / 1024)
     text = pp.report(None, results, {})
     assert "| ours > sac | 5 |" in text and "density-5" in text
+
+
+def test_the_wide_results_are_the_docs_table(pp):
+    """results/paper-protocol-width: each export loads as the paper's 2 x 256 actor, and
+    the mean Rs per budget is the table of docs/paper-protocol.md."""
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    out = root / "results" / "paper-protocol-width"
+    rs = json.loads((out / "results.json").read_text())["rs"]
+    doc = (root / "docs" / "paper-protocol.md").read_text()
+    for model, label in (("paper-width", "ours"), ("paper-width-sac", "sac")):
+        seeds = rs[model]
+        assert sorted(seeds) == ["0", "1", "2"]
+        # As the report's mean: over a (seeds, scenes) array.
+        means = [np.array([[seeds[s][b][sc] for sc in pp.SCENES] for s in seeds]).mean()
+                 for b in ("100", "200", "400")]  # fmt: skip
+        assert (
+            f"| {label}, 2 x 256 (3 seeds) | " + " | ".join(f"{m:.1f}" for m in means) + " |" in doc
+        )
+    policy = navjax.load_policy(out / "paper-width" / "seed0" / "e400")
+    kernel = policy.params["params"]["MLP_0"]["Dense_0"]["kernel"]
+    assert kernel.shape == (83, 256) and policy.state_space == "proposed"

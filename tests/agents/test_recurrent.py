@@ -240,3 +240,36 @@ def test_the_torsos_init_is_orthogonal_without_a_lapack_call():
     assert lapack_calls(agent.init, jax.random.key(0), OBS) == []
     # The check can see one: flax's initialiser compiles to a LAPACK call here.
     assert lapack_calls(nn.initializers.orthogonal(), jax.random.key(0), (8, 8))
+
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_the_shipped_recurrent_generalists_are_the_docs_table(seed):
+    """results/policies/generalist-gru-seed*: recurrent policies whose final evaluation
+    and held-out figures (results/generalise-gru.json) are the rows of
+    docs/generalisation.md."""
+    import json
+
+    run = ROOT / "results" / "policies" / f"generalist-gru-seed{seed}"
+    policy = navjax.load_policy(run)
+    assert isinstance(policy, RecurrentPolicy) and policy.agent.units == 64
+    ev = json.loads((run / "summary.json").read_text())["eval"]
+    rows = json.loads((ROOT / "results" / "generalise-gru.json").read_text())["rows"]
+    name = run.name
+
+    def mean(held_out):
+        rs = [
+            r["policies"][name]["Rs"] for r in rows if r["suite"].startswith("heldout/") == held_out
+        ]
+        return sum(rs) / len(rs)
+
+    cup = next(r for r in rows if r["suite"] == "heldout/cup-wide")["policies"][name]["Rs"]
+    lo, hi = ev["Rs"]["ci95"]
+    row = (
+        f"| `agent.gru=64` | {seed} | {ev['Rs']['value']:.1f} [{lo:.1f}, {hi:.1f}] | "
+        f"{ev['Rc']['value']:.1f} | {ev['Rl']['value']:.1f} | {mean(True):.1f} | {cup:.1f} | "
+        f"{mean(False):.1f} |"
+    )
+    assert row in (ROOT / "docs" / "generalisation.md").read_text()

@@ -202,7 +202,7 @@ class RecurrentSAC:
 
     def update(self, state: RecurrentSACState, batch: Step, key: jax.Array):
         k_next, k_new = jax.random.split(key)
-        a_opt, c_opt, t_opt = self._opts()
+        c_opt = self._opts()[1]
         alpha = jnp.exp(state.log_alpha)
         seq = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), batch)  # time-major
         b, t = self.burn_in, self.seq_len
@@ -239,23 +239,8 @@ class RecurrentSAC:
         updates, critic_opt = c_opt.update(grads, state.critic_opt, state.critic)
         critic = optax.apply_updates(state.critic, updates)
 
-        def actor_loss(params):
-            mean, log_std = self.actor_net.apply(params, feat)
-            action, logp = sample_tanh_gaussian(mean, log_std, k_new)
-            q_new = self.q_net.apply(critic["q"], feat, action).min(0)
-            return (alpha * logp - q_new).mean(), logp
-
-        (a_loss, logp), grads = jax.value_and_grad(actor_loss, has_aux=True)(state.actor)
-        updates, actor_opt = a_opt.update(grads, state.actor_opt, state.actor)
-        actor = optax.apply_updates(state.actor, updates)
-        logp = jax.lax.stop_gradient(logp)
-
-        def alpha_loss(log_alpha):
-            return -(jnp.exp(log_alpha) * (logp + self.target_entropy)).mean()
-
-        t_loss, grad = jax.value_and_grad(alpha_loss)(state.log_alpha)
-        updates, alpha_opt = t_opt.update(grad, state.alpha_opt, state.log_alpha)
-        log_alpha = optax.apply_updates(state.log_alpha, updates)
+        a_loss, logp, actor, actor_opt = self._actor_step(state, critic, feat, alpha, k_new)
+        t_loss, log_alpha, alpha_opt = self._temperature_step(state, logp)
         new = state.replace(
             actor=actor,
             critic=critic,
@@ -275,3 +260,34 @@ class RecurrentSAC:
             "entropy": -logp.mean(),
         }
         return new, metrics
+
+    def _actor_step(self, state, critic, feat, alpha, key):
+        """The actor's update on the (gradient-stopped) features, against the updated
+        critics: its loss, the log-probabilities, the actor and its optimiser state."""
+        a_opt = self._opts()[0]
+
+        def actor_loss(params):
+            mean, log_std = self.actor_net.apply(params, feat)
+            action, logp = sample_tanh_gaussian(mean, log_std, key)
+            q_new = self.q_net.apply(critic["q"], feat, action).min(0)
+            return (alpha * logp - q_new).mean(), logp
+
+        (a_loss, logp), grads = jax.value_and_grad(actor_loss, has_aux=True)(state.actor)
+        updates, actor_opt = a_opt.update(grads, state.actor_opt, state.actor)
+        return (
+            a_loss,
+            jax.lax.stop_gradient(logp),
+            optax.apply_updates(state.actor, updates),
+            actor_opt,
+        )
+
+    def _temperature_step(self, state, logp):
+        """The temperature's update towards the target entropy."""
+        t_opt = self._opts()[2]
+
+        def alpha_loss(log_alpha):
+            return -(jnp.exp(log_alpha) * (logp + self.target_entropy)).mean()
+
+        t_loss, grad = jax.value_and_grad(alpha_loss)(state.log_alpha)
+        updates, alpha_opt = t_opt.update(grad, state.alpha_opt, state.log_alpha)
+        return t_loss, optax.apply_updates(state.log_alpha, updates), alpha_opt

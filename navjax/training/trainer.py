@@ -192,42 +192,14 @@ class Trainer:
         key, k_act, k_random, k_step, k_update = jax.random.split(
             jax.random.wrap_key_data(rs.key), 5
         )
-        memory = rs.memory
-        if self.recurrent:
-            explore, carry = self.agent.act(
-                rs.agent, memory["carry"], rs.obs, memory["first"], k_act
-            )
-        else:
-            explore = self.agent.act(rs.agent, rs.obs, k_act)
+        explore, carry = self._act(rs, k_act)
         random = xla.uniform(k_random, explore.shape, minval=-1.0, maxval=1.0)
         action = jnp.where(rs.env_steps < t.learning_starts, random, explore)
         params = self.params.replace(episode=rs.episode)
         obs, env_state, reward, done, info = self.venv.step(k_step, rs.env_state, action, params)
         terminal = (done & ~info["truncated"]).astype(jnp.float32)
         transition = Transition(rs.obs, action, reward, info["next_obs"], terminal)
-        window = rs.window
-        if self.recurrent:
-            step = Step(
-                *transition[:5],
-                done=done.astype(jnp.float32),
-                first=memory["first"],
-                carry=memory["carry"],
-            )
-            buffer = self.buffer.add(rs.buffer, jax.tree.map(lambda x: x[:, None], step))
-            memory = {"carry": carry, "first": done.astype(jnp.float32)}
-        elif self.cfg.agent.n_step > 1:
-            window, transition = self._n_step(window, transition, done)
-            # The window is full from the n-th iteration on. Before, the write does not
-            # count: the buffer's index stays, and the next write overwrites it (a
-            # lax.cond around the add would copy the whole buffer every iteration).
-            full = rs.iteration >= self.cfg.agent.n_step - 1
-            added = self.buffer.add(rs.buffer, transition)
-            buffer = added.replace(
-                current_index=jnp.where(full, added.current_index, rs.buffer.current_index),
-                is_full=jnp.where(full, added.is_full, rs.buffer.is_full),
-            )
-        else:
-            buffer = self.buffer.add(rs.buffer, transition)
+        buffer, window, memory = self._store(rs, transition, done, carry)
         ep_return = rs.ep_return + reward
         ep_length = rs.ep_length + 1
         outcome = info["outcome"]
@@ -263,6 +235,42 @@ class Trainer:
             memory=memory,
         )
         return rs, {**stats, **upd, "updated": ready}
+
+    def _act(self, rs: RunnerState, key):
+        """Exploration actions, and a recurrent learner's hidden states after them
+        (None for the others)."""
+        if not self.recurrent:
+            return self.agent.act(rs.agent, rs.obs, key), None
+        memory = rs.memory
+        return self.agent.act(rs.agent, memory["carry"], rs.obs, memory["first"], key)
+
+    def _store(self, rs: RunnerState, transition: Transition, done, carry):
+        """This iteration's transitions added to the replay: the buffer, the n-step
+        window and the recurrent memory after them."""
+        window, memory = rs.window, rs.memory
+        if self.recurrent:
+            step = Step(
+                *transition[:5],
+                done=done.astype(jnp.float32),
+                first=memory["first"],
+                carry=memory["carry"],
+            )
+            buffer = self.buffer.add(rs.buffer, jax.tree.map(lambda x: x[:, None], step))
+            memory = {"carry": carry, "first": done.astype(jnp.float32)}
+        elif self.cfg.agent.n_step > 1:
+            window, transition = self._n_step(window, transition, done)
+            # The window is full from the n-th iteration on. Before, the write does not
+            # count: the buffer's index stays, and the next write overwrites it (a
+            # lax.cond around the add would copy the whole buffer every iteration).
+            full = rs.iteration >= self.cfg.agent.n_step - 1
+            added = self.buffer.add(rs.buffer, transition)
+            buffer = added.replace(
+                current_index=jnp.where(full, added.current_index, rs.buffer.current_index),
+                is_full=jnp.where(full, added.is_full, rs.buffer.is_full),
+            )
+        else:
+            buffer = self.buffer.add(rs.buffer, transition)
+        return buffer, window, memory
 
     def _n_step(self, window: dict, step: Transition, done: jnp.ndarray):
         """Push this iteration's transitions into the window and return the n-step

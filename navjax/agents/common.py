@@ -56,6 +56,30 @@ def adam(lr: float, axis_name: str | None = None) -> optax.GradientTransformatio
     return optax.chain(mean, optax.adam(lr))
 
 
+def temperature_step(opt, log_alpha, opt_state, logp, target_entropy):
+    """SAC's temperature update towards ``target_entropy`` from the (gradient-stopped)
+    log-probabilities of the actor's new actions: loss, log_alpha, optimiser state."""
+
+    def alpha_loss(log_alpha):
+        return -(jnp.exp(log_alpha) * (logp + target_entropy)).mean()
+
+    loss, grad = jax.value_and_grad(alpha_loss)(log_alpha)
+    updates, opt_state = opt.update(grad, opt_state, log_alpha)
+    return loss, optax.apply_updates(log_alpha, updates), opt_state
+
+
+def sac_metrics(critic_loss, actor_loss, alpha_loss, alpha, q, logp) -> dict:
+    """What a SAC update reports."""
+    return {
+        "critic_loss": critic_loss,
+        "actor_loss": actor_loss,
+        "alpha_loss": alpha_loss,
+        "alpha": alpha,
+        "q": q.mean(),
+        "entropy": -logp.mean(),
+    }
+
+
 class Agent(Protocol):
     """The interface every learner implements; states are flax struct dataclasses."""
 

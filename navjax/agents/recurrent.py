@@ -38,7 +38,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from navjax.agents.common import adam, polyak
+from navjax.agents.common import adam, polyak, sac_metrics, temperature_step
 from navjax.agents.networks import Critics, GaussianActor, GRUEncoder, sample_tanh_gaussian
 
 
@@ -240,7 +240,9 @@ class RecurrentSAC:
         critic = optax.apply_updates(state.critic, updates)
 
         a_loss, logp, actor, actor_opt = self._actor_step(state, critic, feat, alpha, k_new)
-        t_loss, log_alpha, alpha_opt = self._temperature_step(state, logp)
+        t_loss, log_alpha, alpha_opt = temperature_step(
+            self._opts()[2], state.log_alpha, state.alpha_opt, logp, self.target_entropy
+        )
         new = state.replace(
             actor=actor,
             critic=critic,
@@ -251,15 +253,7 @@ class RecurrentSAC:
             alpha_opt=alpha_opt,
             steps=state.steps + 1,
         )
-        metrics = {
-            "critic_loss": c_loss,
-            "actor_loss": a_loss,
-            "alpha_loss": t_loss,
-            "alpha": alpha,
-            "q": q.mean(),
-            "entropy": -logp.mean(),
-        }
-        return new, metrics
+        return new, sac_metrics(c_loss, a_loss, t_loss, alpha, q, logp)
 
     def _actor_step(self, state, critic, feat, alpha, key):
         """The actor's update on the (gradient-stopped) features, against the updated
@@ -280,14 +274,3 @@ class RecurrentSAC:
             optax.apply_updates(state.actor, updates),
             actor_opt,
         )
-
-    def _temperature_step(self, state, logp):
-        """The temperature's update towards the target entropy."""
-        t_opt = self._opts()[2]
-
-        def alpha_loss(log_alpha):
-            return -(jnp.exp(log_alpha) * (logp + self.target_entropy)).mean()
-
-        t_loss, grad = jax.value_and_grad(alpha_loss)(state.log_alpha)
-        updates, alpha_opt = t_opt.update(grad, state.alpha_opt, state.log_alpha)
-        return t_loss, optax.apply_updates(state.log_alpha, updates), alpha_opt

@@ -23,7 +23,14 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from navjax.agents.common import Transition, adam, polyak, td_target
+from navjax.agents.common import (
+    Transition,
+    adam,
+    polyak,
+    sac_metrics,
+    td_target,
+    temperature_step,
+)
 from navjax.agents.networks import (
     Critics,
     GaussianActor,
@@ -196,13 +203,9 @@ class SAC:
         actor = optax.apply_updates(state.actor, updates)
 
         logp = jax.lax.stop_gradient(logp)
-
-        def alpha_loss(log_alpha):
-            return -(jnp.exp(log_alpha) * (logp + self.target_entropy)).mean()
-
-        t_loss, grad = jax.value_and_grad(alpha_loss)(state.log_alpha)
-        updates, alpha_opt = t_opt.update(grad, state.alpha_opt, state.log_alpha)
-        log_alpha = optax.apply_updates(state.log_alpha, updates)
+        t_loss, log_alpha, alpha_opt = temperature_step(
+            t_opt, state.log_alpha, state.alpha_opt, logp, self.target_entropy
+        )
 
         new = state.replace(
             actor=actor,
@@ -214,12 +217,4 @@ class SAC:
             alpha_opt=alpha_opt,
             steps=state.steps + 1,
         )
-        metrics = {
-            "critic_loss": c_loss,
-            "actor_loss": a_loss,
-            "alpha_loss": t_loss,
-            "alpha": alpha,
-            "q": q.mean(),
-            "entropy": -logp.mean(),
-        }
-        return new, metrics
+        return new, sac_metrics(c_loss, a_loss, t_loss, alpha, q, logp)

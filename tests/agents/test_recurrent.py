@@ -245,14 +245,23 @@ def test_the_torsos_init_is_orthogonal_without_a_lapack_call():
 ROOT = Path(__file__).resolve().parents[2]
 
 
-@pytest.mark.parametrize("seed", [0, 1])
-def test_the_shipped_recurrent_generalists_are_the_docs_table(seed):
-    """results/policies/generalist-gru-seed*: recurrent policies whose final evaluation
+@pytest.mark.parametrize(
+    "folder, label",
+    [
+        ("generalist-gru-seed0", "`agent.gru=64`"),
+        ("generalist-gru-seed1", "`agent.gru=64`"),
+        ("generalist-gru8-seed0", "`agent.gru=64 agent.seq_len=8`"),
+        ("generalist-gru8-seed1", "`agent.gru=64 agent.seq_len=8`"),
+    ],
+)
+def test_the_shipped_recurrent_generalists_are_the_docs_table(folder, label):
+    """results/policies/generalist-gru*: recurrent policies whose final evaluation
     and held-out figures (results/generalise-gru.json) are the rows of
     docs/generalisation.md."""
     import json
 
-    run = ROOT / "results" / "policies" / f"generalist-gru-seed{seed}"
+    run = ROOT / "results" / "policies" / folder
+    seed = int(folder[-1])
     policy = navjax.load_policy(run)
     assert isinstance(policy, RecurrentPolicy) and policy.agent.units == 64
     ev = json.loads((run / "summary.json").read_text())["eval"]
@@ -268,7 +277,7 @@ def test_the_shipped_recurrent_generalists_are_the_docs_table(seed):
     cup = next(r for r in rows if r["suite"] == "heldout/cup-wide")["policies"][name]["Rs"]
     lo, hi = ev["Rs"]["ci95"]
     row = (
-        f"| `agent.gru=64` | {seed} | {ev['Rs']['value']:.1f} [{lo:.1f}, {hi:.1f}] | "
+        f"| {label} | {seed} | {ev['Rs']['value']:.1f} [{lo:.1f}, {hi:.1f}] | "
         f"{ev['Rc']['value']:.1f} | {ev['Rl']['value']:.1f} | {mean(True):.1f} | {cup:.1f} | "
         f"{mean(False):.1f} |"
     )

@@ -11,9 +11,9 @@ module's seconds, not in its compilation.
     python benchmarks/suite_time.py --marker "not slow"   # the quick selection
     python benchmarks/suite_time.py --marker "not slow" --top 30 -- tests/env
 
-Prints the totals and the ``--top`` modules by seconds; writes ``--out`` (default
-``results/speed/suite.json``) with every module, pytest's last line, the machine and its
-f32 matmul GFLOP/s.
+Prints the totals, the ``--top`` modules by seconds and the ``--top`` slowest tests;
+writes ``--out`` (default ``results/speed/suite.json``) with every module, those tests,
+pytest's last line, the machine and its f32 matmul GFLOP/s.
 """
 
 from __future__ import annotations
@@ -54,6 +54,14 @@ def merge(report: Path) -> dict[str, dict]:
         for module, figures in json.loads(path.read_text()).items():
             modules[module].update(figures)
     return {m: dict(c) for m, c in modules.items()}
+
+
+def slowest(report: Path, top: int) -> list[tuple[str, float]]:
+    """The ``top`` tests by seconds (setup, call and teardown), over every process."""
+    seconds: dict[str, float] = {}
+    for path in sorted(report.glob("tests-*.json")):
+        seconds.update(json.loads(path.read_text()))
+    return sorted(seconds.items(), key=lambda kv: -kv[1])[:top]
 
 
 def totals(modules: dict[str, dict]) -> dict:
@@ -101,6 +109,7 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory(prefix="navjax-suite-report-") as folder:
         result = run_suite(args.marker, args.paths, args.warm, Path(folder))
         modules = merge(Path(folder))
+        tests = slowest(Path(folder), args.top)
     if result["returncode"] not in (0, 5) or not modules:
         why = f"pytest exited {result['returncode']}: {result['last_line']}"
         print(f"error: {why}", file=sys.stderr)
@@ -115,12 +124,15 @@ def main(argv=None) -> int:
         "pytest": result,
         "totals": totals(modules),
         "modules": modules,
+        "slowest_tests": tests,
         "machine": machine(),
     }
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(record, indent=2))
     print(table(record, args.top))
+    print("\n| slowest test | seconds |\n|---|---:|")
+    print("\n".join(f"| `{name}` | {sec:.1f} |" for name, sec in tests))
     return 0
 
 

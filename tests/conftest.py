@@ -112,6 +112,7 @@ if _REPORT:
         "/jax/compilation_cache/cache_retrieval_time_sec": ("cache_load_s", "cache_loads"),
     }
     _by_module: dict = collections.defaultdict(collections.Counter)
+    _by_test: dict = {}
     _current = ["(collection)"]
 
     def _on_event(event: str, seconds: float, **_) -> None:
@@ -127,7 +128,9 @@ if _REPORT:
         _current[0] = item.nodeid.split("::")[0]
         t0 = time.perf_counter()
         yield
-        _by_module[_current[0]]["wall_s"] += time.perf_counter() - t0
+        seconds = time.perf_counter() - t0
+        _by_module[_current[0]]["wall_s"] += seconds
+        _by_test[item.nodeid] = seconds
         _by_module[_current[0]]["tests"] += 1
 
     def pytest_sessionfinish(session):
@@ -136,3 +139,5 @@ if _REPORT:
             path = os.path.join(_REPORT, f"process-{os.getpid()}.json")
             with open(path, "w") as f:
                 json.dump(_by_module, f, indent=1)
+            with open(os.path.join(_REPORT, f"tests-{os.getpid()}.json"), "w") as f:
+                json.dump(_by_test, f, indent=1)

@@ -32,6 +32,9 @@ def test_the_processes_reports_add_up_by_module(bench, tmp_path):
     assert "| `tests/a.py` | 3 | 15.0 | 1.0 | 0.0 | 6.0 | 0.0 | 47% |" in text
     assert "tests/b.py" not in text  # beyond --top
     assert '`python -m pytest -m "not slow"` (3 passed in 9s; 10 s, empty cache)' in text
+    (tmp_path / "tests-1.json").write_text(json.dumps({"a::x": 3.0, "a::y": 9.0}))
+    (tmp_path / "tests-2.json").write_text(json.dumps({"b::z": 5.0}))
+    assert bench.slowest(tmp_path, 2) == [("a::y", 9.0), ("b::z", 5.0)]
 
 
 @pytest.mark.slow
@@ -45,6 +48,8 @@ def test_a_run_reports_each_module_and_its_compilation(bench, tmp_path, capsys):
     assert 0 < module["compile_s"] < module["wall_s"]
     assert record["pytest"]["returncode"] == 0 and record["machine"]["matmul_gflops"] > 0
     assert f"| `{test}` |" in capsys.readouterr().out
+    names = [name for name, _ in record["slowest_tests"]]
+    assert names and all(name.startswith(test + "::") for name in names)
 
 
 @pytest.mark.slow  # a pytest of its own

@@ -22,6 +22,7 @@ Ray is imported only here, and only when a call asks for it (the ``ray`` extra).
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import sys
@@ -31,6 +32,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 LOCAL = "local"
+_HOLDS = [0]  # open `held` blocks: while any is open, `shutdown` leaves Ray running
 
 
 @dataclass(frozen=True)
@@ -242,7 +244,22 @@ def _run_ray(tasks: list[Task], address: str, num_cpus, on_result) -> list:
 
 
 def shutdown() -> None:
-    """End this process's connection to Ray (and a local Ray it started)."""
+    """End this process's connection to Ray (and a local Ray it started), unless a
+    `held` block keeps it."""
     ray = sys.modules.get("ray")
-    if ray is not None and ray.is_initialized():
+    if ray is not None and ray.is_initialized() and not _HOLDS[0]:
         ray.shutdown()
+
+
+@contextlib.contextmanager
+def held(ray_address: str = LOCAL, num_cpus: int | None = None):
+    """Start or join Ray and keep it for the block: the commands' own `shutdown` at
+    their end leaves it running, so that several commands share one Ray (a notebook, a
+    test session). Yields ``ray_address``; Ray ends with the outermost block."""
+    connect(ray_address, num_cpus)
+    _HOLDS[0] += 1
+    try:
+        yield ray_address
+    finally:
+        _HOLDS[0] -= 1
+        shutdown()

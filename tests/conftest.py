@@ -19,17 +19,18 @@ os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.3")
 # device run on the first, as everywhere).
 os.environ.setdefault("JAX_NUM_CPU_DEVICES", "2")
 
-# The tests check behaviour, not speed: XLA's backend optimisation level 1 compiles
-# their programs in about three quarters of the default's time and gives the same
-# results (the whole suite, cold cache, 2-core Intel Xeon: 332 s against 417 s).
-# NAVJAX_TEST_XLA_OPT=default keeps XLA's default level.
-if os.environ.get("NAVJAX_TEST_XLA_OPT", "1") != "default" and (
-    "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", "")
-):
-    level = os.environ.get("NAVJAX_TEST_XLA_OPT", "1")
-    os.environ["XLA_FLAGS"] = (
-        os.environ.get("XLA_FLAGS", "") + f" --xla_backend_optimization_level={level}"
-    ).strip()
+# The tests check behaviour, not speed: they compile with XLA's backend optimisation
+# level 1 and its older CPU kernel emitters (`--xla_cpu_use_fusion_emitters=false`),
+# which compile their programs in well under the default's time; programs run a little
+# slower. The tests that check committed figures and stored draws pass with them as
+# with the defaults. NAVJAX_TEST_XLA_OPT=default keeps XLA's defaults. Child processes
+# inherit the options through XLA_FLAGS.
+TEST_XLA_FLAGS = ("--xla_backend_optimization_level=1", "--xla_cpu_use_fusion_emitters=false")
+if os.environ.get("NAVJAX_TEST_XLA_OPT", "fast") != "default":
+    _flags = os.environ.get("XLA_FLAGS", "").split()
+    _names = {f.split("=")[0] for f in _flags}
+    _flags += [f for f in TEST_XLA_FLAGS if f.split("=")[0] not in _names]
+    os.environ["XLA_FLAGS"] = " ".join(_flags)
 
 from navjax.xla import configure_cache  # noqa: E402
 
@@ -60,15 +61,15 @@ def load_benchmark():
     return load
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def ray_local():
-    """A Ray of 2 CPUs started on this machine for the test module."""
+    """A Ray of 2 CPUs started on this machine, one for the whole pytest process: the
+    commands run with ``--ray`` join it and leave it running (`navjax.cluster.held`)."""
     pytest.importorskip("ray")
     from navjax import cluster
 
-    cluster.connect(cluster.LOCAL, num_cpus=2)
-    yield cluster.LOCAL
-    cluster.shutdown()
+    with cluster.held(cluster.LOCAL, num_cpus=2) as address:
+        yield address
 
 
 # The longest modules first: xdist hands modules to whichever worker is free, and a long

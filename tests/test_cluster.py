@@ -100,3 +100,37 @@ def test_a_missing_ray_is_one_line(monkeypatch):
     monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` fails
     with pytest.raises(cluster.RayMissing, match=r"pip install 'navjax\[ray\]'"):
         cluster.run([cluster.Task(square, (2,))], ray=cluster.LOCAL)
+
+
+class FakeRay:
+    """What `navjax.cluster` asks of Ray to start and end it."""
+
+    def __init__(self):
+        self.up, self.starts = False, 0
+
+    def is_initialized(self):
+        return self.up
+
+    def init(self, **_):
+        self.up, self.starts = True, self.starts + 1
+
+    def shutdown(self):
+        self.up = False
+
+
+def test_a_held_ray_outlives_the_commands_and_ends_with_the_outermost_block(monkeypatch):
+    ray = FakeRay()
+    monkeypatch.setitem(sys.modules, "ray", ray)
+    monkeypatch.setattr(cluster, "_import_ray", lambda: ray)
+    monkeypatch.setattr(cluster, "_HOLDS", [0])
+    with cluster.held(cluster.LOCAL, num_cpus=2) as address:
+        assert address == cluster.LOCAL and ray.up
+        with cluster.held():
+            cluster.connect(cluster.LOCAL)  # a command joins it...
+            cluster.shutdown()  # ...and its own shutdown leaves it running
+            assert ray.up
+        assert ray.up and ray.starts == 1
+    assert not ray.up
+    cluster.connect(cluster.LOCAL)  # unheld, a command's Ray ends with it
+    cluster.shutdown()
+    assert not ray.up and ray.starts == 2

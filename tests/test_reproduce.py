@@ -6,7 +6,6 @@ continues from its checkpoint, and the results folder takes one reproduction at 
 import json
 import os
 import signal
-import sys
 import threading
 import time
 
@@ -132,7 +131,7 @@ def same_policies(a, b):
         assert records(run) == records(ref)
 
 
-def test_on_ray_the_policies_of_a_local_run(reproduce, straight, tmp_path, capsys):
+def test_on_ray_the_policies_of_a_local_run(reproduce, straight, ray_local, tmp_path, capsys):
     out, work = tmp_path / "results", tmp_path / "work"
     args = ["--models", "ours", "--seeds", "2", "--out", str(out), "--no-sweep", "--ray"]
     assert reproduce.main([*args, "--work-dir", str(work), *TINY]) == 0
@@ -184,10 +183,13 @@ def test_a_second_reproduction_on_one_folder_is_refused(reproduce, tmp_path, cap
     assert err.startswith("error: ") and "in use by process" in err and "\n" not in err
 
 
-def test_a_bad_override_stops_before_anything_trains(reproduce, tmp_path, capsys):
+def test_a_bad_override_stops_before_anything_trains(reproduce, tmp_path, capsys, monkeypatch):
+    def no_ray(*_):
+        raise AssertionError("Ray started for a config that cannot train")
+
+    monkeypatch.setattr(cluster, "connect", no_ray)
     out = tmp_path / "results"
     code = reproduce.main(["--models", "ours", "--out", str(out), "--ray", "agent.algo=ppo"])
     assert code == 2 and not (out / "policies").exists()
     err = capsys.readouterr().err.strip()
     assert err.startswith("error: ours: ") and "algo" in err and "\n" not in err
-    assert "ray" not in sys.modules or not sys.modules["ray"].is_initialized()

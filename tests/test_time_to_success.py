@@ -56,7 +56,7 @@ def test_a_real_run_is_timed_from_the_command_start(local_record):
 
 
 @pytest.mark.slow
-def test_on_ray_the_same_run(load_benchmark, local_record, tmp_path):
+def test_on_ray_the_same_run(load_benchmark, local_record, ray_local, tmp_path):
     pytest.importorskip("ray")
     tts = load_benchmark("time_to_success")
     assert tts.main(smoke_args(tts, tmp_path, "--ray", "--task-cpus", "2")) == 0
@@ -67,7 +67,7 @@ def test_on_ray_the_same_run(load_benchmark, local_record, tmp_path):
 
 
 @pytest.mark.slow
-def test_on_ray_a_run_that_fails_is_one_line(load_benchmark, tmp_path, capsys):
+def test_on_ray_a_run_that_fails_is_one_line(load_benchmark, ray_local, tmp_path, capsys):
     pytest.importorskip("ray")
     tts = load_benchmark("time_to_success")
     assert tts.main(smoke_args(tts, tmp_path, "--ray", "--set", "agent.algo=ppo")) == 1

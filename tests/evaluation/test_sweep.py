@@ -59,7 +59,9 @@ def test_one_program_per_scene_family(two_policies, local_sweep):
     assert (out / "figures" / "trajectories_smoke_dynamic-5.png").stat().st_size > 1000
 
 
-def test_on_ray_the_rows_of_a_local_sweep(load_benchmark, two_policies, local_sweep, tmp_path):
+def test_on_ray_the_rows_of_a_local_sweep(
+    load_benchmark, two_policies, local_sweep, ray_local, tmp_path
+):
     pytest.importorskip("ray")
     sweep = load_benchmark("sweep")
     out = tmp_path / "out"

@@ -28,10 +28,16 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def child_flags(devices: int) -> str:
+    """The tests' XLA options (tests/conftest.py) with ``devices`` CPU devices."""
+    kept = [f for f in os.environ.get("XLA_FLAGS", "").split() if "device_count" not in f]
+    return " ".join([*kept, f"--xla_force_host_platform_device_count={devices}"])
+
+
 def launch(process_id, num_processes, port, devices, out):
     env = {
         **{k: v for k, v in os.environ.items() if k != "JAX_NUM_CPU_DEVICES"},
-        "XLA_FLAGS": f"--xla_force_host_platform_device_count={devices}",
+        "XLA_FLAGS": child_flags(devices),
         "JAX_PLATFORMS": "cpu",
         "NAVJAX_COMPILATION_CACHE": "0",
     }
@@ -109,7 +115,7 @@ FOLDER_RUN = [
 def start(process_id, port, *args):
     env = {
         **{k: v for k, v in os.environ.items() if k != "JAX_NUM_CPU_DEVICES"},
-        "XLA_FLAGS": "--xla_force_host_platform_device_count=1",
+        "XLA_FLAGS": child_flags(1),
         "JAX_PLATFORMS": "cpu",
     }
     cmd = [sys.executable, "-m", "navjax.distributed", "--coordinator", f"localhost:{port}"]

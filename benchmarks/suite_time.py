@@ -44,7 +44,17 @@ def run_suite(marker: str | None, paths: list[str], warm: bool, report: Path) ->
         proc = subprocess.run([*cmd, *paths], cwd=ROOT, env=env, capture_output=True, text=True)
         seconds = time.perf_counter() - t0
     lines = [x for x in proc.stdout.strip().splitlines() if x.strip()] or ["(no output)"]
-    return {"returncode": proc.returncode, "seconds": seconds, "last_line": lines[-1]}
+    return {
+        "returncode": proc.returncode,
+        "seconds": seconds,
+        "last_line": lines[-1],
+        "failed": failures(lines),
+    }
+
+
+def failures(lines: list[str]) -> list[str]:
+    """The tests that pytest's summary (``-ra``) names as failed or in error."""
+    return [x.split()[1] for x in lines if x.startswith(("FAILED ", "ERROR ")) and " " in x]
 
 
 def merge(report: Path) -> dict[str, dict]:
@@ -112,6 +122,8 @@ def main(argv=None) -> int:
         tests = slowest(Path(folder), args.top)
     if result["returncode"] not in (0, 5) or not modules:
         why = f"pytest exited {result['returncode']}: {result['last_line']}"
+        if result["failed"]:
+            why += "; failed: " + ", ".join(result["failed"])
         print(f"error: {why}", file=sys.stderr)
         return 1
     from navjax.xla import configure_cpu, machine

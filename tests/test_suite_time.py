@@ -35,6 +35,8 @@ def test_the_processes_reports_add_up_by_module(bench, tmp_path):
     (tmp_path / "tests-1.json").write_text(json.dumps({"a::x": 3.0, "a::y": 9.0}))
     (tmp_path / "tests-2.json").write_text(json.dumps({"b::z": 5.0}))
     assert bench.slowest(tmp_path, 2) == [("a::y", 9.0), ("b::z", 5.0)]
+    summary = ["FAILED tests/a.py::x - AssertionError: no", "ERROR tests/b.py::y", "1 failed"]
+    assert bench.failures(summary) == ["tests/a.py::x", "tests/b.py::y"]
 
 
 @pytest.mark.slow

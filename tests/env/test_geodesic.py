@@ -79,6 +79,9 @@ def test_the_distance_reward_is_potential_based(wall):
 def test_the_observation_and_the_default_are_untouched(wall):
     env, p, obs, state = wall
     plain = p.replace(reward_distance="euclidean")
-    np.testing.assert_array_equal(np.asarray(obs), np.asarray(env.observation(state, plain)))
+    # Up to float rounding: XLA rounds the last bit by the program around an operation
+    # (here the compiled reset against operations one by one).
+    want = np.asarray(env.observation(state, plain))
+    np.testing.assert_allclose(np.asarray(obs), want, rtol=0, atol=1e-6)
     _, default = navjax.make_env("wall")
     assert env.reset(jax.random.key(3), default)[1].geo is None

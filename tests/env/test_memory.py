@@ -48,7 +48,8 @@ def test_the_observation_is_the_proposed_state_then_the_memory(setup):
     obs, state = reset_to(scene, p)
     obs_p, _ = env.reset_to(scene, proposed)
     assert obs.shape == (p.observation_size,) == (83 + memory.MEMORY_SIZE,)
-    np.testing.assert_array_equal(np.asarray(obs[:83]), np.asarray(obs_p))
+    # Up to float rounding (two programs; XLA rounds the last bit by the program).
+    np.testing.assert_allclose(np.asarray(obs[:83]), np.asarray(obs_p), rtol=0, atol=1e-6)
     low, high = observation_bounds(p)
     for _ in range(20):
         obs, state, *_ = step(jax.random.key(0), state, jnp.array([1.0, 0.5]), p)

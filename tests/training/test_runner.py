@@ -494,12 +494,14 @@ def test_several_seeds_in_one_run(reference, tmp_path):
     assert json.loads((run / "run.json").read_text()) == {"seeds": [0, 1]}
     # Seed 0 of the two-seed program is the one-seed run up to float rounding (XLA
     # batches the two seeds' matmuls together), which training then grows: on a 2-core
-    # AMD EPYC every parameter stayed within 1e-4; on an Intel Xeon with AVX-512, 3% of
-    # one layer's drifted up to 8.5e-4.
+    # AMD EPYC every parameter stayed within 1e-4 at XLA's default kernel emitters, an
+    # eighth of one layer's reached 1.5e-4 with the tests' older ones; on an Intel Xeon
+    # with AVX-512, 3% of one layer's drifted up to 8.5e-4. Seeds mixed up would differ
+    # by the parameters' own size (about 0.1).
     a, b = training.seed_state(result.state, 0), training.seed_state(reference.state, 0)
     for x, y in zip(jax.tree.leaves(a.agent.actor), jax.tree.leaves(b.agent.actor), strict=True):
         diff = np.abs(np.asarray(x) - np.asarray(y))
-        assert diff.max() < 3e-3 and np.mean(diff > 1e-4) < 0.1, (diff.max(), np.mean(diff > 1e-4))
+        assert diff.max() < 3e-3 and diff.mean() < 1e-4, (diff.max(), diff.mean())
     assert [r["chunk"] for r in records(run / "seed1")] == list(range(1, CHUNKS + 1))
     for k in (0, 1):
         assert config.load(run / f"seed{k}" / "config.yaml").seed == k

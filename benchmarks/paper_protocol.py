@@ -14,6 +14,11 @@ scenes), and a figure shows Rs against the training budget.
     python benchmarks/paper_protocol.py --models paper-width paper-width-sac --seeds 3
     python benchmarks/paper_protocol.py --report              # tables and figure from what is there
 
+A model's training is checkpointed every ``--save-every`` seconds under
+``<out>/<model>/checkpoints/``; the same command started again goes on from there (and
+passes over the models it finished), so ``--stop-after S`` splits a run of many hours
+into calls of S seconds.
+
 Policies: ``results/paper-protocol/<model>/seed<k>/e<N>/`` (`navjax.load_policy`), with
 ``summary.json`` (the episodes, steps and seconds at the export); per model, ``train.json``
 holds its per-chunk episode returns, its wall-clock and the machine.
@@ -26,6 +31,8 @@ import argparse
 import dataclasses
 import itertools
 import json
+import os
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -42,7 +49,7 @@ import navjax  # noqa: E402
 from navjax import config as config_lib  # noqa: E402
 from navjax.evaluation import suites  # noqa: E402
 from navjax.policy import save_policy  # noqa: E402
-from navjax.training import compiled  # noqa: E402
+from navjax.training import checkpoint, compiled  # noqa: E402
 from navjax.xla import machine  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -62,21 +69,76 @@ def export_dir(out: Path, model: str, seed: int, episodes: int) -> Path:
     return out / model / f"seed{seed}" / f"e{episodes}"
 
 
-def train_model(model: str, seeds: list[int], budgets: list[int], out: Path, overrides=()) -> dict:
+def train_model(
+    model: str,
+    seeds: list[int],
+    budgets: list[int],
+    out: Path,
+    overrides=(),
+    save_every_s: float = 600.0,
+    deadline: float | None = None,
+) -> dict | None:
     """Train ``seeds`` of ``model`` together until every seed passed the last budget;
     export each seed's actor at the end of the chunk where it passed each budget.
-    ``overrides``: key=value over the model's config."""
+    ``overrides``: key=value over the model's config.
+
+    A long run is checkpointed (``out/<model>/checkpoints/``) every ``save_every_s``
+    seconds of training and goes on from its newest checkpoint when called again, bit
+    for bit on the same kind of machine; each stretch's seconds and machine are kept.
+    Past ``deadline`` (a ``time.time()``), at the end of a chunk, it checkpoints and
+    returns None: call it again to go on."""
     cfg = config_lib.load(
         CONFIGS / f"{model}.yaml", [f"train.max_episodes={max(budgets)}", *overrides]
     )
     trainer, init, chunk = compiled.programs(cfg)
+    here = out / model
+    seeds_array = jnp.asarray(seeds)
+    identity = {"config": config_lib.to_yaml(cfg), "seeds": list(seeds),
+                "budgets": sorted(budgets)}  # fmt: skip
     t0 = time.perf_counter()
-    rs = init(jnp.asarray(seeds))
     left = {i: sorted(budgets) for i in range(len(seeds))}
     curve = [[] for _ in seeds]  # per chunk: (episodes so far, episodes in it, return sum)
+    prior, stretches, chunks = 0.0, [], 0
+    done_before = here / "train.json"
+    if not checkpoint.steps(here) and done_before.is_file():
+        record = json.loads(done_before.read_text())
+        if [record["config"], record["seeds"], sorted(record["budgets"])] == list(
+            identity.values()
+        ):
+            print(f"{model}: trained already ({done_before})", flush=True)
+            return record
+    if checkpoint.steps(here):
+        restored = checkpoint.restore(
+            here, jax.eval_shape(init, seeds_array), identity, on_skip=print
+        )
+        # Placed as a fresh state is: else the chunk compiles a second time.
+        rs = jax.device_put(restored.state, compiled.home(trainer))
+        meta = restored.meta
+        left = {int(i): v for i, v in meta["left"].items()}
+        curve, prior, stretches = meta["curve"], meta["elapsed_s"], meta["stretches"]
+        chunks = restored.step
+        print(f"{model}: going on after chunk {chunks} ({prior:.0f} s of training so far)",
+              flush=True)  # fmt: skip
+    else:
+        rs = init(seeds_array)
+
+    def elapsed() -> float:
+        return prior + time.perf_counter() - t0
+
+    def stretch() -> dict:
+        return {"from_chunk": start, "to_chunk": chunks, "seconds": time.perf_counter() - t0,
+                "machine": machine()}  # fmt: skip
+
+    def save() -> None:
+        meta = {"identity": identity, "left": left, "curve": curve, "elapsed_s": elapsed(),
+                "stretches": [*stretches, stretch()]}  # fmt: skip
+        checkpoint.save(here, chunks, rs, meta, keep=1)
+
+    start, saved = chunks, time.perf_counter()
     steps_cap = cfg.train.total_env_steps
     while any(left.values()):
         rs, raw = chunk(rs)
+        chunks += 1
         keep = ("episode", "episodes", "return_sum", "env_steps")
         raw = jax.device_get({k: raw[k] for k in keep})
         for i, seed in enumerate(seeds):
@@ -94,7 +156,7 @@ def train_model(model: str, seeds: list[int], budgets: list[int], out: Path, ove
                     "budget_episodes": n,
                     "episodes": done,
                     "env_steps": int(raw["env_steps"][i]),
-                    "time_s": time.perf_counter() - t0,
+                    "time_s": elapsed(),
                 }
                 (where / "summary.json").write_text(json.dumps(summary, indent=2))
                 steps, secs = summary["env_steps"], summary["time_s"]
@@ -103,17 +165,30 @@ def train_model(model: str, seeds: list[int], budgets: list[int], out: Path, ove
         if int(np.min(raw["env_steps"])) >= steps_cap:
             print(f"{model}: {steps_cap:,} env steps before every budget; stopped", flush=True)
             break
+        if any(left.values()) and deadline is not None and time.time() >= deadline:
+            save()
+            print(f"{model}: stopped at the deadline after chunk {chunks} "
+                  f"({elapsed():.0f} s of training); run again to go on", flush=True)  # fmt: skip
+            return None
+        if time.perf_counter() - saved >= save_every_s:
+            save()
+            saved = time.perf_counter()
     record = {
         "model": model,
         "seeds": seeds,
         "budgets": budgets,
-        "train_seconds": time.perf_counter() - t0,
+        "train_seconds": elapsed(),
         "curve": curve,
         "config": config_lib.to_yaml(cfg),
         "machine": machine(),
     }
-    (out / model).mkdir(parents=True, exist_ok=True)
-    (out / model / "train.json").write_text(json.dumps(record))
+    if stretches:  # trained in more than one call: each call's seconds and machine
+        record["stretches"] = [*stretches, stretch()]
+    here.mkdir(parents=True, exist_ok=True)
+    tmp = here / f"train.json.tmp-{os.getpid()}"
+    tmp.write_text(json.dumps(record))
+    tmp.replace(here / "train.json")
+    shutil.rmtree(checkpoint.checkpoint_dir(here), ignore_errors=True)
     return record
 
 
@@ -301,22 +376,41 @@ def main(argv=None) -> int:
     ap.add_argument("--episodes", type=int, nargs="+", default=[100, 200, 400],
                     help="export each seed's actor as it passes these")  # fmt: skip
     ap.add_argument("--suite-episodes", type=int, default=200, help="the first N of each suite")
+    ap.add_argument("--save-every", type=float, default=600.0, metavar="S",
+                    help="checkpoint each model's training every S seconds; a run started "
+                         "again goes on from its newest checkpoint")  # fmt: skip
+    ap.add_argument(
+        "--stop-after",
+        type=float,
+        default=None,
+        metavar="S",
+        help="checkpoint and stop S seconds after the start (run again to go on)",
+    )
     ap.add_argument("--report", action="store_true", help="train nothing: evaluate and report")
     ap.add_argument("--out", default="results/paper-protocol")
     ap.add_argument("--figure", default="results/figures/paper-protocol.png")
     args = ap.parse_args(argv)
     if args.seeds < 1 or min(args.episodes) < 1 or args.suite_episodes < 1:
         ap.error("--seeds, --episodes and --suite-episodes must be >= 1")
+    if args.save_every < 0 or (args.stop_after is not None and args.stop_after < 0):
+        ap.error("--save-every and --stop-after must be >= 0")
     out = Path(args.out)
+    deadline = None if args.stop_after is None else time.time() + args.stop_after
     records = {}
     for model in args.models:
-        if not args.report:
-            try:
-                records[model] = train_model(model, list(range(args.seeds)), args.episodes, out)
-            except config_lib.ConfigError as err:
-                print(f"error: {model}: {err}", file=sys.stderr)
-                return 2
-            print(f"{model}: {records[model]['train_seconds']:.0f} s", flush=True)
+        if args.report:
+            break
+        try:
+            record = train_model(model, list(range(args.seeds)), args.episodes, out,
+                                 save_every_s=args.save_every, deadline=deadline)  # fmt: skip
+        except (config_lib.ConfigError, checkpoint.CheckpointError) as err:
+            print(f"error: {model}: {err}", file=sys.stderr)
+            return 2
+        if record is None:
+            print("stopped before the last budget: the same command goes on", flush=True)
+            return 0
+        records[model] = record
+        print(f"{model}: {record['train_seconds']:.0f} s", flush=True)
     for model in [*MODELS, *WIDE]:
         if model not in records and (out / model / "train.json").is_file():
             records[model] = json.loads((out / model / "train.json").read_text())

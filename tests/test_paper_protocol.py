@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 
+import jax
 import numpy as np
 import pytest
 
@@ -48,20 +49,67 @@ def test_convergence_reads_the_return_curve(pp):
     assert 170 <= at <= 215  # 90% of the way from the start to the plateau
 
 
+SMALL = ["agent.hidden=[8,8]", "agent.batch_size=16", "train.learning_starts=50",
+         "train.iters_per_chunk=100"]  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def whole(pp, tmp_path_factory):
+    """A small SAC of two seeds to budgets of 2 and 4 episodes, in one call."""
+    out = tmp_path_factory.mktemp("whole")
+    return out, pp.train_model("sac", [0, 1], [2, 4], out, SMALL)
+
+
 @pytest.mark.slow
-def test_a_run_exports_every_seed_at_each_budget(pp, tmp_path):
-    small = ["agent.hidden=[8,8]", "agent.batch_size=16", "train.learning_starts=50",
-             "train.iters_per_chunk=100"]  # fmt: skip
-    rec = pp.train_model("sac", [0, 1], [2, 4], tmp_path, small)
+def test_a_run_exports_every_seed_at_each_budget(pp, whole):
+    out, rec = whole
     assert rec["seeds"] == [0, 1] and rec["machine"]["cores"] >= 1
     for seed in (0, 1):
         for n in (2, 4):
-            where = pp.export_dir(tmp_path, "sac", seed, n)
+            where = pp.export_dir(out, "sac", seed, n)
             summary = json.loads((where / "summary.json").read_text())
             assert summary["episodes"] >= n and summary["seed"] == seed
             assert navjax.load_policy(where).state_space == "baseline"
     curve = rec["curve"][0]
     assert curve[-1][0] >= 4 and sum(c[1] for c in curve) == curve[-1][0]
+    assert "stretches" not in rec and not (out / "sac" / "checkpoints").exists()
+
+
+@pytest.mark.slow
+def test_a_run_stopped_at_each_chunk_goes_on_bit_for_bit(pp, whole, tmp_path):
+    """Past its deadline a run checkpoints after one chunk and returns None; called again
+    it goes on from the checkpoint, and the whole makes the same exports and curve as
+    the run in one call. Called once more, it trains nothing."""
+    out, rec = whole
+    calls, got = 0, None
+    while got is None:
+        got = pp.train_model("sac", [0, 1], [2, 4], tmp_path, SMALL, deadline=0.0)
+        calls += 1
+        if got is None:
+            assert (tmp_path / "sac" / "checkpoints").is_dir()
+    assert calls == len(rec["curve"][0]) > 1
+    assert got["curve"] == rec["curve"]
+    assert [s["to_chunk"] for s in got["stretches"]] == list(range(1, calls + 1))
+    assert not (tmp_path / "sac" / "checkpoints").exists()
+    for seed in (0, 1):
+        for n in (2, 4):
+            a = navjax.load_policy(pp.export_dir(out, "sac", seed, n)).params
+            b = navjax.load_policy(pp.export_dir(tmp_path, "sac", seed, n)).params
+            for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
+                np.testing.assert_array_equal(x, y)
+    again = pp.train_model("sac", [0, 1], [2, 4], tmp_path, SMALL, deadline=0.0)
+    assert again == json.loads((tmp_path / "sac" / "train.json").read_text())
+
+
+def test_a_checkpoint_of_another_run_is_refused_in_one_line(pp, tmp_path, capsys):
+    from navjax.training import checkpoint
+
+    (tmp_path / "sac" / "checkpoints" / "3").mkdir(parents=True)
+    manifest = {"format": 1, "step": 3, "identity": {"seeds": [7]}, "signature": {}, "files": {}}
+    (tmp_path / "sac" / "checkpoints" / "3" / checkpoint.MANIFEST).write_text(json.dumps(manifest))
+    code = pp.main(["--models", "sac", "--seeds", "2", "--out", str(tmp_path)])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and err.count("\n") == 0 and "another run" in err, err
 
 
 def test_the_report_tests_each_claim(pp):

@@ -99,15 +99,19 @@ def _digest(path: Path) -> str:
 
 def bound_of(path: Path, suite, cache: dict) -> dict:
     """The suite's feasibility (possible and shortest per episode), from the cache when
-    the file is unchanged."""
+    the file is unchanged: a suite's first N episodes read the first N of a longer
+    entry, so a short check adds nothing to the cache."""
     if isinstance(path, str):  # episodes drawn here: keyed by what drew them
         key, digest = f"{path}:seed{suite.meta['seed']}:{len(suite)}", "drawn"
     else:
         key = f"{path.relative_to(ROOT) if path.is_absolute() else path}:{len(suite)}"
         digest = _digest(path)
-    hit = cache.get(key)
-    if hit and hit["digest"] == digest:
-        return hit
+    n = len(suite)
+    stem = key.rsplit(":", 1)[0]
+    for k, hit in cache.items():
+        longer = digest != "drawn" and k.rsplit(":", 1)[0] == stem and int(k.rsplit(":")[-1]) >= n
+        if hit["digest"] == digest and (k == key or longer):
+            return {**hit, **{f: hit[f][:n] for f in ("static", "possible", "shortest")}}
     b = F.feasibility(suite.scenes, suite.params, movers="drop")
     cache[key] = {
         "digest": digest,
@@ -247,8 +251,9 @@ def evaluate_all(loaded: dict, policies: dict, args) -> dict:
     rows = []
     for path, suite in loaded.items():
         bound = bound_of(path, suite, cache)
-        bounds_path.parent.mkdir(parents=True, exist_ok=True)
-        bounds_path.write_text(json.dumps(cache))
+        if any(v is bound for v in cache.values()):  # computed here, not read
+            bounds_path.parent.mkdir(parents=True, exist_ok=True)
+            bounds_path.write_text(json.dumps(cache))
         entry = {
             "suite": suite.name,
             "episodes": len(suite),

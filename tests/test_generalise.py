@@ -93,3 +93,34 @@ def test_turned_goals_keep_their_distance_from_the_start(load_benchmark):
     turned = np.asarray(directions.turned_goals("dynamic-3", 90.0))
     np.testing.assert_allclose(turned, [[-14.0, -7.0]], atol=1e-9)  # (0, 7) about (0, -7)
     assert len(directions.turned_goals("train", 45.0)) == 4
+
+
+def test_a_short_check_reads_the_bounds_of_a_longer_one(gen, monkeypatch):
+    """The first N episodes of a suite take the first N of a cached longer entry and add
+    nothing to the cache; a suite with no usable entry (none, or another digest) is
+    computed and stored."""
+    import types
+
+    path = ROOT / "suites" / "density-1.npz"
+    suite = suites.load(path).first(3)
+    key = f"{path.relative_to(ROOT)}:200"
+    entry = {
+        "digest": gen._digest(path),
+        "static": [True] * 200,
+        "possible": [i % 2 == 0 for i in range(200)],
+        "shortest": [float(i) for i in range(200)],
+    }
+    cache = {key: entry}
+    monkeypatch.setattr(gen.F, "feasibility", lambda *a, **k: pytest.fail("computed"))
+    got = gen.bound_of(path, suite, cache)
+    assert got["possible"] == [True, False, True] and got["shortest"] == [0.0, 1.0, 2.0]
+    assert list(cache) == [key] and got is not entry
+
+    fake = types.SimpleNamespace(
+        static=np.ones(3, bool), possible=np.zeros(3, bool), shortest=np.full(3, np.inf)
+    )
+    monkeypatch.setattr(gen.F, "feasibility", lambda *a, **k: fake)
+    for stale in ({}, {key: {**entry, "digest": "another"}}):
+        got = gen.bound_of(path, suite, stale)
+        assert got is stale[f"{path.relative_to(ROOT)}:3"]
+        assert got["possible"] == [False] * 3 and got["shortest"] == [None] * 3

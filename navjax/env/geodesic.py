@@ -12,7 +12,12 @@ clearance at its centre (`navjax.env.geometry.clearance`, the static obstacles o
 movers would make the field stale) is at least the collision clearance. From the cells
 within the goal radius, 8-connected relaxation (a Bellman-Ford sweep of the whole grid
 per iteration, in a `lax.while_loop` until nothing changes) gives each free cell its
-distance. At a position, the distance is the least over the 3 x 3 cells around it of
+distance. With ``geodesic_margin`` > 0 a step between two cells costs its length times
+the mean of their weights, 1 + geodesic_margin_cost * (how far into the margin beyond
+the collision clearance a cell lies, 0 to 1): the way then keeps to the middle of an
+opening, and still passes one narrower than the margin, at a price.
+
+At a position, the distance is the least over the 3 x 3 cells around it of
 their distance plus the straight line to their centre; where none is reachable, the
 straight-line distance to the goal.
 """
@@ -53,6 +58,10 @@ def distance_field(obstacles: Obstacles, goal: jnp.ndarray, params) -> jnp.ndarr
     start = jnp.where(to_goal <= params.goal_radius + side, to_goal, _FAR)
     start = jnp.where(free | (to_goal <= params.goal_radius), start, _FAR)
     step, diag = side, side * math.sqrt(2.0)
+    margin = params.geodesic_margin
+    if margin > 0:  # static: a plain field compiles as before
+        into = jnp.clip((params.collision_clearance + margin - gap) / margin, 0.0, 1.0)
+        weight = jnp.pad(1.0 + params.geodesic_margin_cost * into, 1, constant_values=1.0)
 
     def relax(carry):
         d, _, i = carry
@@ -63,7 +72,11 @@ def distance_field(obstacles: Obstacles, goal: jnp.ndarray, params) -> jnp.ndarr
             for dx in (-1, 0, 1):
                 if dy or dx:
                     shifted = p[1 + dy : 1 + dy + n, 1 + dx : 1 + dx + n]
-                    best = jnp.minimum(best, shifted + (diag if dy and dx else step))
+                    length = diag if dy and dx else step
+                    if margin > 0:
+                        near = weight[1 + dy : 1 + dy + n, 1 + dx : 1 + dx + n]
+                        length = length * 0.5 * (weight[1:-1, 1:-1] + near)
+                    best = jnp.minimum(best, shifted + length)
         best = jnp.where(free, best, d)
         return best, jnp.any(best < d), i + 1
 

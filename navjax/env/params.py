@@ -140,6 +140,11 @@ class EnvParams:
         "geodesic", the shortest collision-free way around the static obstacles on a
         grid of geodesic_cells (static) cells a side (ours: 80, 0.25 m cells;
         `navjax.env.geodesic`; training only: it never enters the observation).
+        geodesic_margin, geodesic_margin_cost (static; ours: 0 and 2): a way within
+        geodesic_margin m beyond the collision clearance costs up to
+        1 + geodesic_margin_cost times its length (linearly, the most at the collision
+        clearance), so that the way keeps to the middle of openings rather than
+        brushing their edges; 0 is the plain shortest way.
       episode: the training episode counter E that the schedules read. The learner
         sets it (``params.replace(episode=E)``) inside the compiled loop.
 
@@ -229,6 +234,8 @@ class EnvParams:
     layout_slots: int = struct.field(pytree_node=False, default=0)
     reward_distance: str = struct.field(pytree_node=False, default="euclidean")
     geodesic_cells: int = struct.field(pytree_node=False, default=80)
+    geodesic_margin: float = struct.field(pytree_node=False, default=0.0)
+    geodesic_margin_cost: float = struct.field(pytree_node=False, default=2.0)
     memory_cells: int = struct.field(pytree_node=False, default=40)
 
     @property

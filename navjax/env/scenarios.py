@@ -114,6 +114,8 @@ _NON_NEGATIVE = (
     "collision_penalty",
     "near_penalty",
     "warn_penalty",
+    "geodesic_margin",
+    "geodesic_margin_cost",
 )
 
 

@@ -85,3 +85,51 @@ def test_the_observation_and_the_default_are_untouched(wall):
     np.testing.assert_allclose(np.asarray(obs), want, rtol=0, atol=1e-6)
     _, default = navjax.make_env("wall")
     assert env.reset(jax.random.key(3), default)[1].geo is None
+
+
+def _descent(field, p, pos) -> np.ndarray:
+    """The cells' centres down the field from ``pos``, the steepest neighbour each step."""
+    f, n = np.asarray(field), field.shape[0]
+    c, h = float(geodesic.cell(p)), float(p.field_half_size)
+    i, j = int((pos[1] + h) // c), int((pos[0] + h) // c)
+    path = [(i, j)]
+    while True:
+        _, a, b = min(
+            (f[a, b], a, b)
+            for a in range(max(i - 1, 0), min(i + 2, n))
+            for b in range(max(j - 1, 0), min(j + 2, n))
+        )
+        if f[a, b] >= f[i, j]:
+            return np.array([[-h + c * (x + 0.5), -h + c * (y + 0.5)] for y, x in path])
+        i, j = a, b
+        path.append((i, j))
+
+
+@pytest.mark.parametrize("opening", [2.0, 0.8])
+def test_a_margin_keeps_the_way_off_the_edges_and_still_through_a_narrow_opening(opening):
+    """Down the plain field the way brushes the opening's edge (least clearance below
+    0.4 m); with a margin of 0.45 m beyond the 0.25 m collision clearance it keeps about
+    0.7 m where the 2 m opening allows, and an opening of 0.8 m, narrower than the
+    margin's band, still lets it through, along its middle."""
+    from navjax.env.geometry import clearance
+
+    least = {}
+    for margin in (0.0, 0.45):
+        env, p = navjax.make_env(
+            "wall", reward_distance="geodesic", geodesic_margin=margin, layout_opening=opening
+        )
+        _, state = env.reset(jax.random.key(3), p)
+        path = _descent(state.geo, p, np.asarray(state.pos))
+        assert np.linalg.norm(path[-1] - np.asarray(state.goal)) < 0.5  # it reaches the goal
+        gaps = jax.vmap(lambda q, s=state: clearance(q, s.obstacles))(jnp.asarray(path))
+        least[margin] = float(jnp.min(gaps))
+    assert least[0.0] < 0.4
+    if opening == 2.0:
+        assert least[0.45] > 0.65
+    else:
+        assert least[0.45] > least[0.0] and least[0.45] > opening / 2 - 0.1
+
+
+def test_a_negative_margin_is_refused_in_one_line():
+    with pytest.raises(ValueError, match="geodesic_margin=-0.1 must be >= 0"):
+        navjax.make_env("wall", reward_distance="geodesic", geodesic_margin=-0.1)

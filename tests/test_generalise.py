@@ -124,3 +124,43 @@ def test_a_short_check_reads_the_bounds_of_a_longer_one(gen, monkeypatch):
         got = gen.bound_of(path, suite, stale)
         assert got is stale[f"{path.relative_to(ROOT)}:3"]
         assert got["possible"] == [False] * 3 and got["shortest"] == [None] * 3
+
+
+@pytest.mark.parametrize(
+    ("folder", "label"),
+    [
+        ("generalist-seed0", "as shipped"),
+        ("generalist-seed1", "as shipped"),
+        ("generalist-margin-seed0", "`env.params.geodesic_margin=0.45`"),
+        ("generalist-margin-seed1", "`env.params.geodesic_margin=0.45`"),
+    ],
+)
+def test_the_margin_table_is_the_runs_and_their_evaluation(folder, label):
+    """docs/generalisation.md's margin table: each run's own evaluation on its mix
+    (summary.json) and its rows of results/generalise-margin.json; the margin runs'
+    policies hold the margin in their config."""
+    import json
+
+    run = ROOT / "results" / "policies" / folder
+    ev = json.loads((run / "summary.json").read_text())["eval"]
+    rows = json.loads((ROOT / "results" / "generalise-margin.json").read_text())["rows"]
+    got = {r["suite"]: r["policies"][folder] for r in rows}
+
+    def mean(names):
+        return sum(got[n]["Rs"] for n in names) / len(names)
+
+    held = [n for n in got if n.startswith("heldout/")]
+    paper = [n for n in got if n.startswith(("density-", "dynamic-"))]
+    assert len(held) == 10 and len(paper) == 10
+    fam = {
+        n: f"{got[n]['Rs']:.1f} / {got[n]['Rc']:.1f}" for n in ("corridor-clutter", "rooms-clutter")
+    }
+    lo, hi = ev["Rs"]["ci95"]
+    row = (
+        f"| {label} | {folder[-1]} | {ev['Rs']['value']:.1f} [{lo:.1f}, {hi:.1f}] | "
+        f"{ev['Rc']['value']:.1f} | {ev['Rl']['value']:.1f} | {fam['corridor-clutter']} | "
+        f"{fam['rooms-clutter']} | {mean(held):.1f} | {mean(paper):.1f} |"
+    )
+    assert row in (ROOT / "docs" / "generalisation.md").read_text()
+    margin = config.load(run / "config.yaml").env.params.get("geodesic_margin", 0.0)
+    assert margin == (0.45 if "margin" in folder else 0.0)

@@ -406,6 +406,10 @@ def main(argv=None) -> int:
         except (config_lib.ConfigError, checkpoint.CheckpointError) as err:
             print(f"error: {model}: {err}", file=sys.stderr)
             return 2
+        except KeyboardInterrupt:
+            print(f"interrupted: {model} goes on from its last checkpoint when the same "
+                  "command runs again", file=sys.stderr)  # fmt: skip
+            return 130
         if record is None:
             print("stopped before the last budget: the same command goes on", flush=True)
             return 0

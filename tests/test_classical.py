@@ -43,7 +43,7 @@ def test_it_finds_the_opening_of_a_wall_given_time(wall):
 def test_memory_switches_to_following_at_a_wall_and_back(wall):
     env, p = navjax.NavEnv(), wall.params
     b = bug(p)
-    obs, state = env.reset_to(jax.tree.map(lambda x: x[0], wall.scenes), p)
+    obs, state = jax.jit(env.reset_to)(jax.tree.map(lambda x: x[0], wall.scenes), p)
     carry, modes = b.initial_carry(1), []
     step = jax.jit(lambda s, a: env.step(jax.random.key(0), s, a, p))
     act = jax.jit(b.step)
@@ -61,9 +61,13 @@ def test_both_state_spaces_read_the_same_beams():
     _, proposed = navjax.make_env("density-3")
     _, baseline = navjax.make_env("density-3", state_space="baseline")
     env = navjax.NavEnv()
-    _, state = env.reset(jax.random.key(1), proposed)
-    a = bug(proposed).step(bug(proposed).initial_carry(1), env.observation(state, proposed)[None])
-    b = bug(baseline).step(bug(baseline).initial_carry(1), env.observation(state, baseline)[None])
+    _, state = jax.jit(env.reset)(jax.random.key(1), proposed)
+
+    def act(p):  # one program per state space, not one per operation
+        b = bug(p)
+        return jax.jit(lambda s: b.step(b.initial_carry(1), env.observation(s, p)[None]))(state)
+
+    a, b = act(proposed), act(baseline)
     np.testing.assert_allclose(np.asarray(a[0]), np.asarray(b[0]), atol=1e-5)
 
 

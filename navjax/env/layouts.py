@@ -63,8 +63,11 @@ class Layout:
     keep_out_active: jnp.ndarray
 
 
-# In a builder's frame a rectangle is (a, b, half_u, half_v, angle, on) and a keep-out
-# (a, b, on); a and b are coordinates along u and v.
+# In a builder's frame the rectangles are six arrays of one length, (a, b, half_u,
+# half_v, angle, on), and the keep-outs three, (a, b, on); a and b are coordinates along
+# u and v. Each builder works on whole arrays: a rectangle at a time, the draw compiled
+# from thousands of scalar operations (two seconds in every program that resets a
+# layout scene).
 
 
 def _rot(a, b, angle):
@@ -72,60 +75,67 @@ def _rot(a, b, angle):
     return a * c - b * s, a * s + b * c
 
 
+def _columns(n, *cols):
+    """Columns of n rectangles (or keep-outs), each broadcast to (n,)."""
+    return tuple(jnp.broadcast_to(jnp.asarray(c), (n,)) for c in cols)
+
+
+def _join(*parts):
+    """Rectangles (or keep-outs) of several builders, one after another."""
+    return tuple(jnp.concatenate(cols) for cols in zip(*parts, strict=True))
+
+
 def _placed(rects, keeps, anchor, angle):
     """Rectangles and keep-outs of a builder's frame, turned by ``angle`` about its
     origin and moved to ``anchor`` (a, b) of the path frame."""
-    out = []
-    for a, b, hu, hv, ang, on in rects:
-        x, y = _rot(a, b, angle)
-        out.append((x + anchor[0], y + anchor[1], hu, hv, ang + angle, on))
-    holes = []
-    for a, b, on in keeps:
-        x, y = _rot(a, b, angle)
-        holes.append((x + anchor[0], y + anchor[1], on))
-    return out, holes
+    a, b, hu, hv, ang, on = rects
+    x, y = _rot(a, b, angle)
+    out = (x + anchor[0], y + anchor[1], hu, hv, ang + angle, on)
+    if keeps is None:
+        return out, None
+    ka, kb, kon = keeps
+    kx, ky = _rot(ka, kb, angle)
+    return out, (kx + anchor[0], ky + anchor[1], kon)
 
 
 def _row(c, o, w, t, far, on):
-    """A wall across u = c, from v = -far to far, with an opening of w centred at
-    v = o: two rectangles and the opening's keep-out."""
+    """Walls across u = c, from v = -far to far, each with an opening of w centred at
+    v = o: two rectangles each (left then right, row by row) and the openings'
+    keep-outs."""
     lo, hi = o - w / 2, o + w / 2
-    left = (c, (lo - far) / 2, t, (lo + far) / 2, 0.0, on)
-    right = (c, (hi + far) / 2, t, (far - hi) / 2, 0.0, on)
-    return [left, right], (c, o, on)
+    n = jnp.shape(c)[0]
+    left = _columns(n, c, (lo - far) / 2, t, (lo + far) / 2, 0.0, on)
+    right = _columns(n, c, (hi + far) / 2, t, (far - hi) / 2, 0.0, on)
+    pairs = zip(left, right, strict=True)
+    rects = tuple(jnp.stack(pair, axis=1).reshape(2 * n) for pair in pairs)
+    return rects, _columns(n, c, o, on)
 
 
 def _walls(key, p, far):
     """wall and shelves: rows of walls across u, each with one opening."""
     n = jnp.where(p.layout == LAYOUTS.index("wall"), 1, jnp.clip(p.layout_count, 1, 4))
     openings = jax.random.uniform(key, (4,), minval=-1.0, maxval=1.0) * p.layout_spread
-    rects, keeps = [], []
-    for k in range(4):
-        c = (k - (n - 1) / 2) * p.layout_spacing
-        pieces, hole = _row(c, openings[k], p.layout_opening, p.layout_thickness, far, k < n)
-        rects += pieces
-        keeps.append(hole)
-    return rects, keeps
+    k = jnp.arange(4)
+    c = (k - (n - 1) / 2) * p.layout_spacing
+    return _row(c, openings, p.layout_opening, p.layout_thickness, far, k < n)
 
 
 def _corridor(key, p, far, length):
     """corridor: two walls along u and juts from alternate sides, centred at 0."""
     k_side, k_jit = jax.random.split(key)
     t, half = p.layout_thickness, p.layout_spacing / 2
-    rects = [(0.0, s * (half + t), far, t, 0.0, True) for s in (-1.0, 1.0)]
+    sides = _columns(2, 0.0, jnp.array([-1.0, 1.0]) * (half + t), far, t, 0.0, True)
     n = jnp.clip(p.layout_count, 1, 6)
     span = jnp.maximum(length - 2 * _JUT_ROOM, 0.0)
     step = span / n
     jitter = 0.25 * jnp.minimum(step, 2.0) * jax.random.uniform(k_jit, (6,), minval=-1, maxval=1)
     first = jnp.where(jax.random.bernoulli(k_side), 1.0, -1.0)
     depth = p.layout_spacing - p.layout_opening
-    keeps = []
-    for j in range(6):
-        a = -span / 2 + (j + 0.5) * step + jitter[j]
-        side = first * (1.0 if j % 2 == 0 else -1.0)
-        rects.append((a, side * (half - depth / 2), t, depth / 2, 0.0, j < n))
-        keeps.append((a, -side * (half - p.layout_opening / 2), j < n))
-    return rects, keeps
+    j = jnp.arange(6)
+    a = -span / 2 + (j + 0.5) * step + jitter
+    side = first * jnp.array([1.0, -1.0] * 3)
+    juts = _columns(6, a, side * (half - depth / 2), t, depth / 2, 0.0, j < n)
+    return _join(sides, juts), _columns(6, a, -side * (half - p.layout_opening / 2), j < n)
 
 
 def _room(key, p, on):
@@ -135,34 +145,32 @@ def _room(key, p, on):
     t, r, w = p.layout_thickness, p.layout_spacing / 2, p.layout_opening
     side = jax.random.randint(k_side, (), 0, 4).astype(jnp.float32) * (jnp.pi / 2)
     at = jax.random.uniform(k_at, minval=-1.0, maxval=1.0) * jnp.maximum(r - w / 2, 0.0) / 2
-    pieces, hole = _row(r + t, at, w, t, r + 2 * t, on)
-    rects, keeps = _placed(pieces, [hole], (0.0, 0.0), side)
-    for q in (1, 2, 3):
-        rects += _placed([(r + t, 0.0, t, r + 2 * t, 0.0, on)], [], (0.0, 0.0),
-                         side + q * jnp.pi / 2)[0]  # fmt: skip
-    return rects, keeps
+    pieces, hole = _row(jnp.reshape(r + t, (1,)), at, w, t, r + 2 * t, on)
+    whole = _columns(3, r + t, 0.0, t, r + 2 * t, 0.0, on)
+    turns = jnp.asarray([0.0, 0.0] + [q * jnp.pi / 2 for q in (1, 2, 3)], jnp.float32)
+    rects = _join(pieces, whole)
+    rects, _ = _placed(rects, None, (0.0, 0.0), side + turns)
+    return rects, _placed(pieces, hole, (0.0, 0.0), side)[1]
 
 
 def _cup(p):
     """cup: a U with its mouth's centre at 0, open towards -u."""
     t, half, d = p.layout_thickness, p.layout_spacing / 2, p.layout_depth
-    rects = [(d / 2 + t, s * (half + t), d / 2 + t, t, 0.0, True) for s in (-1.0, 1.0)]
-    rects.append((d + t, 0.0, t, half + 2 * t, 0.0, True))
-    return rects, []
+    arms = _columns(2, d / 2 + t, jnp.array([-1.0, 1.0]) * (half + t), d / 2 + t, t, 0.0, True)
+    return _join(arms, _columns(1, d + t, 0.0, t, half + 2 * t, 0.0, True)), None
 
 
-def _arrays(rects, keeps, dtype):
-    """Builder lists padded to the slot counts, as arrays (path frame)."""
+def _padded(rects, keeps, dtype):
+    """Builder arrays padded to the slot counts (path frame), the masks boolean."""
 
-    def col(items, i, width, kind):
-        vals = [jnp.asarray(r[i], kind) for r in items]
-        vals += [jnp.zeros((), kind)] * (width - len(vals))
-        return jnp.stack(vals)
+    def pad(cols, width):
+        *vals, on = cols
+        gap = width - on.shape[0]
+        vals = [jnp.pad(jnp.asarray(v, dtype), (0, gap)) for v in vals]
+        return [*vals, jnp.pad(jnp.asarray(on, bool), (0, gap))]
 
-    s, k = LAYOUT_SLOTS, KEEP_OUTS
-    r = [col(rects, i, s, dtype) for i in range(5)] + [col(rects, 5, s, bool)]
-    q = [col(keeps, i, k, dtype) for i in range(2)] + [col(keeps, 2, k, bool)]
-    return r, q
+    empty = (jnp.zeros(0, dtype),) * 2 + (jnp.zeros(0, bool),)
+    return pad(rects, LAYOUT_SLOTS), pad(empty if keeps is None else keeps, KEEP_OUTS)
 
 
 def draw(key: jax.Array, params, start: jnp.ndarray, goal: jnp.ndarray) -> Layout:
@@ -182,13 +190,13 @@ def draw(key: jax.Array, params, start: jnp.ndarray, goal: jnp.ndarray) -> Layou
     families = {
         "wall": _placed(*_walls(k_open, p, far), (p.layout_offset, 0.0), turns[0]),
         "corridor": _placed(*_corridor(k_open, p, far, length), (0.0, 0.0), turns[0]),
-        "rooms": (goal_room[0] + start_room[0], goal_room[1] + start_room[1]),
+        "rooms": (_join(goal_room[0], start_room[0]), _join(goal_room[1], start_room[1])),
         "cup": _placed(*_cup(p), (p.layout_offset, side), turns[0]),
     }
     which = jnp.asarray(p.layout)
-    picked = _arrays([], [], dtype)
+    picked = _padded(_columns(0, *[0.0] * 5, False), None, dtype)
     for name, (rects, keeps) in families.items():
-        arrays = _arrays(rects, keeps, dtype)
+        arrays = _padded(rects, keeps, dtype)
         chosen = which == LAYOUTS.index(name)
         if name == "wall":  # shelves are walls in rows: one builder serves both
             chosen |= which == LAYOUTS.index("shelves")

@@ -46,7 +46,7 @@ def test_the_observation_is_the_proposed_state_then_the_memory(setup):
     _, proposed = navjax.make_env("density-3")
     scene = _one_cylinder(p, (3.4, 0.25))
     obs, state = reset_to(scene, p)
-    obs_p, _ = env.reset_to(scene, proposed)
+    obs_p, _ = reset_to(scene, proposed)
     assert obs.shape == (p.observation_size,) == (83 + memory.MEMORY_SIZE,)
     # Up to float rounding (two programs; XLA rounds the last bit by the program).
     np.testing.assert_allclose(np.asarray(obs[:83]), np.asarray(obs_p), rtol=0, atol=1e-6)
@@ -89,8 +89,9 @@ def test_decay_fades_old_hits_and_visits(setup):
     assert float(grid[26, 20, 0]) == 1.0  # the hit at (3.25, 0.25): cell (26, 20) of 0.5 m
     assert float(grid[20, 20, 1]) == pytest.approx(memory.VISIT_GAIN)
     nothing = jnp.full(p.num_beams, p.range_max)
+    update = jax.jit(memory.update)
     for _ in range(3):  # three steps far away, seeing nothing
-        grid = memory.update(grid, jnp.array([-8.0, -8.0]), jnp.zeros(()), nothing, p)
+        grid = update(grid, jnp.array([-8.0, -8.0]), jnp.zeros(()), nothing, p)
     assert float(grid[26, 20, 0]) == pytest.approx(0.125)
     assert float(grid[20, 20, 1]) == pytest.approx(memory.VISIT_GAIN / 8)
     assert float(grid[4, 4, 1]) == pytest.approx(memory.VISIT_GAIN * (1 + 0.5 + 0.25))
@@ -100,7 +101,7 @@ def test_decay_fades_old_hits_and_visits(setup):
 def test_memory_starts_anew_with_each_episode():
     _, p = navjax.make_env("density-3", state_space="memory", max_steps=20)
     vec = navjax.VecEnv(navjax.NavEnv(), 4)
-    obs, state = vec.reset(jax.random.key(0), p)
+    obs, state = jax.jit(vec.reset)(jax.random.key(0), p)
     step = jax.jit(vec.step)
     first = None
     for i in range(20):

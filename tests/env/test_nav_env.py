@@ -18,6 +18,12 @@ from navjax.env.observation import observation_scales
 
 FORWARD = jnp.array([1.0, 0.0])  # full speed, no turn
 
+# Compiled once per static config and shared by the tests: called op by op, a reset and
+# a step compile some 400 programs of one operation each.
+ENV = navjax.NavEnv()
+reset, step = jax.jit(ENV.reset), jax.jit(ENV.step)
+observation = jax.jit(ENV.observation, static_argnames="normalize")
+
 
 def empty(**kw):
     """An obstacle-free scene starting at the origin heading +x, goal far ahead."""
@@ -32,7 +38,7 @@ def empty(**kw):
     )
     base.update(kw)
     env, params = navjax.make_env("train", **base)
-    _, state = env.reset(jax.random.key(0), params)
+    _, state = reset(jax.random.key(0), params)
     none = state.obstacles.replace(active=jnp.zeros(2, bool))
     return env, params, state.replace(obstacles=none)
 
@@ -51,7 +57,7 @@ def with_cylinder(state, x, y, r=0.15):
 def rollout(env, params, state, actions):
     outcomes, infos = [], []
     for a in actions:
-        _, state, reward, done, info = env.step(jax.random.key(0), state, a, params)
+        _, state, reward, done, info = step(jax.random.key(0), state, a, params)
         outcomes.append(int(info["outcome"]))
         infos.append(info)
         if done:
@@ -65,10 +71,10 @@ def rollout(env, params, state, actions):
 @pytest.mark.parametrize("space,size", [("proposed", 83), ("baseline", 31)])
 def test_observation_layout(space, size):
     env, params = navjax.make_env("train", state_space=space)
-    obs, state = env.reset(jax.random.key(3), params)
-    obs, state, *_ = env.step(jax.random.key(0), state, jnp.array([0.2, 0.4]), params)
+    obs, state = reset(jax.random.key(3), params)
+    obs, state, *_ = step(jax.random.key(0), state, jnp.array([0.2, 0.4]), params)
     chex.assert_shape(obs, (size,))
-    raw = np.asarray(env.observation(state, params, normalize=False))
+    raw = np.asarray(observation(state, params, normalize=False))
     np.testing.assert_allclose(
         raw, np.asarray(obs) * np.asarray(observation_scales(params)), rtol=1e-5, atol=1e-6
     )
@@ -96,9 +102,9 @@ def test_observation_layout(space, size):
 
 def test_deltas_and_accelerations_after_two_steps():
     env, params = navjax.make_env("train")
-    _, s0 = env.reset(jax.random.key(5), params)
-    _, s1, *_ = env.step(jax.random.key(0), s0, jnp.array([0.0, 0.5]), params)
-    _, s2, *_ = env.step(jax.random.key(0), s1, jnp.array([1.0, -0.5]), params)
+    _, s0 = reset(jax.random.key(5), params)
+    _, s1, *_ = step(jax.random.key(0), s0, jnp.array([0.0, 0.5]), params)
+    _, s2, *_ = step(jax.random.key(0), s1, jnp.array([1.0, -0.5]), params)
     np.testing.assert_allclose(s2.beam_delta, s2.beam_distances - s1.beam_distances, atol=1e-6)
     assert float(s2.yaw_delta) == pytest.approx(-0.05, abs=1e-6)
     assert float(s2.a_lin) == pytest.approx((0.5 - 0.25) / 0.1, rel=1e-5)
@@ -167,8 +173,8 @@ def test_timeout_is_truncation():
 
 def test_info_terms_sum_to_reward():
     env, params = navjax.make_env("train")
-    _, state = env.reset(jax.random.key(7), params)
-    _, _, reward, _, info = env.step(jax.random.key(0), state, jnp.array([0.3, -0.2]), params)
+    _, state = reset(jax.random.key(7), params)
+    _, _, reward, _, info = step(jax.random.key(0), state, jnp.array([0.3, -0.2]), params)
     names = ["r_dis", "r_arr", "r_cra", "r_laser", "r_step", "r_lin", "r_yaw"]
     assert float(reward) == pytest.approx(sum(float(info[n]) for n in names), rel=1e-6)
 
@@ -221,11 +227,10 @@ def test_any_action_keeps_observations_finite(dynamic_rollout, actions, seed):
 def test_step_matches_numpy_reference(scenario):
     env, params = navjax.make_env(scenario)
     twin = NumpyNavEnv(params)
-    step = jax.jit(env.step)
     rng = np.random.default_rng(0)
     checked = 0
     for seed in range(3):
-        obs, state = env.reset(jax.random.key(seed), params)
+        obs, state = reset(jax.random.key(seed), params)
         np.testing.assert_allclose(twin.observe(NumpyState.from_jax(state)), obs, atol=1e-5)
         for _ in range(80):
             a = rng.uniform(-1, 1, 2)
@@ -251,10 +256,10 @@ def test_obstacles_create_defaults():
 
 def test_ablated_parts_of_the_proposed_state_are_zero():
     env, params = navjax.make_env("train", ablate="beam_angles,deltas")
-    _, s = env.reset(jax.random.key(1), params)
-    _, s, *_ = env.step(jax.random.key(0), s, jnp.array([0.5, 0.7]), params)
-    full = np.asarray(env.observation(s, params.replace(ablate="")))
-    obs = np.asarray(env.observation(s, params))
+    _, s = reset(jax.random.key(1), params)
+    _, s, *_ = step(jax.random.key(0), s, jnp.array([0.5, 0.7]), params)
+    full = np.asarray(observation(s, params.replace(ablate="")))
+    obs = np.asarray(observation(s, params))
     assert obs.shape == (83,)
     np.testing.assert_array_equal(obs[1:50:2], 0.0)  # beam angles
     np.testing.assert_array_equal(obs[51:77], 0.0)  # Dd and Dalpha

@@ -1,5 +1,7 @@
 """The learners on fixed batches: losses, targets, temperature, policy delay."""
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -11,15 +13,32 @@ from navjax.agents.common import td_target
 OBS = 12
 
 
-def fixed_batch(n=64, seed=0):
-    k = jax.random.split(jax.random.key(seed), 4)
+@functools.partial(jax.jit, static_argnums=0)
+def _init(agent, key):
+    return agent.init(key, OBS, 2)
+
+
+def init(agent, seed=0):
+    """The learner's state, its init compiled as one program per learner config (op by
+    op, each init compiles some 60 programs of one operation)."""
+    return _init(agent, jax.random.key(seed))
+
+
+@jax.jit
+def _batch(key, terminal):
+    k = jax.random.split(key, 4)
+    n = terminal.shape[0]
     return Transition(
         obs=jax.random.normal(k[0], (n, OBS)),
         action=jax.random.uniform(k[1], (n, 2), minval=-1, maxval=1),
         reward=jax.random.normal(k[2], (n,)),
         next_obs=jax.random.normal(k[3], (n, OBS)),
-        terminal=(jnp.arange(n) % 5 == 0).astype(jnp.float32),
+        terminal=terminal,
     )
+
+
+def fixed_batch(n=64, seed=0):
+    return _batch(jax.random.key(seed), (np.arange(n) % 5 == 0).astype(np.float32))
 
 
 AGENTS = {
@@ -35,7 +54,7 @@ def trained():
     batch = fixed_batch()
     out = {}
     for name, agent in AGENTS.items():
-        state0 = agent.init(jax.random.key(1), OBS, 2)
+        state0 = init(agent, 1)
 
         def run(state, agent=agent):
             def body(s, k):
@@ -69,7 +88,7 @@ def test_actions_in_range(trained, name):
 
 def test_sac_target_moves_by_tau():
     agent = AGENTS["sac"]
-    s0 = agent.init(jax.random.key(0), OBS, 2)
+    s0 = init(agent)
     s1, _ = jax.jit(agent.update)(s0, fixed_batch(), jax.random.key(1))
     expected = jax.tree.map(
         lambda t, o: (1 - agent.tau) * t + agent.tau * o, s0.target_critic, s1.critic
@@ -90,7 +109,7 @@ def test_sac_temperature_moves_toward_the_entropy_target(target_entropy, directi
     # A fresh tanh-Gaussian policy has entropy above -2 (alpha falls) and below 10
     # (alpha rises).
     agent = SAC(hidden=(32, 32), target_entropy=target_entropy, alpha_lr=1e-2)
-    s = agent.init(jax.random.key(0), OBS, 2)
+    s = init(agent)
     step = jax.jit(agent.update)
     for i in range(20):
         s, m = step(s, fixed_batch(seed=i), jax.random.key(i))
@@ -99,7 +118,7 @@ def test_sac_temperature_moves_toward_the_entropy_target(target_entropy, directi
 
 def test_td3_updates_its_actor_every_second_step():
     agent = AGENTS["td3"]
-    s = agent.init(jax.random.key(0), OBS, 2)
+    s = init(agent)
     step = jax.jit(agent.update)
     changed = []
     for i in range(6):
@@ -121,7 +140,7 @@ def test_td3_updates_its_actor_every_second_step():
 
 def test_ddpg_updates_its_actor_every_step_with_one_critic():
     agent = AGENTS["ddpg"]
-    s = agent.init(jax.random.key(0), OBS, 2)
+    s = init(agent)
     q = agent.critic_net.apply(s.critic, fixed_batch().obs, fixed_batch().action)
     assert q.shape == (1, 64)
     step = jax.jit(agent.update)
@@ -146,7 +165,7 @@ def test_terminal_transitions_do_not_bootstrap_in_the_update(name):
     # Same batch, but one with all transitions terminal: the critic then regresses to
     # the bare reward, so its loss against r alone is smaller.
     agent = AGENTS[name]
-    s = agent.init(jax.random.key(0), OBS, 2)
+    s = init(agent)
     batch = fixed_batch()
     big = batch._replace(next_obs=batch.next_obs * 0 + 5.0)  # would give large V(s')
     term = big._replace(terminal=jnp.ones(64))
@@ -169,7 +188,7 @@ def test_n_step_discount_replaces_gamma_in_the_target():
     np.testing.assert_allclose(y, [1.0 + 0.99**3 * 10.0, 1.0 + 0.99 * 10.0], rtol=1e-6)
     # In the learners: a batch whose discount is 0 regresses the critic to the reward.
     for agent in (SAC(hidden=(32, 32)), TD3(hidden=(32, 32))):
-        s = agent.init(jax.random.key(0), OBS, 2)
+        s = init(agent)
         batch = fixed_batch()._replace(terminal=jnp.zeros(64), discount=jnp.zeros(64))
 
         def body(st, k, agent=agent, batch=batch):
@@ -184,13 +203,12 @@ def test_n_step_discount_replaces_gamma_in_the_target():
 
 def test_critic_layer_norm():
     plain, normed = SAC(hidden=(32, 32)), SAC(hidden=(32, 32), critic_layer_norm=True)
-    p = normed.init(jax.random.key(0), OBS, 2).critic["params"]
+    p = init(normed).critic["params"]
     assert (
         "LayerNorm_0" in p["VmapMLP_0"]
-        and "LayerNorm_0"
-        not in (plain.init(jax.random.key(0), OBS, 2).critic["params"]["VmapMLP_0"])
+        and "LayerNorm_0" not in (init(plain).critic["params"]["VmapMLP_0"])
     )
-    s = normed.init(jax.random.key(0), OBS, 2)
+    s = init(normed)
     s2, m = jax.jit(normed.update)(s, fixed_batch(), jax.random.key(1))
     assert np.isfinite(float(m["critic_loss"])) and int(s2.steps) == 1
 
@@ -217,7 +235,7 @@ def fit_to_reward(agent, updates=300):
     """The agent's critics after ``updates`` updates on a batch that never bootstraps,
     and their mean distance to the reward."""
     batch = fixed_batch()._replace(terminal=jnp.ones(64))
-    s = agent.init(jax.random.key(0), OBS, 2)
+    s = init(agent)
 
     def run(s):
         keys = jax.random.split(jax.random.key(1), updates)
@@ -239,7 +257,7 @@ def test_distributional_critics_fit_the_target():
 
 def test_crossq_has_no_target_network_and_normalises_its_batches():
     agent = SAC(hidden=(32, 32), crossq=True)
-    s = agent.init(jax.random.key(0), OBS, 2)
+    s = init(agent)
     assert s.target_critic == {} and "BatchRenorm_0" in s.critic["params"]["VmapMLP_0"]
     stats0 = s.critic["batch_stats"]
     batch = fixed_batch()

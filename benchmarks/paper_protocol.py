@@ -282,6 +282,18 @@ def convergence(record: dict, window: int = 20, share: float = 0.9) -> list[floa
     return out
 
 
+def rs_convergence(results: dict, model: str, share: float = 0.9) -> list[int | None]:
+    """Per seed, convergence by held-out Rs: the first budget at which the seed's mean
+    Rs over the ten scenes reaches ``share`` of its best over the budgets it has."""
+    out = []
+    for seed in sorted(results.get(model, {}), key=int):
+        at = sorted(results[model][seed], key=int)
+        mean = [np.mean([results[model][seed][b][sc] for sc in SCENES]) for b in at]
+        best = max(mean, default=0.0)
+        out.append(next((int(b) for b, m in zip(at, mean, strict=True) if m >= share * best), None))
+    return out
+
+
 def report(out: Path, results: dict, records: dict) -> str:
     budgets = sorted({b for m in results.values() for s in m.values() for b in s}, key=int)
     lines = ["# The paper's models in the paper's data regime", ""]
@@ -313,15 +325,16 @@ def report(out: Path, results: dict, records: dict) -> str:
                 )
             lines.append("")
     lines += ["## Training", "", "| model | seeds | seconds | episodes to convergence "
-              "(return curve), per seed | the paper's reading |",
-              "| --- | ---: | ---: | --- | ---: |"]  # fmt: skip
+              "(return curve), per seed | budget at 90% of the best Rs, per seed | "
+              "the paper's reading |", "| --- | ---: | ---: | --- | --- | ---: |"]  # fmt: skip
     for model in [*MODELS, *WIDE]:
         rec = records.get(model)
         if rec is None:
             continue
         conv = ", ".join("-" if c is None else f"{c:.0f}" for c in convergence(rec))
+        by_rs = ", ".join("-" if c is None else f"{c}" for c in rs_convergence(results, model))
         lines.append(f"| {model} | {len(rec['seeds'])} | {rec['train_seconds']:.0f} | {conv} | "
-                     f"{PAPER_CONVERGENCE.get(model, '-')} |")  # fmt: skip
+                     f"{by_rs} | {PAPER_CONVERGENCE.get(model, '-')} |")  # fmt: skip
     m = next(iter(records.values()))["machine"] if records else machine()
     speed = m.get("matmul_gflops")
     lines += ["", f"Machine: {m['cpu']}, {m['cores']} cores, f32 matmul {speed} GFLOP/s"]
@@ -429,6 +442,7 @@ def main(argv=None) -> int:
         "suite_episodes": args.suite_episodes,
         "tests": {b: tests(results, b, CLAIMS + WIDE_CLAIMS) for b in budgets},
         "convergence": {m: convergence(r) for m, r in records.items()},
+        "rs_convergence": {m: rs_convergence(results, m) for m in results},
         "evaluation_seconds": time.perf_counter() - t0,
         "machine": machine(),
     }

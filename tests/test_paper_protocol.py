@@ -126,6 +126,24 @@ def test_the_report_tests_each_claim(pp):
     assert "| ours > sac | 5 |" in text and "density-5" in text
 
 
+def test_convergence_by_rs_is_the_first_budget_near_the_best(pp):
+    curves = {"0": (10, 50, 95, 100, 60), "1": (80, 20, 30, 40, 50), "2": (0, 0, 0, 0, 0)}
+    budgets = ("100", "200", "400", "1000", "3000")
+    results = {"ours": {s: {b: dict.fromkeys(pp.SCENES, v) for b, v in zip(budgets, c, strict=True)}
+                        for s, c in curves.items()}}  # fmt: skip
+    # 95 >= 0.9 * 100 at 400; 80 is the best of seed 1; all zeros reach 0 at once.
+    assert pp.rs_convergence(results, "ours") == [400, 100, 100]
+    assert pp.rs_convergence(results, "sac") == []
+    assert "| 400, 100, 100 |" in pp.report(None, results, {"ours": _record(pp)})
+
+
+def _record(pp):
+    """A train.json record of three seeds with flat return curves."""
+    machine = {"cpu": "test", "cores": 2, "matmul_gflops": 1.0}
+    return {"seeds": [0, 1, 2], "train_seconds": 1.0, "budgets": [100], "machine": machine,
+            "curve": [[[e, 1, 1.0] for e in range(1, 101)] for _ in range(3)]}  # fmt: skip
+
+
 def test_the_wide_results_are_the_docs_table(pp):
     """results/paper-protocol-width: each export loads as the paper's 2 x 256 actor, and
     the mean Rs per budget is the table of docs/paper-protocol.md."""

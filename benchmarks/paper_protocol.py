@@ -342,18 +342,28 @@ def report(out: Path, results: dict, records: dict) -> str:
 
 
 def figure(results: dict, path: Path) -> None:
+    """``path``: density-5, dynamic-5 and the mean of the ten scenes; beside it,
+    ``<stem>-scenes.png``: each of the ten scenes and the mean."""
+    mean = ("mean of the ten scenes", list(range(len(SCENES))))
+    few = [(s, [SCENES.index(s)]) for s in ("density-5", "dynamic-5")] + [mean]
+    _figure(results, few, 1, path, dpi=110)
+    every = [(s, [i]) for i, s in enumerate(SCENES)] + [mean]
+    _figure(results, every, 2, path.with_name(f"{path.stem}-scenes{path.suffix}"), dpi=80)
+
+
+def _figure(results: dict, panels: list, rows: int, path: Path, dpi: int) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    panels = (
-        ("density-5", [SCENES.index("density-5")]),
-        ("dynamic-5", [SCENES.index("dynamic-5")]),
-        ("mean of the ten scenes", list(range(len(SCENES)))),
-    )
-    fig, axes = plt.subplots(1, 3, figsize=(13, 3.8), sharey=True)
-    for ax, (title, cols) in zip(axes, panels, strict=True):
+    ncols = -(-len(panels) // rows)
+    fig, axes = plt.subplots(rows, ncols, figsize=(4.3 * ncols, 3.8 * rows), sharey=True,
+                             squeeze=False)  # fmt: skip
+    axes = axes.ravel()
+    for ax in axes[len(panels) :]:
+        ax.set_visible(False)
+    for ax, (title, cols) in zip(axes, panels, strict=False):
         for model in [*MODELS, *WIDE]:
             budgets = sorted({b for s in results.get(model, {}).values() for b in s}, key=int)
             xs, mid, lo, hi = [], [], [], []
@@ -374,11 +384,12 @@ def figure(results: dict, path: Path) -> None:
         ax.set_title(title)
         ax.set_xlabel("training episodes")
         ax.grid(alpha=0.3)
-    axes[0].set_ylabel("Rs (%): mean over seeds, band lowest to highest")
+    for ax in axes[::ncols]:
+        ax.set_ylabel("Rs (%): mean over seeds, band lowest to highest")
     axes[0].legend(fontsize=8, loc="upper left")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=dpi)
     plt.close(fig)
 
 

@@ -144,6 +144,28 @@ def _record(pp):
             "curve": [[[e, 1, 1.0] for e in range(1, 101)] for _ in range(3)]}  # fmt: skip
 
 
+def test_the_long_results_are_the_docs_table(pp):
+    """results/paper-protocol-long: every model's five seeds at each budget to 3,000
+    episodes, and their mean Rs over the ten scenes (with the seeds' range from 1,000 on)
+    the table of docs/paper-protocol.md."""
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    rs = json.loads((root / "results" / "paper-protocol-long" / "results.json").read_text())["rs"]
+    doc = (root / "docs" / "paper-protocol.md").read_text()
+    for model in pp.MODELS:
+        seeds = rs[model]
+        assert sorted(seeds) == ["0", "1", "2", "3", "4"]
+        cells = []
+        for b in ("100", "200", "400", "1000", "3000"):
+            per = np.array([[seeds[s][b][sc] for sc in pp.SCENES] for s in seeds])
+            cell = f"{per.mean():.1f}"
+            if int(b) >= 1000:
+                cell += f" [{per.mean(1).min():.0f}, {per.mean(1).max():.0f}]"
+            cells.append(cell)
+        assert f"| {model} | " + " | ".join(cells) + " |" in doc, (model, cells)
+
+
 def test_the_wide_results_are_the_docs_table(pp):
     """results/paper-protocol-width: each export loads as the paper's 2 x 256 actor, and
     the mean Rs per budget is the table of docs/paper-protocol.md."""

@@ -65,9 +65,9 @@ class Layout:
 
 # In a builder's frame the rectangles are six arrays of one length, (a, b, half_u,
 # half_v, angle, on), and the keep-outs three, (a, b, on); a and b are coordinates along
-# u and v. Each builder works on whole arrays: a rectangle at a time, the draw compiled
-# from thousands of scalar operations (two seconds in every program that resets a
-# layout scene).
+# u and v. Each builder works on whole arrays: built a rectangle at a time, the draw
+# was thousands of scalar operations (seconds of compiling in every program that resets
+# a layout scene).
 
 
 def _rot(a, b, angle):
@@ -150,7 +150,8 @@ def _room(key, p, on):
     turns = jnp.asarray([0.0, 0.0] + [q * jnp.pi / 2 for q in (1, 2, 3)], jnp.float32)
     rects = _join(pieces, whole)
     rects, _ = _placed(rects, None, (0.0, 0.0), side + turns)
-    return rects, _placed(pieces, hole, (0.0, 0.0), side)[1]
+    ka, kb = _rot(hole[0], hole[1], side)  # the door turns with its wall
+    return rects, (ka, kb, hole[2])
 
 
 def _cup(p):

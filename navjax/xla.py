@@ -217,14 +217,24 @@ def _square():
     return jax.jit(lambda x: x @ x)
 
 
-def matmul_gflops(n: int = 2048, repeats: int = 5) -> float:
+# This process's latest matmul measurement of each size: (time.monotonic(), GFLOP/s).
+_MEASURED: dict[tuple[int, int], tuple[float, float]] = {}
+
+
+def matmul_gflops(n: int = 2048, repeats: int = 5, max_age_s: float = 0.0) -> float:
     """Measured float32 matmul speed of the default device, GFLOP/s: the best of
-    ``repeats`` timed (n x n) @ (n x n) products, compilation excluded."""
+    ``repeats`` timed (n x n) @ (n x n) products, compilation excluded.
+
+    max_age_s: return this process's own measurement of the same size where it is at
+    most that many seconds old, instead of measuring again (0: always measure)."""
     import time
 
     import jax
     import jax.numpy as jnp
 
+    last = _MEASURED.get((n, repeats))
+    if last is not None and time.monotonic() - last[0] <= max_age_s:
+        return last[1]
     a = jax.random.normal(jax.random.key(0), (n, n), jnp.float32)
     f = _square()
     f(a).block_until_ready()
@@ -233,12 +243,15 @@ def matmul_gflops(n: int = 2048, repeats: int = 5) -> float:
         t0 = time.perf_counter()
         f(a).block_until_ready()
         best = min(best, time.perf_counter() - t0)
-    return 2 * n**3 / best / 1e9
+    gflops = 2 * n**3 / best / 1e9
+    _MEASURED[(n, repeats)] = (time.monotonic(), gflops)
+    return gflops
 
 
-def machine(gflops: bool = True) -> dict:
+def machine(gflops: bool = True, max_age_s: float = 0.0) -> dict:
     """What the figures of a benchmark were measured on, with the measured f32 matmul
-    GFLOP/s (so that figures from different machines can be compared)."""
+    GFLOP/s (so that figures from different machines can be compared); ``max_age_s``
+    as for `matmul_gflops`."""
     import platform
     from pathlib import Path
 
@@ -260,5 +273,5 @@ def machine(gflops: bool = True) -> dict:
         "devices": [str(d) for d in jax.devices()],
         "xla_flags": os.environ.get("XLA_FLAGS", ""),
         "python": sys.version.split()[0],
-        **({"matmul_gflops": round(matmul_gflops(), 1)} if gflops else {}),
+        **({"matmul_gflops": round(matmul_gflops(max_age_s=max_age_s), 1)} if gflops else {}),
     }

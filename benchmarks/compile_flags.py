@@ -14,6 +14,15 @@ flags (the first set, ``""``).
     python benchmarks/compile_flags.py --rounds 5 --flags "" xla_backend_optimization_level=1
     python benchmarks/compile_flags.py --config configs/fast-mjx.yaml
 
+Two kinds of option besides XLA's: ``jax_<name>=<value>`` sets JAX's own option (as
+the environment variable ``JAX_<NAME>``), e.g. ``jax_default_prng_impl=rbg``; and
+``threefry=unrolled`` lowers JAX's threefry random bits on the CPU as on other
+platforms, unrolled, instead of as a loop of five rounds (JAX's CPU default; the same
+bits). navjax itself uses neither; they answer whether the random draws' loops are
+what its programs' compilation pays for.
+
+    python benchmarks/compile_flags.py --flags jax_default_prng_impl=rbg threefry=unrolled
+
 An option this XLA does not know is reported in one line. Writes ``--out`` (default
 ``results/speed/compile-flags.json``) with the machine and its f32 matmul GFLOP/s.
 """
@@ -57,6 +66,12 @@ def measure_here(config: str, chunks: int) -> dict:
 
     configure_cpu()
     import jax
+
+    variant = os.environ.get(THREEFRY_VARIABLE)
+    if variant == "unrolled":
+        unroll_threefry()
+    elif variant is not None:
+        sys.exit(f"Unknown option --threefry={variant} (known: --threefry=unrolled)")
     import jax.numpy as jnp
     import numpy as np
 
@@ -91,17 +106,48 @@ def measure_here(config: str, chunks: int) -> dict:
         "chunk_trace_lower_s": t3 - t2,
         "chunk_compile_s": t4 - t3,
         "kernels": (program.as_text() or "").count(" fusion("),
+        "loops": (program.as_text() or "").count(" while("),
         "chunk_s": seconds,
         "state_sha256": digest.hexdigest()[:16],
     }
 
 
+THREEFRY_VARIABLE = "NAVJAX_BENCH_THREEFRY"
+
+
+def unroll_threefry() -> None:
+    """Lower threefry on the CPU unrolled, as JAX does on other platforms (JAX's private
+    lowering rules: a benchmark's experiment, not something navjax does)."""
+    from jax._src.interpreters import mlir
+    from jax._src.random import threefry2x32 as threefry
+
+    rule = threefry._threefry2x32_lowering_rule
+    mlir.register_lowering(threefry.threefry2x32_p, rule, platform="cpu")
+
+
+def environment(flags: str) -> dict[str, str]:
+    """The variables a process measuring ``flags`` (normalised) runs with: XLA's options
+    in ``XLA_FLAGS``, ``--jax_<name>=<value>`` as ``JAX_<NAME>``, ``--threefry=unrolled``
+    for `unroll_threefry`."""
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    xla = []
+    for option in flags.split():
+        name, _, value = option.removeprefix("--").partition("=")
+        if name.startswith("jax_"):
+            env[name.upper()] = value
+        elif name == "threefry":
+            env[THREEFRY_VARIABLE] = value
+        else:
+            xla.append(option)
+    if xla:
+        env["XLA_FLAGS"] = " ".join(xla)
+    return env
+
+
 def measure(config: str, chunks: int, flags: str) -> dict:
     """``measure_here`` in a fresh process with ``flags`` before navjax's own; a dict with
     ``error`` (one line) where the process failed."""
-    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
-    if flags:
-        env["XLA_FLAGS"] = flags
+    env = environment(flags)
     me = [sys.executable, str(Path(__file__).resolve()), "--here", "--config", config]
     proc = subprocess.run(
         [*me, "--chunks", str(chunks)], cwd=ROOT, env=env, capture_output=True, text=True
@@ -132,6 +178,7 @@ def summarise(runs: list[dict], reference: str | None) -> dict:
         "chunk_trace_lower_s": spread([r["chunk_trace_lower_s"] for r in runs]),
         "later_chunk_s": spread(later),
         "kernels": runs[0]["kernels"],
+        "loops": runs[0].get("loops"),
         "deterministic": len(hashes) == 1,
         "same_bits": reference is not None and hashes == {reference},
         "state_sha256": sorted(hashes),
@@ -143,19 +190,19 @@ def table(record: dict) -> str:
         return f"{v[0]:.2f} [{v[1]:.2f}, {v[2]:.2f}]"
 
     rows = [
-        "| XLA options before navjax's | init compile (s) | chunk compile (s) | later chunk (s) "
-        "| kernels | same state as navjax's own |",
-        "|---|---|---|---|---|---|",
+        "| options before navjax's | init compile (s) | chunk compile (s) | later chunk (s) "
+        "| kernels | loops | same state as navjax's own |",
+        "|---|---|---|---|---|---|---|",
     ]
     for flags, s in record["sets"].items():
         name = f"`{flags}`" if flags else "(none: navjax's own)"
         if "error" in s:
-            rows.append(f"| {name} | {s['error']} | | | | |")
+            rows.append(f"| {name} | {s['error']} | | | | | |")
             continue
         same = "yes" if s["same_bits"] else "no"
         rows.append(
             f"| {name} | {cell(s['init_compile_s'])} | {cell(s['chunk_compile_s'])} | "
-            f"{cell(s['later_chunk_s'])} | {s['kernels']} | {same} |"
+            f"{cell(s['later_chunk_s'])} | {s['kernels']} | {s.get('loops')} | {same} |"
         )
     m = record["machine"]
     rows.append("")

@@ -15,6 +15,14 @@ def test_option_sets_are_spelt_as_xla_flags(bench):
     assert bench.normalise("xla_a=1  --xla_b=2") == "--xla_a=1 --xla_b=2"
 
 
+def test_jax_options_and_the_threefry_variant_go_to_their_own_variables(bench, monkeypatch):
+    monkeypatch.setenv("XLA_FLAGS", "--xla_user=1")
+    env = bench.environment("--xla_a=1 --jax_default_prng_impl=rbg --threefry=unrolled")
+    assert env["XLA_FLAGS"] == "--xla_a=1"  # the set's own, not the caller's
+    assert env["JAX_DEFAULT_PRNG_IMPL"] == "rbg" and env[bench.THREEFRY_VARIABLE] == "unrolled"
+    assert "XLA_FLAGS" not in bench.environment("--jax_enable_x64=1")
+
+
 def test_rounds_are_summarised_and_bits_compared(bench):
     run = {"init_compile_s": 1.0, "chunk_compile_s": 4.0, "chunk_trace_lower_s": 1.0}
     runs = [

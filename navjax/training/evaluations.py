@@ -25,7 +25,7 @@ from navjax.xla import machine
 
 # A run's summary takes this process's f32 matmul measurement where it is at most this
 # many seconds old (navjax.xla.matmul_gflops).
-MACHINE_MAX_AGE_S = 300.0
+MACHINE_MAX_AGE_S = 60.0
 
 
 def compile_ahead(spec: Spec, trainer: Trainer, actor) -> list:
@@ -213,8 +213,9 @@ def finish(spec: Spec, trainer, run_dir, seeds, rs, records, elapsed, say, confi
             _say_result(say, cfg, final["eval"], f"seed {seed}: " if len(seeds) > 1 else "")
         summaries.append(summary)
     total = elapsed()
-    # About a second, after the clock: figures come with it. Runs that end minutes
-    # apart in one process (sweeps, notebooks, the tests) share one measurement.
+    # About a second, after the clock: figures come with it. Runs that end within a
+    # minute of each other in one process (sweeps, notebooks, the tests) share one
+    # measurement; the machine's speed can change within minutes.
     where = machine(max_age_s=MACHINE_MAX_AGE_S)
     for i, summary in enumerate(summaries):
         summary["total_seconds"] = total

@@ -74,7 +74,7 @@ def test_the_numpy_observation_is_navjaxs(exported, space):
     assert meta["memory_cells"] == 40 and meta["memory_decay"] == pytest.approx(0.995)
     env, params = make_env("density-1", state_space=space)
     run_params = params.replace(state_space="proposed")
-    obs, state = env.reset(jax.random.key(2), params)
+    obs, state = jax.jit(env.reset)(jax.random.key(2), params)
     build = fly.ObservationBuilder(meta)
     step = jax.jit(env.step)
     observe = jax.jit(env.observation)
@@ -109,11 +109,11 @@ def test_the_numpy_scan_is_navjaxs_lidar():
     obstacles = navjax.Obstacles.create(jnp.asarray(centres), 30, radii, np.zeros(30))
     meta = {k: float(getattr(params, k)) for k in ("fov", "range_min", "range_max")}
     meta["num_beams"] = params.num_beams
+    start = jax.jit(env.reset)(jax.random.key(0), params)[1]
+    lidar = jax.jit(env.lidar)
     for x, y, yaw in [(0.0, 0.0, 0.3), (1.0, -2.0, -2.5), (-2.5, 2.5, math.pi - 0.1)]:
-        state = env.reset(jax.random.key(0), params)[1].replace(
-            pos=jnp.array([x, y]), yaw=jnp.float32(yaw), obstacles=obstacles
-        )
-        want = np.asarray(env.lidar(state, params))
+        state = start.replace(pos=jnp.array([x, y]), yaw=jnp.float32(yaw), obstacles=obstacles)
+        want = np.asarray(lidar(state, params))
         got = fly.scan_cylinders(x, y, yaw, centres.astype(np.float64), radii, meta)
         np.testing.assert_allclose(got, want, atol=1e-4)
 

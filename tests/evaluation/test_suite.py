@@ -153,9 +153,11 @@ def test_a_suite_evaluates_as_the_drawn_episodes_of_its_seed(drawn, policy, tmp_
     env, params = make_env("dynamic-1", state_space=policy.state_space)
     want = run_episodes(policy, env, params, eval_key(4), 60)
     got = suite_lib.run(policy, loaded)
-    # On the host, in batches of 32 (the last padded to the same program).
+    # On the host, in batches of 32 (the last padded to the same program); the policy
+    # compiled on its own.
+    act = jax.jit(lambda p, obs: p(obs))
     host = run_scenes_host(
-        lambda obs: np.asarray(policy(obs)),
+        lambda obs: np.asarray(act(policy, obs)),
         env,
         loaded.params_for(policy.state_space),
         loaded.scenes,

@@ -66,14 +66,17 @@ def measure_here(config: str, chunks: int) -> dict:
 
     configure_cpu()
     import jax
+    import jax.numpy as jnp
+    import numpy as np
 
+    for name in filter(None, os.environ.get(JAX_OPTIONS_VARIABLE, "").split(",")):
+        if name not in jax.config.values:
+            sys.exit(f"Unknown option --{name}: JAX has no option of that name")
     variant = os.environ.get(THREEFRY_VARIABLE)
     if variant == "unrolled":
         unroll_threefry()
     elif variant is not None:
         sys.exit(f"Unknown option --threefry={variant} (known: --threefry=unrolled)")
-    import jax.numpy as jnp
-    import numpy as np
 
     from navjax import config as config_lib
     from navjax import training
@@ -113,6 +116,7 @@ def measure_here(config: str, chunks: int) -> dict:
 
 
 THREEFRY_VARIABLE = "NAVJAX_BENCH_THREEFRY"
+JAX_OPTIONS_VARIABLE = "NAVJAX_BENCH_JAX_OPTIONS"  # the set's JAX options, to check
 
 
 def unroll_threefry() -> None:
@@ -130,17 +134,19 @@ def environment(flags: str) -> dict[str, str]:
     in ``XLA_FLAGS``, ``--jax_<name>=<value>`` as ``JAX_<NAME>``, ``--threefry=unrolled``
     for `unroll_threefry`."""
     env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
-    xla = []
+    xla, jax_options = [], []
     for option in flags.split():
         name, _, value = option.removeprefix("--").partition("=")
         if name.startswith("jax_"):
             env[name.upper()] = value
+            jax_options.append(name)
         elif name == "threefry":
             env[THREEFRY_VARIABLE] = value
         else:
             xla.append(option)
     if xla:
         env["XLA_FLAGS"] = " ".join(xla)
+    env[JAX_OPTIONS_VARIABLE] = ",".join(jax_options)
     return env
 
 

@@ -20,6 +20,7 @@ def test_jax_options_and_the_threefry_variant_go_to_their_own_variables(bench, m
     env = bench.environment("--xla_a=1 --jax_default_prng_impl=rbg --threefry=unrolled")
     assert env["XLA_FLAGS"] == "--xla_a=1"  # the set's own, not the caller's
     assert env["JAX_DEFAULT_PRNG_IMPL"] == "rbg" and env[bench.THREEFRY_VARIABLE] == "unrolled"
+    assert env[bench.JAX_OPTIONS_VARIABLE] == "jax_default_prng_impl"  # checked in the process
     assert "XLA_FLAGS" not in bench.environment("--jax_enable_x64=1")
 
 
@@ -43,7 +44,7 @@ def test_the_benchmark_compares_option_sets_in_processes_of_their_own(bench, tmp
     out = tmp_path / "flags.json"
     args = ["--config", "configs/smoke.yaml", "--rounds", "2", "--chunks", "2", "--out", str(out)]
     # navjax's own set is always run (the reference); one set XLA does not know.
-    flags = ["--flags", "xla_no_such_option=1"]
+    flags = ["--flags", "xla_no_such_option=1", "jax_no_such_option=1"]
     assert bench.main([*args, *flags]) == 0
     record = json.loads(out.read_text())
     own, bad = record["sets"][""], record["sets"]["--xla_no_such_option=1"]
@@ -53,6 +54,8 @@ def test_the_benchmark_compares_option_sets_in_processes_of_their_own(bench, tmp
     assert 0 < own["init_compile_s"][0] and 0 < own["chunk_compile_s"][0]
     assert list(bad) == ["error"]  # one line, naming the option
     assert bad["error"].endswith(": Unknown flag in XLA_FLAGS: --xla_no_such_option=1")
+    jax_bad = record["sets"]["--jax_no_such_option=1"]["error"]
+    assert jax_bad.endswith(": Unknown option --jax_no_such_option: JAX has no option of that name")
     assert record["machine"]["matmul_gflops"] > 0
     table = capsys.readouterr().out
     assert "| (none: navjax's own) |" in table and "python benchmarks/compile_flags.py" in table

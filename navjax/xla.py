@@ -233,7 +233,7 @@ def matmul_gflops(n: int = 2048, repeats: int = 5, max_age_s: float = 0.0) -> fl
     import jax.numpy as jnp
 
     last = _MEASURED.get((n, repeats))
-    if last is not None and time.monotonic() - last[0] <= max_age_s:
+    if max_age_s > 0 and last is not None and time.monotonic() - last[0] <= max_age_s:
         return last[1]
     a = jax.random.normal(jax.random.key(0), (n, n), jnp.float32)
     f = _square()

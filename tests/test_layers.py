@@ -12,6 +12,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "navjax"
 LAYERS = {
     "navjax.xla": 0,
     "navjax.ahead": 0,
+    "navjax.stored": 0,
     "navjax.storage": 0,
     "navjax.cluster": 0,
     "navjax.env": 1,

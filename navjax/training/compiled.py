@@ -13,6 +13,7 @@ import jax
 
 from navjax import ahead as ahead_lib
 from navjax import config as config_lib
+from navjax import stored
 from navjax.spec import Spec, resolve
 from navjax.training.trainer import Trainer
 from navjax.xla import counted, watch_lowerings
@@ -48,11 +49,17 @@ def programs(cfg: config_lib.Config | Spec) -> tuple[Trainer, Callable, Callable
         _PROGRAMS.move_to_end(key)
         return _PROGRAMS[key]
     trainer = Trainer(resolve(cfg))
-    init = jax.jit(
+    # Traced once for all processes (`navjax.stored`), compiled once for all (JAX's
+    # compilation cache).
+    init = stored.Program(
         counted("train.init")(over_seeds(lambda s: trainer.init(jax.random.key(s)))),
+        "train.init",
+        identity,
         compiler_options=INIT_COMPILER_OPTIONS,
     )
-    chunk = jax.jit(counted("train.chunk")(over_seeds(trainer.chunk)), donate_argnums=0)
+    chunk = stored.Program(
+        counted("train.chunk")(over_seeds(trainer.chunk)), "train.chunk", identity, (0,)
+    )
     _PROGRAMS[key] = (trainer, init, chunk)
     while len(_PROGRAMS) > _MAX_PROGRAMS:
         _, (_, *jitted) = _PROGRAMS.popitem(last=False)

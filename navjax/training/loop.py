@@ -99,7 +99,7 @@ def train(
         # Before the run folder is made: a source that does not fit leaves nothing behind.
         _, init, _ = compiled.programs(spec)
         n = 1 if seeds is None else len(seeds)
-        abstract = jax.eval_shape(init, jnp.asarray(seeds or [cfg.seed]))
+        abstract = init.eval_shape(jnp.asarray(seeds or [cfg.seed]))
         start = learner_from(init_from, abstract, n, say, warn)
     if processes.several():
         run_dir, lock = processes.open_run_dir(cfg, run_dir, resume)
@@ -211,7 +211,7 @@ class _Loop:
         )
         seeds_array = jnp.asarray(seeds)
         home = compiled.home(self.trainer)
-        shapes = jax.eval_shape(self.init, seeds_array)
+        shapes = self.init.eval_shape(seeds_array)
         found = checkpoint.steps(self.own) if resume else []
         newest = processes.common_step(found) if processes.several() else max(found, default=None)
         stored = newest is not None

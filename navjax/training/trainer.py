@@ -174,7 +174,9 @@ class Trainer:
 
         keys = jax.random.split(key, self.cfg.train.updates_per_iter)
         agent, metrics = jax.lax.scan(one, agent, keys)
-        return agent, jax.tree.map(lambda m: self._mean(jnp.mean(m)), metrics)
+        metrics = jax.tree.map(lambda m: self._mean(jnp.mean(m)), metrics)
+        self._shapes = jax.tree.map(lambda m: jax.ShapeDtypeStruct(m.shape, m.dtype), metrics)
+        return agent, metrics
 
     def _sum(self, x):
         """``x`` summed over the devices (itself on one)."""
@@ -184,7 +186,8 @@ class Trainer:
         return x if self.axis is None else jax.lax.pmean(x, self.axis)
 
     def _no_updates(self, agent, buffer, key):
-        shapes = jax.eval_shape(self._updates, agent, buffer, key)[1]
+        # `lax.cond` traces the updates first and they leave their metrics' shapes.
+        shapes = getattr(self, "_shapes", 0) or jax.eval_shape(self._updates, agent, buffer, key)[1]
         return agent, jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
 
     def _iteration(self, rs: RunnerState, _):

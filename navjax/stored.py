@@ -16,6 +16,10 @@ and its resume in another process run the same program. The store is off where t
 compilation cache is, for programs over several devices or processes, and with
 ``NAVJAX_PROGRAM_STORE=0``. An entry that cannot be read (torn, or of another JAX)
 costs a trace, never a run; one that cannot be written is skipped.
+
+An entry holds the exported program and its outputs' tree (pickled). Trust it as the
+compilation cache beside it, whose entries are machine code: only the user's own
+processes should write either folder.
 """
 
 from __future__ import annotations
@@ -115,7 +119,8 @@ def key(name: str, identity: Any, args: Sequence[Any], options: dict) -> str:
         for k, v in jax.config.values.items()
         if isinstance(v, bool | int | float | str | type(None))
     }
-    environment = {k: v for k, v in os.environ.items() if k.startswith(("JAX_", "XLA_"))}
+    prefixes = ("JAX_", "XLA_", "NAVJAX_")
+    environment = {k: v for k, v in os.environ.items() if k.startswith(prefixes)}
     text = json.dumps(
         {
             "code": code_digest(),
@@ -220,8 +225,12 @@ class Program:
             if entry is not None:
                 TRACES[self.name] += 1  # made once in this process, as a trace would
             elif make:
-                entry = _export(self.fn, args)
-                _write(path, *entry)
+                try:
+                    entry = _export(self.fn, args)
+                except Exception:  # what jax.export cannot keep (a host callback, ...):
+                    entry = None  # the plain jit, which raises the program's own errors
+                else:
+                    _write(path, *entry)
             else:
                 return None
             self._entries[sig] = entry

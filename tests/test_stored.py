@@ -94,6 +94,18 @@ def test_off_without_a_cache_and_for_several_devices(store, monkeypatch):
     assert not store.exists()
 
 
+def test_what_export_cannot_keep_runs_as_the_plain_jit(store):
+    seen = []
+
+    def noisy(x):
+        jax.debug.callback(lambda v: seen.append(float(v)), x.sum())
+        return x * 2
+
+    out = stored.Program(noisy, "test.noisy", {})(jnp.ones(3))
+    np.testing.assert_array_equal(out, 2 * np.ones(3))
+    assert seen == [3.0] and not list(store.glob("*.jaxprog"))
+
+
 def test_a_second_process_loads_the_run_programs(tmp_path):
     # Two runs of one config, each a process of its own, with one compilation cache:
     # the second traces neither the init nor the chunk, and trains the same bits.

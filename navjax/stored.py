@@ -97,7 +97,7 @@ def _leaf(x) -> str:
     if sharding is not None and not getattr(x, "committed", True):
         sharding = None  # an uncommitted array: where it lies does not decide the program
     weak = getattr(x, "weak_type", False)
-    return f"{tuple(x.shape)}:{jax.numpy.result_type(x)}:{weak}:{sharding!r}"
+    return f"{jax.numpy.shape(x)}:{jax.numpy.result_type(x)}:{weak}:{sharding!r}"
 
 
 def eligible(args: Sequence[Any]) -> bool:
@@ -180,7 +180,7 @@ def _export(fn: Callable, args: Sequence[Any]):
         outs, out["tree"] = jax.tree.flatten(fn(*jax.tree.unflatten(in_tree, xs)))
         return outs
 
-    specs = [jax.ShapeDtypeStruct(x.shape, x.dtype) for x in leaves]
+    specs = [jax.ShapeDtypeStruct(jax.numpy.shape(x), jax.numpy.result_type(x)) for x in leaves]
     return jax.export.export(jax.jit(flat))(*specs), out["tree"]
 
 

@@ -63,6 +63,13 @@ def test_a_kept_program_runs_without_tracing_and_as_the_plain_jit(store):
         np.testing.assert_array_equal(a, c)
 
 
+def test_python_numbers_are_arguments_too(store):
+    a = program()(fresh()[0], 0.5)  # the state is donated: a fresh one each
+    b = jax.jit(step)(fresh()[0], 0.5)
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
+        np.testing.assert_array_equal(x, y)
+
+
 def test_another_identity_or_shape_is_another_program(store):
     CALLS.clear()
     program("a")(*fresh())

@@ -37,6 +37,7 @@ from typing import Any
 
 import jax
 
+from navjax.ahead import signature
 from navjax.xla import TRACES
 
 # The libraries a program's trace runs through: another version of any is another key.
@@ -214,7 +215,7 @@ class Program:
     def _entry(self, args, make: bool):
         """(exported, output tree) for ``args``: kept in this process, read from the
         store, or (with ``make``) traced and kept; None where the store is off."""
-        sig = _signature(args)
+        sig = signature(*args)
         with self._lock:
             if sig in self._entries:
                 return self._entries[sig]
@@ -268,13 +269,8 @@ class Program:
             # Inside another trace (``jax.eval_shape``, a vmap): traced there; a nested
             # jit may not carry compiler options.
             return (self.fn if self.compiler_options else self.jitted)(*args)
-        sig = _signature(args)
+        sig = signature(*args)
         compiled = self._compiled.get(sig)
         if compiled is None:
             compiled = self._compiled[sig] = self.lower(*args).compile()
         return compiled(*args)
-
-
-def _signature(args) -> tuple:
-    leaves, tree = jax.tree.flatten(tuple(args))
-    return tree, tuple(_leaf(x) for x in leaves)

@@ -3,11 +3,16 @@
 devices of all processes, whose gradient averages cross processes. Each process steps
 its own environments and holds its own devices' replay; process 0 writes the run
 folder. The command is `navjax.distributed`.
+
+Processes of one host share their compiled programs (`share_programs`): process 0
+compiles each program of all processes and hands it to the others, and JAX's
+persistent compilation cache keeps it for the next run of the same processes.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import os
 import time
 
 import jax
@@ -29,6 +34,52 @@ def initialize(coordinator: str, num_processes: int, process_id: int, timeout: i
         process_id=process_id,
         initialization_timeout=timeout,
     )
+    share_programs(process_id, num_processes, timeout)
+
+
+def share_programs(process_id: int, num_processes: int, timeout: int = 300) -> bool:
+    """Let the processes share their compiled programs, where all of them run on one
+    host's CPUs with one compilation cache folder and the same XLA options; returns
+    whether they do.
+
+    JAX hands a program compiled by process 0 to the others (its
+    ``jax_share_binary_between_hosts``) where every process finds it under the same
+    cache key, but on CPUs its key holds a description of the processor's devices that
+    differs from process to process: each process would compile every program itself
+    and find none of process 0's cache entries. Here the key describes the program's
+    devices by their ids and processes instead, the same in every process. Only within
+    one host: another host's processor may not run this one's code, and another cache
+    folder may hold a program this one lacks (process 0 would load it while the others
+    wait for it to be handed over). Called by `initialize`, by every process."""
+    import socket
+
+    from jax._src import cache_key, distributed
+
+    from navjax import xla
+
+    xla.configure_cache()
+    folder = jax.config.jax_compilation_cache_dir
+    client = distributed.global_state.client
+    if client is None or not hasattr(cache_key, "_hash_accelerator_config"):
+        return False
+    flags = " ".join(f for f in os.environ.get("XLA_FLAGS", "").split() if "device_count" not in f)
+    here = f"{socket.gethostname()}|{xla.cpu_fingerprint()}|{folder}|{flags}"
+    client.key_value_set(f"navjax/host/{process_id}", here)
+    wait_ms = timeout * 1000
+    hosts = {
+        client.blocking_key_value_get(f"navjax/host/{i}", wait_ms) for i in range(num_processes)
+    }
+    if not folder or hosts != {here} or jax.default_backend() != "cpu":
+        return False
+    cache_key._hash_accelerator_config = _hash_devices
+    jax.config.update("jax_share_binary_between_hosts", True)
+    return True
+
+
+def _hash_devices(hash_obj, devices: np.ndarray) -> None:
+    """A program's devices in its cache key, alike in every process of one host."""
+    for d in devices.flat:
+        hash_obj.update(f"{d.platform}:{d.device_kind}:{d.id}:{d.process_index};".encode())
 
 
 def check_coordinator(coordinator: str, process_id: int, timeout: float) -> str | None:

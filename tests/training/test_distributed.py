@@ -39,7 +39,6 @@ def launch(process_id, num_processes, port, devices, out):
         **{k: v for k, v in os.environ.items() if k != "JAX_NUM_CPU_DEVICES"},
         "XLA_FLAGS": child_flags(devices),
         "JAX_PLATFORMS": "cpu",
-        "NAVJAX_COMPILATION_CACHE": "0",
     }
     cmd = [sys.executable, "-m", "navjax.distributed", "--coordinator", f"localhost:{port}"]
     cmd += ["--num-processes", str(num_processes), "--process-id", str(process_id)]
@@ -237,3 +236,53 @@ def test_a_stop_rule_is_process_0s_decision_for_both(tmp_path):
     assert summary["stopped_by"] == "time_budget" and summary["chunks"] < 6
     # Both stopped after the same chunk, and checkpointed it.
     assert _steps(run)[-1] == _steps(run / "process1")[-1] == summary["chunks"]
+
+
+def shared_programs(caches):
+    """The two processes of tests/training/shared_programs.py, each with its cache folder
+    (``caches``): the JSON line of each."""
+    port = free_port()
+    procs = []
+    for i, cache in enumerate(caches):
+        env = {
+            **{k: v for k, v in os.environ.items() if k != "JAX_NUM_CPU_DEVICES"},
+            "XLA_FLAGS": child_flags(1),
+            "JAX_PLATFORMS": "cpu",
+            "NAVJAX_CACHE_DIR": str(cache),
+            "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
+        }
+        env.pop("JAX_COMPILATION_CACHE_DIR", None)
+        cmd = [sys.executable, str(ROOT / "tests" / "training" / "shared_programs.py")]
+        procs.append(
+            subprocess.Popen(
+                [*cmd, str(port), "2", str(i)],
+                cwd=ROOT,
+                env=env,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+            )
+        )
+    return [json.loads(out.strip().splitlines()[-1]) for out in finish(procs, timeout=120)]
+
+
+@pytest.mark.slow
+def test_the_processes_of_one_host_compile_a_program_once(tmp_path):
+    program = "jit_over_all_devices"
+    # Process 0 compiles it and hands it to process 1, which compiles nothing of it.
+    first = shared_programs([tmp_path / "cache"] * 2)
+    assert [p["shared"] for p in first] == [True, True]
+    assert program in first[0]["compiled"] and program not in first[1]["compiled"]
+    assert (
+        first[0]["value"]
+        == first[1]["value"]
+        == pytest.approx(np.sum(np.sin(np.r_[0:4, 1:5]) ** 2))
+    )
+    # The next processes of the same host load it from the cache: neither compiles it.
+    again = shared_programs([tmp_path / "cache"] * 2)
+    assert all(program not in p["compiled"] for p in again)
+    assert [p["value"] for p in again] == [p["value"] for p in first]
+    # Two cache folders: each process could miss what the other finds, so each compiles.
+    apart = shared_programs([tmp_path / "a", tmp_path / "b"])
+    assert [p["shared"] for p in apart] == [False, False]
+    assert all(program in p["compiled"] for p in apart)

@@ -99,7 +99,21 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_intermixed_args(argv)
     if os.environ.get(WORKER) == "1":
         return _work(args)
+    # Checked here, before the child that does the work starts: it would import JAX.
+    problem = _problem(args)
+    if problem:
+        print(f"error: {problem}", file=sys.stderr)
+        return 2
     return _watch(argv, args)
+
+
+def _problem(args) -> str | None:
+    """What is wrong with the process's place among the others, or None."""
+    from navjax.training.distributed import check_coordinator
+
+    if not 0 <= args.process_id < args.num_processes:
+        return f"--process-id {args.process_id} must be in [0, {args.num_processes})"
+    return check_coordinator(args.coordinator, args.process_id, args.timeout)
 
 
 def _watch(argv: list[str], args) -> int:
@@ -162,18 +176,8 @@ def _work(args) -> int:
 
     from navjax import config as config_lib
     from navjax.training import RunError, processes
-    from navjax.training.distributed import check_coordinator, initialize, train
+    from navjax.training.distributed import initialize, train
 
-    if not 0 <= args.process_id < args.num_processes:
-        print(
-            f"error: --process-id {args.process_id} must be in [0, {args.num_processes})",
-            file=sys.stderr,
-        )
-        return 2
-    problem = check_coordinator(args.coordinator, args.process_id, args.timeout)
-    if problem:
-        print(f"error: {problem}", file=sys.stderr)
-        return 2
     # Before the config: checking it builds arrays, which starts JAX's backend.
     try:
         initialize(args.coordinator, args.num_processes, args.process_id, args.timeout)

@@ -63,13 +63,14 @@ def share_programs(process_id: int, num_processes: int, timeout: int = 300) -> b
     if client is None or not hasattr(cache_key, "_hash_accelerator_config"):
         return False
     flags = " ".join(f for f in os.environ.get("XLA_FLAGS", "").split() if "device_count" not in f)
-    here = f"{socket.gethostname()}|{xla.cpu_fingerprint()}|{folder}|{flags}"
+    backend = jax.default_backend()
+    here = f"{socket.gethostname()}|{backend}|{xla.cpu_fingerprint()}|{folder}|{flags}"
     client.key_value_set(f"navjax/host/{process_id}", here)
     wait_ms = timeout * 1000
     hosts = {
         client.blocking_key_value_get(f"navjax/host/{i}", wait_ms) for i in range(num_processes)
     }
-    if not folder or hosts != {here} or jax.default_backend() != "cpu":
+    if not folder or hosts != {here} or backend != "cpu":
         return False
     cache_key._hash_accelerator_config = _hash_devices
     jax.config.update("jax_share_binary_between_hosts", True)

@@ -134,6 +134,14 @@ def cpu_fingerprint() -> str:
     return f"{platform.machine()}-{hashlib.sha256(text.encode()).hexdigest()[:12]}"
 
 
+def _cache_folder():
+    """This processor's folder of the compilation cache (whether or not it is on)."""
+    from pathlib import Path
+
+    root = os.environ.get("NAVJAX_CACHE_DIR") or str(Path.home() / ".cache" / "navjax" / "xla")
+    return Path(root) / cpu_fingerprint()
+
+
 def configure_cache() -> str | None:
     """Turn on JAX's persistent compilation cache (see the module docstring).
 
@@ -145,7 +153,6 @@ def configure_cache() -> str | None:
     cache back.)
     """
     import warnings
-    from pathlib import Path
 
     # Also where the cache was set up by the user (or a parent process): an entry that
     # cannot be read or written costs a compilation, and the run is no worse for it.
@@ -154,8 +161,7 @@ def configure_cache() -> str | None:
         return None
     if os.environ.get("JAX_COMPILATION_CACHE_DIR"):
         return None
-    root = os.environ.get("NAVJAX_CACHE_DIR") or str(Path.home() / ".cache" / "navjax" / "xla")
-    folder = Path(root) / cpu_fingerprint()
+    folder = _cache_folder()
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError:
@@ -221,12 +227,75 @@ def _square():
 _MEASURED: dict[tuple[int, int], tuple[float, float]] = {}
 
 
+def _shared_measurement(n: int, repeats: int):
+    """Where the processes of this machine keep their latest matmul measurement of a
+    size (in the compilation cache's folder), and what it must have been measured on;
+    None where the cache is off."""
+    import socket
+
+    import jax
+
+    if os.environ.get("NAVJAX_COMPILATION_CACHE", "1") == "0":
+        return None
+    on = {
+        "host": socket.gethostname(),
+        "devices": [d.device_kind for d in jax.devices()],
+        "xla_flags": os.environ.get("XLA_FLAGS", ""),
+    }
+    return _cache_folder() / f"matmul-{n}-{repeats}.json", on
+
+
+def _read_shared(n: int, repeats: int, max_age_s: float) -> float | None:
+    """Another process's measurement of this size on this machine (`_shared_measurement`)
+    at most ``max_age_s`` seconds old, or None."""
+    import json
+    import time
+
+    where = _shared_measurement(n, repeats)
+    if where is None:
+        return None
+    try:
+        kept = json.loads(where[0].read_text())
+        age = time.time() - float(kept["at"])
+        if kept["on"] == where[1] and 0 <= age <= max_age_s:
+            return float(kept["gflops"])
+    except (OSError, ValueError, KeyError, TypeError):
+        pass
+    return None
+
+
+def _write_shared(n: int, repeats: int, gflops: float) -> None:
+    import json
+    import tempfile
+    import time
+    from pathlib import Path
+
+    where = _shared_measurement(n, repeats)
+    if where is None:
+        return
+    path, on = where
+    text = json.dumps({"at": time.time(), "gflops": gflops, "on": on})
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+    except OSError:
+        return
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except OSError:  # a full disk: the measurement stays this process's own
+        Path(tmp).unlink(missing_ok=True)
+
+
 def matmul_gflops(n: int = 2048, repeats: int = 5, max_age_s: float = 0.0) -> float:
     """Measured float32 matmul speed of the default device, GFLOP/s: the best of
     ``repeats`` timed (n x n) @ (n x n) products, compilation excluded.
 
-    max_age_s: return this process's own measurement of the same size where it is at
-    most that many seconds old, instead of measuring again (0: always measure)."""
+    max_age_s: return a measurement of the same size at most that many seconds old
+    instead of measuring again (0: always measure): this process's own, or one that
+    another process of this machine made on the same devices with the same XLA options
+    (kept in the compilation cache's folder; not where the cache is off)."""
     import time
 
     import jax
@@ -235,6 +304,8 @@ def matmul_gflops(n: int = 2048, repeats: int = 5, max_age_s: float = 0.0) -> fl
     last = _MEASURED.get((n, repeats))
     if max_age_s > 0 and last is not None and time.monotonic() - last[0] <= max_age_s:
         return last[1]
+    if max_age_s > 0 and (shared := _read_shared(n, repeats, max_age_s)) is not None:
+        return shared
     a = jax.random.normal(jax.random.key(0), (n, n), jnp.float32)
     f = _square()
     f(a).block_until_ready()
@@ -245,6 +316,7 @@ def matmul_gflops(n: int = 2048, repeats: int = 5, max_age_s: float = 0.0) -> fl
         best = min(best, time.perf_counter() - t0)
     gflops = 2 * n**3 / best / 1e9
     _MEASURED[(n, repeats)] = (time.monotonic(), gflops)
+    _write_shared(n, repeats, gflops)
     return gflops
 
 

@@ -1,5 +1,9 @@
 """navjax.xla: flat random draws (cheaper to compile) are jax.random's own numbers; a
-recent matmul measurement is reused only when asked."""
+recent matmul measurement is reused only when asked, this process's own or another's
+of the same machine."""
+
+import json
+import time
 
 import jax
 import numpy as np
@@ -25,6 +29,7 @@ def test_flat_draws_are_jax_randoms_numbers(shape):
 
 
 def test_a_recent_matmul_measurement_is_reused_only_when_asked(monkeypatch):
+    monkeypatch.setenv("NAVJAX_COMPILATION_CACHE", "0")  # this process's own only
     calls = []
     real = xla._square()
     monkeypatch.setattr(xla, "_square", lambda: lambda a: calls.append(1) or real(a))
@@ -39,3 +44,35 @@ def test_a_recent_matmul_measurement_is_reused_only_when_asked(monkeypatch):
     assert len(calls) == 9
     monkeypatch.setattr(xla, "matmul_gflops", lambda max_age_s: max_age_s)
     assert xla.machine(max_age_s=300)["matmul_gflops"] == 300  # passed on
+
+
+def test_another_process_s_recent_measurement_is_reused_on_the_same_devices(monkeypatch, tmp_path):
+    monkeypatch.setenv("NAVJAX_CACHE_DIR", str(tmp_path))
+    monkeypatch.delenv("NAVJAX_COMPILATION_CACHE", raising=False)
+    calls = []
+    real = xla._square()
+    monkeypatch.setattr(xla, "_square", lambda: lambda a: calls.append(1) or real(a))
+    monkeypatch.setattr(xla, "_MEASURED", {})
+    first = xla.matmul_gflops(n=64, repeats=2)
+    (kept,) = (tmp_path / xla.cpu_fingerprint()).glob("matmul-64-2.json")
+    record = json.loads(kept.read_text())
+    assert record["gflops"] == first and len(calls) == 3
+    monkeypatch.setattr(xla, "_MEASURED", {})  # as in another process
+    kept.write_text(json.dumps({**record, "gflops": 123.5}))
+    assert xla.matmul_gflops(n=64, repeats=2, max_age_s=60) == 123.5 and len(calls) == 3
+    assert xla.matmul_gflops(n=64, repeats=2) != 123.5  # max_age_s 0: measured again
+    assert len(calls) == 6
+    # Too old, other XLA options, a torn file, the cache off: measured again.
+    for text in (
+        json.dumps({**record, "gflops": 123.5, "at": record["at"] - 120}),
+        json.dumps({**record, "gflops": 123.5, "on": {**record["on"], "xla_flags": "-x"}}),
+        '{"at": ',
+    ):
+        monkeypatch.setattr(xla, "_MEASURED", {})
+        kept.write_text(text)
+        assert xla.matmul_gflops(n=64, repeats=2, max_age_s=60) != 123.5
+    monkeypatch.setenv("NAVJAX_COMPILATION_CACHE", "0")
+    monkeypatch.setattr(xla, "_MEASURED", {})
+    kept.write_text(json.dumps({**record, "gflops": 123.5, "at": time.time()}))
+    assert xla.matmul_gflops(n=64, repeats=2, max_age_s=60) != 123.5
+    assert len(calls) == 6 + 4 * 3

@@ -23,8 +23,8 @@ from navjax.training.run_dir import seed_dir, write_json
 from navjax.training.trainer import Trainer
 from navjax.xla import machine
 
-# A run's summary takes this process's f32 matmul measurement where it is at most this
-# many seconds old (navjax.xla.matmul_gflops).
+# A run's summary takes a f32 matmul measurement of this machine (this process's or
+# another's) where it is at most this many seconds old (navjax.xla.matmul_gflops).
 MACHINE_MAX_AGE_S = 60.0
 
 
@@ -214,7 +214,7 @@ def finish(spec: Spec, trainer, run_dir, seeds, rs, records, elapsed, say, confi
         summaries.append(summary)
     total = elapsed()
     # About a second, after the clock: figures come with it. Runs that end within a
-    # minute of each other in one process (sweeps, notebooks, the tests) share one
+    # minute of each other on one machine (sweeps, notebooks, the tests) share one
     # measurement; the machine's speed can change within minutes.
     where = machine(max_age_s=MACHINE_MAX_AGE_S)
     for i, summary in enumerate(summaries):

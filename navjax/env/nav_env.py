@@ -21,7 +21,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from navjax.env import dynamics, geodesic, geometry, memory, observation, reward, scene
+from navjax.env import dynamics, geodesic, geometry, memory, observation, plan, reward, scene
 from navjax.env.lidar import lidar, sense
 from navjax.env.params import MIX_FIELDS, EnvParams
 from navjax.env.state import EnvState
@@ -37,6 +37,16 @@ def episode_params(key: jax.Array, params: EnvParams) -> tuple[EnvParams, jnp.nd
     k = jax.random.choice(key, mix.num_families, p=mix.weights)
     fields = {name: getattr(mix.members, name)[k] for name in MIX_FIELDS}
     return params.replace(**fields), mix.num_goals[k]
+
+
+def _memory_start(pos, yaw, goal, beams, params):
+    """The state's memory field at an episode's start: the map-like memory's grid, the
+    plan's, or None."""
+    if params.state_space == "memory":
+        return memory.initial(pos, yaw, beams, params)
+    if params.state_space == "plan":
+        return plan.initial(pos, yaw, goal, beams, params)
+    return None
 
 
 def _one_env(state) -> None:
@@ -121,9 +131,7 @@ class NavEnv:
                 if params.reward_distance == "geodesic"
                 else None
             ),
-            memory=(
-                memory.initial(pos, yaw, beams, params) if params.state_space == "memory" else None
-            ),
+            memory=_memory_start(pos, yaw, goal.astype(yaw.dtype), beams, params),
         )
         return observation.observe(state, params), state
 
@@ -190,9 +198,13 @@ class NavEnv:
             path_length=state.path_length + flown,
             body=body,
         )
-        if state.memory is not None:
+        if params.state_space == "memory":
             new_state = new_state.replace(
                 memory=memory.update(state.memory, pos, yaw, beams, params)
+            )
+        elif params.state_space == "plan":
+            new_state = new_state.replace(
+                memory=plan.update(state.memory, pos, yaw, state.goal, beams, params)
             )
         info = {
             "outcome": outcome,

@@ -5,6 +5,8 @@
 v_lin, v_yaw, a_lin, a_yaw, d_goal, beta.
 ``memory`` (155, ours): the proposed 83, then the map-like memory's 72 entries
 (`navjax.env.memory`), already in [0, 1] (scale 1).
+``plan`` (100, ours): the proposed 83, then the planned way's 17 entries
+(`navjax.env.plan`), already in [0, 1] (scale 1).
 
 Normalisation divides each entry by its scale: distances and their changes by
 range_max, angles by pi, velocities by their limits, accelerations by the largest
@@ -15,7 +17,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from navjax.env import memory
+from navjax.env import memory, plan
 from navjax.env.dynamics import wrap_angle
 from navjax.env.lidar import beam_angles
 from navjax.env.params import EnvParams, observation_size
@@ -53,11 +55,14 @@ def observation_scales(params: EnvParams) -> jnp.ndarray:
     proposed = [pairs, jnp.array([jnp.pi]), dist, jnp.array([jnp.pi]), tail]
     if params.state_space == "memory":
         proposed.append(jnp.ones(memory.MEMORY_SIZE))
+    if params.state_space == "plan":
+        proposed.append(jnp.ones(plan.PLAN_SIZE))
     return jnp.concatenate(proposed)
 
 
 def observe(state: EnvState, params: EnvParams, normalize: bool = True) -> jnp.ndarray:
-    """The observation vector, (31,) or (83,); raw values when ``normalize`` is False."""
+    """The observation vector, (31,), (83,), (155,) or (100,); raw values when
+    ``normalize`` is False."""
     tail = jnp.stack(
         [
             state.v_lin,
@@ -70,7 +75,7 @@ def observe(state: EnvState, params: EnvParams, normalize: bool = True) -> jnp.n
     )
     if params.state_space == "baseline":
         values = jnp.concatenate([state.beam_distances, tail])
-    elif params.state_space in ("proposed", "memory"):
+    elif params.state_space in ("proposed", "memory", "plan"):
         off = set(filter(None, params.ablate.split(",")))
         theta = beam_angles(params) * (0.0 if "beam_angles" in off else 1.0)
         yaw = state.yaw * (0.0 if "yaw" in off else 1.0)
@@ -82,6 +87,9 @@ def observe(state: EnvState, params: EnvParams, normalize: bool = True) -> jnp.n
         if params.state_space == "memory":
             seen = memory.read(state.memory, state.pos, state.yaw, params)
             values = jnp.concatenate([values, seen])
+        if params.state_space == "plan":
+            way = plan.read(state.memory, state.pos, state.yaw, state.goal, params)
+            values = jnp.concatenate([values, way])
     else:
         raise ValueError(f"unknown state_space {params.state_space!r}")
     assert values.shape == (observation_size(params.state_space, params.num_beams),)
@@ -89,10 +97,12 @@ def observe(state: EnvState, params: EnvParams, normalize: bool = True) -> jnp.n
 
 
 def observation_bounds(params: EnvParams) -> tuple[jnp.ndarray, jnp.ndarray]:
-    """Lower and upper bounds of the normalised observation, each (31,), (83,) or (155,).
+    """Lower and upper bounds of the normalised observation, each of the observation's
+    size.
 
     Every entry lies in [-1, 1] (distances in [range_min, range_max] / range_max,
-    angles and velocities over their limits, the memory in [0, 1]), but d_goal, which
+    angles and velocities over their limits, the memory and the plan in [0, 1]), but
+    d_goal, which
     is over the field's diagonal and may pass 1 slightly on a step that leaves the
     field: its bound is 1.1.
     """

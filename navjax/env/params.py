@@ -22,11 +22,12 @@ from flax import struct
 
 from navjax.env.layouts import check_layout, keep_outs
 from navjax.env.memory import MEMORY_SIZE
+from navjax.env.plan import PLAN_SIZE, window_needed
 
 if TYPE_CHECKING:
     from navjax.env.geometry import Scene
 
-STATE_SPACES = ("baseline", "proposed", "memory")
+STATE_SPACES = ("baseline", "proposed", "memory", "plan")
 REWARD_SCHEDULES = ("dynamic", "model1", "model2", "fixed")
 OBSTACLE_DIRECTIONS = ("x", "any")
 ABLATIONS = ("beam_angles", "yaw", "deltas")
@@ -151,10 +152,15 @@ class EnvParams:
     Static fields (shapes and code paths)
       max_cylinders, max_boxes: obstacle slots; slots [0, max_cylinders) hold
         cylinders and the rest boxes. num_beams: LiDAR beams (25).
-      state_space: "baseline" (31), "proposed" (83), or "memory" (ours: 155, the
+      state_space: "baseline" (31), "proposed" (83), "memory" (ours: 155, the
         proposed state then a map-like memory of past LiDAR hits and visits read
-        around the UAV, `navjax.env.memory`); memory_cells: that memory's grid, cells
-        a side (40: 0.5 m cells on the 20 m field).
+        around the UAV, `navjax.env.memory`) or "plan" (ours: 100, the proposed state
+        then how a way to the goal planned on the seen map falls around the UAV,
+        `navjax.env.plan`); memory_cells: that memory's grid, cells a side (40: 0.5 m
+        cells on the 20 m field); plan_cells: the plan's grid (80: 0.25 m cells);
+        plan_sweeps: the plan's Bellman sweeps a step (1); plan_window: the side, in
+        cells, of the window around the UAV where a scan is read into the plan's map
+        (31: the 3.5 m range at 0.25 m cells).
       ablate: parts of the proposed state to zero, comma-separated from "beam_angles",
         "yaw", "deltas" (ablation studies; the observation keeps its size).
       reward_schedule: "dynamic", "model1", "model2" or "fixed".
@@ -237,6 +243,9 @@ class EnvParams:
     geodesic_margin: float = struct.field(pytree_node=False, default=0.0)
     geodesic_margin_cost: float = struct.field(pytree_node=False, default=2.0)
     memory_cells: int = struct.field(pytree_node=False, default=40)
+    plan_cells: int = struct.field(pytree_node=False, default=80)
+    plan_sweeps: int = struct.field(pytree_node=False, default=1)
+    plan_window: int = struct.field(pytree_node=False, default=31)
 
     @property
     def may_move(self) -> jnp.ndarray:
@@ -261,14 +270,16 @@ class EnvParams:
 
 
 def observation_size(state_space: str, num_beams: int = 25) -> int:
-    """Length of the observation vector: 31 (baseline), 83 (proposed) or 155 (memory)
-    for 25 beams."""
+    """Length of the observation vector: 31 (baseline), 83 (proposed), 155 (memory) or
+    100 (plan) for 25 beams."""
     if state_space == "baseline":
         return num_beams + 6
     if state_space == "proposed":
         return 2 * num_beams + 1 + num_beams + 1 + 6
     if state_space == "memory":
         return observation_size("proposed", num_beams) + MEMORY_SIZE
+    if state_space == "plan":
+        return observation_size("proposed", num_beams) + PLAN_SIZE
     raise ValueError(f"state_space={state_space!r} is not one of {STATE_SPACES}")
 
 
@@ -354,7 +365,8 @@ def check_relations(p: EnvParams, scenario: str) -> None:
         raise ValueError(f"{scenario}: ablate={p.ablate!r}: {bad[0]!r} is not one of {ABLATIONS}")
     if p.ablate and p.state_space == "baseline":
         raise ValueError(
-            f"{scenario}: ablate={p.ablate!r} applies to the proposed state (and memory's) only"
+            f"{scenario}: ablate={p.ablate!r} applies to the proposed state (and to memory"
+            " and plan, which extend it) only"
         )
     if not 0 <= p.min_active_fraction <= 1:
         raise ValueError(
@@ -366,6 +378,16 @@ def check_relations(p: EnvParams, scenario: str) -> None:
         raise ValueError(f"{scenario}: memory_decay={p.memory_decay} must be in [0, 1]")
     if not 2 <= p.memory_cells <= 400:
         raise ValueError(f"{scenario}: memory_cells={p.memory_cells} must be in [2, 400]")
+    if not 2 <= p.plan_cells <= 400:
+        raise ValueError(f"{scenario}: plan_cells={p.plan_cells} must be in [2, 400]")
+    if not 1 <= p.plan_sweeps <= 64:
+        raise ValueError(f"{scenario}: plan_sweeps={p.plan_sweeps} must be in [1, 64]")
+    need = window_needed(float(p.field_half_size), float(p.range_max), p.plan_cells)
+    if p.state_space == "plan" and min(p.plan_window, p.plan_cells) < need:
+        raise ValueError(
+            f"{scenario}: plan_window={p.plan_window} must be at least {need} cells: the "
+            f"LiDAR's {float(p.range_max)} m at plan_cells={p.plan_cells}"
+        )
     if p.range_min >= p.range_max:
         raise ValueError(f"{scenario}: range_min={p.range_min} must be below range_max")
     if p.num_beams < 2:

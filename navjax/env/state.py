@@ -50,7 +50,8 @@ class EnvState(_StateFields):
     geo: None, or with ``reward_distance="geodesic"`` the episode's distance field to
     the goal (n, n) m (`navjax.env.geodesic`). memory: None, or with
     ``state_space="memory"`` the grid of past hits and visits (n, n, 2)
-    (`navjax.env.memory`).
+    (`navjax.env.memory`), or with ``"plan"`` the seen map and its way to the goal
+    (n, n, 2) (`navjax.env.plan`).
     """
 
 
@@ -83,7 +84,7 @@ def vmap_axes(
     tree: 1 for the obstacle arrays (slot-major), 0 for the rest; ``body``: whether the
     state carries a rigid body (``dynamics="mjx"``), ``geo`` a distance field
     (``reward_distance="geodesic"``), ``memory`` a memory grid
-    (``state_space="memory"``)."""
+    (``state_space="memory"`` or ``"plan"``)."""
     axes = {f.name: 0 for f in dataclasses.fields(EnvState)}
     axes.update(
         body=0 if body else None,

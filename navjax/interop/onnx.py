@@ -40,6 +40,8 @@ META_FIELDS = (
     "collision_clearance",
     "memory_decay",
     "memory_cells",
+    "plan_cells",
+    "plan_sweeps",
 )
 
 

@@ -1,0 +1,144 @@
+"""The way planned on the seen map, ``state_space="plan"`` (`navjax.env.plan`): built
+from the LiDAR alone, it leads round what has been seen and out of a cup."""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import navjax
+from navjax.env import geodesic, plan
+from navjax.env.geometry import Obstacles, Scene
+from navjax.env.observation import observation_bounds
+
+P0 = 83  # the plan's entries follow the proposed state
+
+
+def _scene(p, rects, start, goal, heading=0.0):
+    """A scene of rectangles (cx, cy, half_width, half_length, angle) in the box slots."""
+    n, m = p.max_obstacles, p.max_cylinders
+    centers = np.full((n, 2), 50.0)
+    size = np.full(n, 0.1)
+    half = np.full(n, 0.1)
+    angle = np.zeros(n)
+    active = np.zeros(n, bool)
+    for i, (cx, cy, w, length, a) in enumerate(rects):
+        j = m + i
+        centers[j], size[j], half[j], angle[j], active[j] = (cx, cy), w, length, a, True
+    obstacles = Obstacles.create(
+        jnp.asarray(centers, jnp.float32),
+        m,
+        jnp.asarray(size, jnp.float32),
+        jnp.asarray(angle, jnp.float32),
+        active=jnp.asarray(active),
+        half_length=jnp.asarray(half, jnp.float32),
+    )
+    return Scene(
+        jnp.asarray(start, jnp.float32),
+        jnp.asarray(heading, jnp.float32),
+        jnp.asarray(goal, jnp.float32),
+        obstacles,
+    )
+
+
+# A cup open towards -y: back wall at y = 2, side walls at x = -1.5 and 1.5 from y = -1
+# to 2 (boxes are 0.1 m thick; angle pi/2 lays a box's length along y).
+CUP = [
+    (0.0, 2.0, 0.05, 1.55, 0.0),
+    (-1.5, 0.5, 0.05, 1.5, math.pi / 2),
+    (1.5, 0.5, 0.05, 1.5, math.pi / 2),
+]
+
+
+@pytest.fixture(scope="module")
+def setup():
+    _, p = navjax.make_env("dead-end", state_space="plan")
+    env = navjax.NavEnv()
+    return env, p, jax.jit(env.reset_to), jax.jit(env.step)
+
+
+def _descent(obs, yaw):
+    """The world direction (rad) of the plan's way down: the read direction of least
+    rise."""
+    k = int(np.argmin(np.asarray(obs[P0 : P0 + plan.PLAN_DIRECTIONS])))
+    return float(yaw) + k * 2 * math.pi / plan.PLAN_DIRECTIONS
+
+
+def _angle_between(a, b):
+    return abs((a - b + math.pi) % (2 * math.pi) - math.pi)
+
+
+def test_in_the_open_the_way_is_the_straight_line_and_leads_to_the_goal(setup):
+    env, p, reset_to, step = setup
+    obs, state = reset_to(_scene(p, [], (0.0, -5.0), (4.0, 5.0), heading=1.0), p)
+    assert obs.shape == (p.observation_size,) == (P0 + plan.PLAN_SIZE,)
+    way = float(plan._at(state.memory[..., 1], state.pos, p))
+    straight = float(jnp.linalg.norm(state.goal - state.pos))
+    assert straight <= way + 1e-3 and way <= straight * 1.001  # the straight line at first
+    assert float(state.memory[..., 0].sum()) == 0.0  # nothing seen
+    to_goal = math.atan2(10.0, 4.0)
+    # The read direction of least rise is one of the two beside the goal's bearing.
+    assert _angle_between(_descent(obs, state.yaw), to_goal) <= 2 * math.pi / plan.PLAN_DIRECTIONS
+    assert float(obs[-1]) < 0.01  # no detour: within the grid's 2.7% of the line
+    low, high = observation_bounds(p)
+    for _ in range(10):
+        obs, state, *_ = step(jax.random.key(0), state, jnp.array([0.0, 0.3]), p)
+        assert np.all((obs >= low) & (obs <= high))
+    assert np.all((np.asarray(obs[P0:]) >= 0) & (np.asarray(obs[P0:]) <= 1))
+
+
+def test_the_first_83_entries_are_the_proposed_state(setup):
+    _, p, reset_to, _ = setup
+    _, proposed = navjax.make_env("dead-end")
+    scene = _scene(p, CUP, (0.0, 0.5), (0.0, 6.0), heading=math.pi / 2)
+    obs, _ = reset_to(scene, p)
+    obs_p, _ = reset_to(scene, proposed)
+    np.testing.assert_allclose(np.asarray(obs[:P0]), np.asarray(obs_p), rtol=0, atol=1e-6)
+
+
+def test_in_a_cup_the_way_leads_out_of_its_mouth_once_seen(setup):
+    env, p, reset_to, step = setup
+    # Inside the cup, facing its back wall, the goal beyond it.
+    scene = _scene(p, CUP, (0.0, 0.5), (0.0, 6.0), heading=math.pi / 2)
+    obs, state = reset_to(scene, p)
+    # Turn on the spot (v_lin = 0 at action -1) through a full circle, and a little.
+    for _ in range(int(2.2 * math.pi / (p.max_yaw_rate * p.dt))):
+        obs, state, _, done, _ = step(jax.random.key(0), state, jnp.array([-1.0, 1.0]), p)
+        assert not bool(done)
+    seen = np.asarray(state.memory[..., 0]) > 0.5
+    assert seen.sum() >= 30  # the three walls
+    # The true way round the walls (privileged: all obstacles known), for comparison.
+    field = geodesic.distance_field(state.obstacles, state.goal, p)
+    true = float(geodesic.distance(field, state.pos, state.goal, p))
+    way = float(plan._at(state.memory[..., 1], state.pos, p))
+    straight = float(jnp.linalg.norm(state.goal - state.pos))
+    assert true > straight + 3.0  # out of the mouth and round: a long detour
+    assert way == pytest.approx(true, rel=0.1)
+    # The way down points out of the mouth (-y), not at the goal (+y).
+    assert _angle_between(_descent(obs, state.yaw), -math.pi / 2) <= math.pi / 4
+    assert float(obs[-1]) == pytest.approx((way - straight) / plan.DETOUR_SCALE, abs=0.1)
+
+
+def test_a_seen_cell_is_freed_when_a_beam_passes_through_it(setup):
+    _, p, _, _ = setup
+    n = p.plan_cells
+    seen = jnp.zeros((n, n)).at[48, 40].set(1.0)  # a cell 2 m ahead of the UAV at (0, 0)
+    beams = jnp.full(p.num_beams, p.range_max)  # nothing in sight now
+    grid = jnp.stack([seen, jnp.zeros((n, n))], -1)
+    after = plan.update(grid, jnp.zeros(2), jnp.zeros(()), jnp.array([0.0, 9.0]), beams, p)
+    assert float(after[48, 40, 0]) == 0.0
+    behind = jnp.zeros((n, n)).at[32, 40].set(1.0)  # 2 m behind: outside the 240 degrees
+    grid = jnp.stack([behind, jnp.zeros((n, n))], -1)
+    after = plan.update(grid, jnp.zeros(2), jnp.zeros(()), jnp.array([0.0, 9.0]), beams, p)
+    assert float(after[32, 40, 0]) == 1.0
+
+
+def test_a_window_smaller_than_the_lidar_s_range_is_refused():
+    with pytest.raises(ValueError, match=r"plan_window=9 must be at least 31 cells"):
+        navjax.make_env("train", state_space="plan", plan_window=9)
+    with pytest.raises(ValueError, match=r"plan_sweeps=0 must be in \[1, 64\]"):
+        navjax.make_env("train", state_space="plan", plan_sweeps=0)

@@ -1,5 +1,6 @@
 """How good a policy is everywhere: the held-out suite, the ten paper suites, the
-feasibility bound and the classical reference, in one table and one figure.
+feasibility bound and the classical references (DistBug; the plan follower, which
+flies the way planned on the map its LiDAR has built), in one table and one figure.
 
 The held-out suite (`suites/heldout/`) holds fixed episodes of families and numbers
 that no training mix draws: other layouts' sizes, tilts, openings and counts, other
@@ -8,6 +9,7 @@ direction. It never feeds training, a stop rule or a choice of design.
 
     python benchmarks/generalise.py --build              # draw suites/heldout/ (once)
     python benchmarks/generalise.py --run results/default-run --bug --bug-steps 2000
+    python benchmarks/generalise.py --run results/default-run --follower  # the plan follower
     python benchmarks/generalise.py --figure-layouts     # one episode of each family
 
 Per suite: the feasibility bound (the share of episodes where a path may exist that a
@@ -39,7 +41,7 @@ import numpy as np  # noqa: E402
 
 import navjax  # noqa: E402
 from navjax import config  # noqa: E402
-from navjax.classical import bug  # noqa: E402
+from navjax.classical import bug, plan_follower  # noqa: E402
 from navjax.env import PAPER_SCENES, SUCCESS  # noqa: E402
 from navjax.env.layouts import SCENARIOS as LAYOUT_SCENARIOS  # noqa: E402
 from navjax.evaluation import feasibility as F  # noqa: E402
@@ -162,6 +164,9 @@ def main(argv=None) -> int:
     ap.add_argument("--run", action="append", default=[], help="a run or policy folder")
     ap.add_argument("--bug", action="store_true", help="fly the classical reference too")
     ap.add_argument("--bug-steps", type=int, default=0, help="and again with this timeout")
+    ap.add_argument(
+        "--follower", action="store_true", help="fly the plan follower (state_space=plan) too"
+    )
     ap.add_argument("--no-paper", action="store_true", help="the held-out suite alone")
     ap.add_argument(
         "--scenarios", nargs="*", default=[], help="also episodes drawn here of these scenarios"
@@ -271,6 +276,9 @@ def evaluate_all(loaded: dict, policies: dict, args) -> dict:
                 )
                 label = f"bug ({args.bug_steps} steps)"
                 entry["policies"][label] = row(bug(longer.params_for("proposed")), longer, bound)
+        if args.follower:
+            reference = plan_follower(suite.params_for("plan"))
+            entry["policies"]["plan follower"] = row(reference, suite, bound)
         rows.append(entry)
         print(f"{suite.name}: bound {entry['bound']:.1f}%  " + "  ".join(
             f"{k} {v['Rs']:.1f}" for k, v in entry["policies"].items()), flush=True)  # fmt: skip

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import navjax
-from navjax.classical import FOLLOW, GO, bug
+from navjax.classical import FOLLOW, GO, bug, plan_follower
 from navjax.evaluation import suites
 from navjax.evaluation.rollouts import run_scenes
 from navjax.evaluation.suites import Suite
@@ -77,3 +77,23 @@ def test_unknown_numbers_are_named():
         bug(p, speed=1.0)
     assert float(bug(p, wall=0.7).wall) == pytest.approx(0.7)
     assert jnp.asarray(bug(p).scales).shape == (83,)
+
+
+def test_the_plan_follower_flies_out_of_dead_ends_that_distbug_enters():
+    """On ``state_space="plan"`` the follower turns along the way planned on the map it
+    has seen: out of the dead end's mouth and round it, where DistBug, which has no
+    map, follows the U's walls and runs out of time."""
+    suite = suites.draw("dead-end", seed=5, episodes=8)
+    planned = Suite(suite.scenes, suite.params_for("plan"), suite.meta)
+    follower = _fly(planned, plan_follower(planned.params))
+    distbug = _fly(suite, bug(suite.params))
+    assert np.mean(follower["outcome"] == 1) >= 7 / 8
+    assert np.mean(follower["outcome"] == 1) > np.mean(distbug["outcome"] == 1)
+
+
+def test_the_plan_follower_reads_the_plan_and_names_unknown_numbers():
+    _, p = navjax.make_env("train")
+    with pytest.raises(ValueError, match="plan_follower reads state_space='plan'"):
+        plan_follower(p)
+    with pytest.raises(ValueError, match="unknown number 'speed'"):
+        plan_follower(p.replace(state_space="plan"), speed=1.0)

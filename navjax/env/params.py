@@ -160,7 +160,8 @@ class EnvParams:
         cells on the 20 m field); plan_cells: the plan's grid (80: 0.25 m cells);
         plan_sweeps: the plan's Bellman sweeps a step (1); plan_window: the side, in
         cells, of the window around the UAV where a scan is read into the plan's map
-        (31: the 3.5 m range at 0.25 m cells).
+        (31: the 3.5 m range at 0.25 m cells); plan_inflate: the cells by which seen
+        cells grow before the way is planned round them (1).
       ablate: parts of the proposed state to zero, comma-separated from "beam_angles",
         "yaw", "deltas" (ablation studies; the observation keeps its size).
       reward_schedule: "dynamic", "model1", "model2" or "fixed".
@@ -246,6 +247,7 @@ class EnvParams:
     plan_cells: int = struct.field(pytree_node=False, default=80)
     plan_sweeps: int = struct.field(pytree_node=False, default=1)
     plan_window: int = struct.field(pytree_node=False, default=31)
+    plan_inflate: int = struct.field(pytree_node=False, default=1)
 
     @property
     def may_move(self) -> jnp.ndarray:
@@ -382,6 +384,8 @@ def check_relations(p: EnvParams, scenario: str) -> None:
         raise ValueError(f"{scenario}: plan_cells={p.plan_cells} must be in [2, 400]")
     if not 1 <= p.plan_sweeps <= 64:
         raise ValueError(f"{scenario}: plan_sweeps={p.plan_sweeps} must be in [1, 64]")
+    if not 0 <= p.plan_inflate <= 8:
+        raise ValueError(f"{scenario}: plan_inflate={p.plan_inflate} must be in [0, 8]")
     need = window_needed(float(p.field_half_size), float(p.range_max), p.plan_cells)
     if p.state_space == "plan" and min(p.plan_window, p.plan_cells) < need:
         raise ValueError(

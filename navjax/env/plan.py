@@ -6,26 +6,28 @@ The UAV keeps a grid of the field, ``plan_cells`` (static) cells a side, two cha
   since, and 0 where nothing has been seen (unknown counts as free: an optimistic
   map, so that the plan leads on towards what has not been seen yet);
 - way: the length of the shortest way from the cell's centre to the goal that avoids
-  the seen cells, in steps to the 8 neighbours and the 8 knight's moves (a step may
+  the seen cells grown by ``plan_inflate`` (static) cells (so that the way keeps off
+  what it passes), in steps to the 8 neighbours and the 8 knight's moves (a step may
   not cut the corner of a seen cell).
 
 Each step re-reads the scan in a window of ``plan_window`` (static) cells a side
-around the UAV (a cell within the LiDAR's sector is seen where the beam nearest its bearing
-ends in it, free where that beam passes through it at least `FREE_MARGIN` before
-its end) and then runs ``plan_sweeps``
-(static) Bellman sweeps of the way, warm-started from the last step's. The first way
-is the straight-line distance, a lower bound of every way; a sweep only raises a
-value towards its way around what has been seen, or lowers it where a cell was seen
-free again (a mover that passed on), so that a few sweeps a step keep the way in step
-with the map while the UAV moves a fraction of a cell.
+around the UAV (a cell within the LiDAR's sector is seen where the beam nearest its
+bearing ends in it, and free where that beam passes through it at least
+`FREE_MARGIN` before its end), then runs ``plan_sweeps`` (static) Bellman sweeps of
+the way, warm-started from the last step's. The first way is the straight-line
+distance, a lower bound of every way; a sweep only raises a value towards its way
+around what has been seen, or lowers it where a cell was seen free again (a mover
+that passed on), so that a sweep a step keeps the way in step with the map while the
+UAV moves a fifth of a cell.
 
 The policy reads how the way falls around it: in `PLAN_DIRECTIONS` directions over the
 full circle from its heading, at `PLAN_RADIUS` m, the way there less the least of
 them, over twice the radius and clipped to [0, 1] (0: the way down; 1: a way at least
-twice the radius longer, or a seen cell), and how far the way exceeds the straight
-line, over `DETOUR_SCALE` m, in [0, 1]. It adds `PLAN_SIZE` (17) entries after the
-proposed state's 83. Nothing privileged enters it: the grid is built from the LiDAR
-alone, the field's size and the goal, which the proposed state already holds.
+twice the radius longer, or a seen cell on the segment out to the point); then how
+far the way exceeds the straight line, over `DETOUR_SCALE` m, in [0, 1]. It adds
+`PLAN_SIZE` (17) entries after the proposed state's 83. Nothing privileged enters it:
+the grid is built from the LiDAR alone, the field's size and the goal, which the
+proposed state already holds.
 """
 
 from __future__ import annotations
@@ -41,6 +43,7 @@ DETOUR_SCALE = 10.0  # m
 FREE_MARGIN = 1.0  # m: a cell this close before a beam's hit is not seen free
 PLAN_SIZE = PLAN_DIRECTIONS + 1
 _FAR = 1e4  # m: no way
+_SIGHT_POINTS = 6  # along each read direction, out to PLAN_RADIUS
 
 
 def _side(params) -> float:
@@ -111,11 +114,25 @@ _MOVES = (
 )
 
 
+def _inflated(seen, k: int):
+    """``seen`` (n, n) bool grown by ``k`` (static) cells, within a disc."""
+    if k <= 0:
+        return seen
+    n = seen.shape[0]
+    p = jnp.pad(seen, k, constant_values=False)
+    out = seen
+    for dx in range(-k, k + 1):
+        for dy in range(-k, k + 1):
+            if (dx or dy) and dx * dx + dy * dy <= k * k + k:
+                out = out | p[k + dx : k + dx + n, k + dy : k + dy + n]
+    return out
+
+
 def _sweeps(way, seen, goal, params):
     """``plan_sweeps`` Bellman sweeps of the way around the seen cells."""
     n, c = params.plan_cells, _side(params)
     to_goal, at_goal = _goal_cells(goal, params)
-    blocked = (seen > 0.5) & ~at_goal
+    blocked = _inflated(seen > 0.5, params.plan_inflate) & ~at_goal
     base = jnp.where(at_goal, to_goal, _FAR)
     open_ = jnp.pad(~blocked, 2, constant_values=False)
 
@@ -180,14 +197,28 @@ def _at(way, points, params):
     return jnp.where(inside, v, _FAR)
 
 
+def _crosses_seen(seen, pos, directions, params):
+    """(PLAN_DIRECTIONS,) whether the segment from ``pos`` out to `PLAN_RADIUS` along
+    each direction (angles, rad) passes a seen cell, checked at `_SIGHT_POINTS` points
+    (every half cell of the default grid)."""
+    n, h, c = params.plan_cells, params.field_half_size, _side(params)
+    t = PLAN_RADIUS * (jnp.arange(1, _SIGHT_POINTS + 1) / _SIGHT_POINTS)
+    unit = jnp.stack([jnp.cos(directions), jnp.sin(directions)], axis=-1)
+    points = pos + t[None, :, None] * unit[:, None, :]
+    idx = jnp.clip(jnp.floor((points + h) / c).astype(jnp.int32), 0, n - 1)
+    return jnp.any(seen[idx[..., 0], idx[..., 1]] > 0.5, axis=-1)
+
+
 def read(grid, pos, yaw, goal, params) -> jnp.ndarray:
     """What the policy sees, (PLAN_SIZE,): the way's rise in each direction, then the
-    detour."""
+    detour. A direction whose segment out to the read point crosses a seen cell reads 1:
+    the way beyond a wall is not the way from here."""
     phi = yaw + jnp.arange(PLAN_DIRECTIONS) * (2 * math.pi / PLAN_DIRECTIONS)
     points = pos + PLAN_RADIUS * jnp.stack([jnp.cos(phi), jnp.sin(phi)], axis=-1)
     ways = _at(grid[..., 1], points, params)
+    ways = jnp.where(_crosses_seen(grid[..., 0], pos, phi, params), _FAR, ways)
     least = jnp.min(ways)
-    rise = jnp.clip((ways - least) / (2 * PLAN_RADIUS), 0.0, 1.0)
+    rise = jnp.where(ways < _FAR / 2, jnp.clip((ways - least) / (2 * PLAN_RADIUS), 0, 1), 1.0)
     straight = jnp.linalg.norm(goal - pos)
     detour = jnp.clip((least + PLAN_RADIUS - straight) / DETOUR_SCALE, 0.0, 1.0)
     return jnp.concatenate([rise, detour[None]])

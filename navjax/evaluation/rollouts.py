@@ -98,14 +98,14 @@ def batch_keys(key: jax.Array, i: int, batch: int) -> jax.Array:
 
 def _program_arg(policy):
     """A policy as a program argument: a pytree whose leaves are its numbers (a plain
-    function is wrapped). A policy with memory (``initial_carry`` and ``step``, such
+    function, not a pytree, is wrapped). A policy with memory (``initial_carry`` and ``step``, such
     as `navjax.classical.Bug`) is one already."""
     if isinstance(policy, Policy) and policy.name:
         policy = policy.replace(name="")  # a label, not the architecture: one program for all
     if hasattr(policy, "initial_carry"):
         return policy
-    if not isinstance(policy, jax.tree_util.Partial) and not hasattr(policy, "params"):
-        policy = jax.tree_util.Partial(policy)
+    if jax.tree_util.treedef_is_leaf(jax.tree_util.tree_structure(policy)):
+        policy = jax.tree_util.Partial(policy)  # a plain callable; a pytree keeps its leaves
     return policy
 
 

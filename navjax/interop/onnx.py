@@ -42,6 +42,8 @@ META_FIELDS = (
     "memory_cells",
     "plan_cells",
     "plan_sweeps",
+    "plan_window",
+    "plan_inflate",
 )
 
 

@@ -178,6 +178,11 @@ def main(argv=None) -> int:
         "episodes (no bound)",
     )
     ap.add_argument("--bounds", default="results/generalise-bounds.json")
+    ap.add_argument(
+        "--add-to",
+        help="a record of this script (its suites): add these policies' rows to it and "
+        "write it back, with its tables (instead of --out)",
+    )
     ap.add_argument("--out", default="results/generalise.json")
     ap.add_argument("--figure", default="results/figures/generalise.png")
     ap.add_argument("--figure-layouts", action="store_true", help="draw the families and stop")
@@ -190,7 +195,7 @@ def main(argv=None) -> int:
             return figure_layouts()
         policies = {Path(r).name: navjax.load_policy(r) for r in args.run}
         if args.mix:
-            return on_mix(args.mix, policies)
+            return on_mix(args.mix, policies, args.follower)
         paths = sorted(HELDOUT_DIR.glob("*.npz"))
         if not paths:
             raise suites.SuiteError(f"{HELDOUT_DIR} holds no suite; run with --build first")
@@ -208,7 +213,23 @@ def main(argv=None) -> int:
     ) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    if args.add_to:
+        try:
+            base = json.loads(Path(args.add_to).read_text())
+            wanted = [r["suite"] for r in base["rows"]]
+        except (OSError, ValueError, KeyError, TypeError) as err:
+            print(f"error: --add-to {args.add_to}: not a record of this script ({err})",
+                  file=sys.stderr)  # fmt: skip
+            return 2
+        loaded = {k: v for k, v in loaded.items() if v.name in wanted}
+        missing = sorted(set(wanted) - {v.name for v in loaded.values()})
+        if missing:
+            print(f"error: --add-to {args.add_to}: holds {missing[0]}, which this command "
+                  "does not fly (give the same --scenarios)", file=sys.stderr)  # fmt: skip
+            return 2
     record = evaluate_all(loaded, policies, args)
+    if args.add_to:
+        record, args.out = merge(base, record), args.add_to
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(record, indent=1))
@@ -222,9 +243,10 @@ def main(argv=None) -> int:
     return 0
 
 
-def on_mix(path: str, policies: dict) -> int:
+def on_mix(path: str, policies: dict, follower: bool = False) -> int:
     """Each policy on a config's training mix: the episodes of its final evaluation
-    (``eval_key(train.eval_seed)``, ``train.eval_episodes`` of them)."""
+    (``eval_key(train.eval_seed)``, ``train.eval_episodes`` of them); with ``follower``
+    the plan follower too."""
     from navjax.evaluation.rollouts import eval_key, evaluate
     from navjax.spec import resolve
 
@@ -232,6 +254,11 @@ def on_mix(path: str, policies: dict) -> int:
     if not spec.cfg.env.mix:
         raise ValueError(f"{path}: env.mix is empty; --mix needs a config with a mix")
     t = spec.cfg.train
+    if follower:
+        policies = {
+            **policies,
+            "plan follower": plan_follower(spec.params.replace(state_space="plan")),
+        }
     lines = [
         f"| policy | Rs (%) on the mix of {path} | Rc (%) | Rl (%) |",
         "| --- | ---: | ---: | ---: |",
@@ -288,6 +315,20 @@ def evaluate_all(loaded: dict, policies: dict, args) -> dict:
         "seconds": time.perf_counter() - t0,
         "machine": machine(),
     }
+
+
+def merge(base: dict, new: dict) -> dict:
+    """``base`` with ``new``'s policies added to each suite's row, before the classical
+    references; ``new``'s command, time and machine go in ``base["added"]``."""
+    by_suite = {r["suite"]: r["policies"] for r in new["rows"]}
+    references = ("bug", "plan follower")
+    for r in base["rows"]:
+        old = r["policies"]
+        learned = {k: v for k, v in old.items() if not k.startswith(references)}
+        rest = {k: v for k, v in old.items() if k.startswith(references)}
+        r["policies"] = {**learned, **by_suite[r["suite"]], **rest}
+    added = {k: new[k] for k in ("argv", "seconds", "machine")}
+    return {**base, "added": [*base.get("added", []), added]}
 
 
 def _f(x, digits=1) -> str:

@@ -43,12 +43,20 @@ ADDED_OFF = {
         "fast",
         "fast-mjx",
         "generalist",
+        "generalist-plan",
         "navjax",
     ],  # fmt: skip
 )
 def test_shipped_configs_load(name):
     cfg = config.load(CONFIGS / f"{name}.yaml")
     assert cfg.name == name
+
+
+def test_the_plan_generalist_is_the_generalist_with_the_plan():
+    plan = config.to_dict(config.load(CONFIGS / "generalist-plan.yaml"))
+    base = config.to_dict(config.load(CONFIGS / "generalist.yaml"))
+    assert plan["env"].pop("state_space") == "plan" and base["env"].pop("state_space") == "proposed"
+    assert {**plan, "name": "generalist"} == base
 
 
 def test_fast_yaml_is_the_default():

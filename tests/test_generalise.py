@@ -178,3 +178,82 @@ def test_the_readme_table_is_every_shipped_policy_on_the_suites(gen):
     assert shipped <= set(rows)
     for name in sorted(shipped) + ["the bound"]:
         assert rows[name] in readme, rows[name]
+
+
+def test_policies_added_to_a_record_go_before_the_references(gen):
+    row = {"Rs": 1.0}
+    base = {"argv": ["--bug"], "rows": [{"suite": "a", "policies": {"p": row, "bug": row}}]}
+    new = {
+        "argv": ["--run", "q"],
+        "seconds": 3.0,
+        "machine": {"cpu": "x"},
+        "rows": [{"suite": "a", "policies": {"q": {"Rs": 2.0}}}],
+    }
+    merged = gen.merge(base, new)
+    assert list(merged["rows"][0]["policies"]) == ["p", "q", "bug"]
+    assert merged["argv"] == ["--bug"] and merged["added"][0]["argv"] == ["--run", "q"]
+    assert gen.merge(merged, new)["added"][1]["seconds"] == 3.0
+
+
+FAMILIES = ("wall-clutter", "shelves-clutter", "corridor-clutter", "rooms-clutter",
+            "cup-clutter", "dead-end", "shelves-movers")  # fmt: skip
+
+
+def _plan_record():
+    import json
+
+    rows = json.loads((ROOT / "results" / "generalise-plan.json").read_text())["rows"]
+    got: dict = {}
+    for r in rows:
+        for name, p in r["policies"].items():
+            got.setdefault(name, {})[r["suite"]] = p
+    return got
+
+
+def _means(d):
+    held = [d[n]["Rs"] for n in d if n.startswith("heldout/")]
+    paper = [d[n]["Rs"] for n in d if n.startswith(("density-", "dynamic-"))]
+    assert len(held) == 10 and len(paper) == 10
+    fam = sum(d[n]["Rs"] for n in FAMILIES) / len(FAMILIES)
+    return fam, sum(held) / 10, sum(paper) / 10
+
+
+@pytest.mark.parametrize(
+    ("folder", "label"),
+    [
+        ("generalist-seed0", "as shipped"),
+        ("generalist-seed1", "as shipped"),
+        ("generalist-plan-seed0", "`env.state_space=plan`"),
+        ("generalist-plan-seed1", "`env.state_space=plan`"),
+    ],
+)
+def test_the_plan_table_is_the_runs_and_their_evaluation(folder, label):
+    """docs/generalisation.md's plan table: each run's own evaluation on its mix
+    (summary.json) and its means in results/generalise-plan.json; the plan runs'
+    policies read the plan."""
+    import json
+
+    run = ROOT / "results" / "policies" / folder
+    ev = json.loads((run / "summary.json").read_text())["eval"]
+    fam, held, paper = _means(_plan_record()[folder])
+    lo, hi = ev["Rs"]["ci95"]
+    row = (
+        f"| {label} | {folder[-1]} | {ev['Rs']['value']:.1f} [{lo:.1f}, {hi:.1f}] | "
+        f"{ev['Rc']['value']:.1f} | {ev['Rl']['value']:.1f} | {fam:.1f} | {held:.1f} | "
+        f"{paper:.1f} |"
+    )
+    assert row in (ROOT / "docs" / "generalisation.md").read_text()
+    space = config.load(run / "config.yaml").env.state_space
+    assert space == ("plan" if "plan" in folder else "proposed")
+
+
+def test_the_references_table_is_the_record():
+    got = _plan_record()
+    text = (ROOT / "docs" / "generalisation.md").read_text()
+    for name, label in (
+        ("bug", "DistBug, 500 steps"),
+        ("plan follower", "the plan follower, 500 steps"),
+    ):
+        fam, held, paper = _means(got[name])
+        share = sum(got[name][n]["of_bound"] for n in got[name] if n.startswith("heldout/")) / 10
+        assert f"| {label} | {fam:.1f} | {held:.1f} ({share:.0f}) | {paper:.1f} |" in text

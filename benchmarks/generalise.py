@@ -237,7 +237,7 @@ def main(argv=None) -> int:
     out.with_suffix(".md").write_text(tables + "\n")
     print(tables)
     figure(record, Path(args.figure))
-    m = record["machine"]
+    m = record["added"][-1]["machine"] if args.add_to else record["machine"]
     print(f"\n{m['cpu']}, {m['cores']} cores, f32 matmul {m['matmul_gflops']} GFLOP/s; "
           f"wrote {out} and {args.figure}")  # fmt: skip
     return 0
@@ -264,7 +264,9 @@ def on_mix(path: str, policies: dict, follower: bool = False) -> int:
         "| --- | ---: | ---: | ---: |",
     ]
     for name, policy in policies.items():
-        params = spec.params.replace(episode=0.0, state_space=policy.state_space)
+        params = spec.params.replace(
+            episode=0.0, state_space=policy.state_space, **dict(getattr(policy, "env_fields", ()))
+        )
         r = evaluate(policy, params, eval_key(t.eval_seed), t.eval_episodes, width=200)
         lines.append(f"| {name} | " + " | ".join(
             f"{r[k]['value']:.1f} [{r[k]['ci95'][0]:.1f}, {r[k]['ci95'][1]:.1f}]"

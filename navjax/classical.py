@@ -38,6 +38,8 @@ from navjax.env import EnvParams
 from navjax.env.dynamics import wrap_angle
 from navjax.env.lidar import beam_angles
 from navjax.env.observation import goal_index, observation_scales
+from navjax.env.params import observation_size
+from navjax.env.plan import FOLLOWER_NUMBERS, PLAN_DIRECTIONS, follow, steer
 
 GO, FOLLOW = 0, 1
 # Fields that `bug` sets from the params, not from its numbers.
@@ -137,19 +139,7 @@ class Bug:
 
     def _command(self, beams, target):
         """The action that turns by ``target`` and flies as fast as the way ahead allows."""
-        return _fly(self, beams, target)
-
-
-def _fly(c, beams, target, slow=1.0):
-    """The action of a controller ``c`` (angles, turn_gain, slow_turn, slow_ahead) that
-    turns by ``target`` (rad) and flies as fast as the way ahead allows, times ``slow``."""
-    theta = c.angles
-    ahead = jnp.min(jnp.where(jnp.abs(theta) <= 0.35, beams, 1e3), axis=-1)
-    yaw = jnp.clip(c.turn_gain * target, -1.0, 1.0)
-    aligned = jnp.clip(1.0 - jnp.abs(target) / c.slow_turn, 0.0, 1.0)
-    room = jnp.clip((ahead - 0.3) / c.slow_ahead, 0.0, 1.0)
-    speed = aligned * room * slow
-    return jnp.stack([2.0 * speed - 1.0, yaw], axis=-1)
+        return steer(self.angles, beams, target, self.turn_gain, self.slow_turn, self.slow_ahead)
 
 
 def bug(params: EnvParams, **numbers) -> Bug:
@@ -181,47 +171,23 @@ class PlanFollower:
 
     scales: jnp.ndarray
     angles: jnp.ndarray
-    keep: float = 0.6
-    push: float = 1.2
-    turn_gain: float = 2.0
-    slow_turn: float = 2.0
-    slow_ahead: float = 0.5
+    keep: float = FOLLOWER_NUMBERS["keep"]
+    push: float = FOLLOWER_NUMBERS["push"]
+    turn_gain: float = FOLLOWER_NUMBERS["turn_gain"]
+    slow_turn: float = FOLLOWER_NUMBERS["slow_turn"]
+    slow_ahead: float = FOLLOWER_NUMBERS["slow_ahead"]
     num_beams: int = struct.field(pytree_node=False, default=25)
     state_space: str = struct.field(pytree_node=False, default="plan")
     name: str = struct.field(pytree_node=False, default="plan follower")
 
     def __call__(self, obs: jnp.ndarray) -> jnp.ndarray:
         """Actions (..., 2) for observations (..., 100)."""
-        from navjax.env.plan import PLAN_DIRECTIONS
-
         raw = obs * self.scales
         b = self.num_beams
-        beams = raw[..., 0 : 2 * b : 2]
-        start = observation_size_proposed(b)
+        start = observation_size("proposed", b)
         rise = raw[..., start : start + PLAN_DIRECTIONS]
-        # The least rise, refined by a parabola through it and its two neighbours.
-        k = jnp.argmin(rise, axis=-1)
-        at = lambda j: jnp.take_along_axis(rise, (j % PLAN_DIRECTIONS)[..., None], -1)[..., 0]  # noqa: E731
-        lo, mid, hi = at(k - 1), at(k), at(k + 1)
-        curve = lo - 2 * mid + hi
-        shift = jnp.where(curve > 1e-6, jnp.clip(0.5 * (lo - hi) / curve, -0.5, 0.5), 0.0)
-        target = wrap_angle((k + shift) * (2 * jnp.pi / PLAN_DIRECTIONS))
-        # Off the nearest surface in front when it is nearer than ``keep``: turned away
-        # by up to ``push`` rad, and slowed.
-        front = jnp.abs(self.angles) < jnp.pi / 2
-        masked = jnp.where(front, beams, 1e3)
-        i = jnp.argmin(masked, axis=-1)
-        nearest = jnp.minimum(jnp.take_along_axis(masked, i[..., None], -1)[..., 0], 1e3)
-        close = jnp.clip((self.keep - nearest) / (self.keep - 0.25), 0.0, 1.0)
-        target = wrap_angle(target - jnp.sign(self.angles[i]) * close * self.push)
-        return _fly(self, beams, target, slow=1.0 - 0.7 * close)
-
-
-def observation_size_proposed(num_beams: int) -> int:
-    """Where the entries after the proposed state begin."""
-    from navjax.env.params import observation_size
-
-    return observation_size("proposed", num_beams)
+        numbers = {k: getattr(self, k) for k in FOLLOWER_NUMBERS}
+        return follow(self.angles, raw[..., 0 : 2 * b : 2], rise, **numbers)
 
 
 def plan_follower(params: EnvParams, **numbers) -> PlanFollower:
@@ -229,7 +195,7 @@ def plan_follower(params: EnvParams, **numbers) -> PlanFollower:
     keep, push, turn_gain, slow_turn and slow_ahead by name."""
     if params.state_space != "plan":
         raise ValueError(f"plan_follower reads state_space='plan', not {params.state_space!r}")
-    names = {"keep", "push", "turn_gain", "slow_turn", "slow_ahead"}
+    names = set(FOLLOWER_NUMBERS)
     unknown = sorted(set(numbers) - names)
     if unknown:
         raise ValueError(f"plan_follower: unknown number {unknown[0]!r}")

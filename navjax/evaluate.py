@@ -139,9 +139,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.suite:
             where = suite_lib.load(args.suite)
         else:
-            where = navjax.make_env(
-                args.scenario, state_space=policy.state_space, dynamics=args.dynamics
-            )
+            where = navjax.make_env(args.scenario, dynamics=args.dynamics, **policy.env_overrides())
     except (PolicyError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

@@ -34,12 +34,31 @@ class PolicyError(RuntimeError):
     """A missing, partial or mismatched policy checkpoint; the message says which."""
 
 
+# Environment fields whose values a policy's observation or action depends on beyond
+# its state space: a policy is flown with its run's values of them.
+POLICY_ENV_FIELDS = (
+    "memory_cells",
+    "memory_decay",
+    "plan_cells",
+    "plan_window",
+    "plan_sweeps",
+    "plan_inflate",
+    "residual",
+)
+
+
 @struct.dataclass
 class Policy:
     params: Any
     agent: Any = struct.field(pytree_node=False)
     state_space: str = struct.field(pytree_node=False)
     name: str = struct.field(pytree_node=False, default="")
+    env_fields: tuple = struct.field(pytree_node=False, default=())
+
+    def env_overrides(self) -> dict:
+        """The environment fields this policy flies under: its state space and its
+        run's values of `POLICY_ENV_FIELDS` (``params.replace(**policy.env_overrides())``)."""
+        return {"state_space": self.state_space, **dict(self.env_fields)}
 
     def __call__(self, obs):
         """Deterministic action(s) in [-1, 1]^2 for observation(s) (..., obs_size)."""
@@ -68,11 +87,21 @@ class RecurrentPolicy(Policy):
         return self.agent.policy_step(self.params, carry, obs)
 
 
-def make_policy(params: Any, agent: Any, state_space: str, name: str = "") -> Policy:
+def make_policy(
+    params: Any, agent: Any, state_space: str, name: str = "", env_fields: dict | None = None
+) -> Policy:
     """The `Policy` of an agent's actor parameters: a `RecurrentPolicy` where the
-    agent is recurrent."""
+    agent is recurrent. ``env_fields``: the run's values of `POLICY_ENV_FIELDS` that
+    differ from the defaults."""
     kind = RecurrentPolicy if getattr(agent, "recurrent", False) else Policy
-    return kind(params=params, agent=agent, state_space=state_space, name=name)
+    fields = tuple(sorted((env_fields or {}).items()))
+    return kind(params=params, agent=agent, state_space=state_space, name=name, env_fields=fields)
+
+
+def policy_env_fields(cfg) -> dict:
+    """A config's values of `POLICY_ENV_FIELDS` (those it sets in ``env.params``)."""
+    given = dict(cfg.env.params or {})
+    return {k: given[k] for k in POLICY_ENV_FIELDS if k in given}
 
 
 def nonfinite_leaf(params: Any) -> str | None:
@@ -140,7 +169,7 @@ def load_policy(run_dir: str | Path) -> Policy:
         )
     # Device arrays, as a trained actor's: programs taking a policy compile once for both.
     params = jax.device_put(params)
-    return make_policy(params, agent, cfg.env.state_space, cfg.name)
+    return make_policy(params, agent, cfg.env.state_space, cfg.name, policy_env_fields(cfg))
 
 
 def _read_config(path: Path) -> tuple[config_lib.Config, Path]:

@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 
 from navjax.env import dynamics, geodesic, geometry, memory, observation, plan, reward, scene
-from navjax.env.lidar import lidar, sense
+from navjax.env.lidar import beam_angles, lidar, sense
 from navjax.env.params import MIX_FIELDS, EnvParams
 from navjax.env.state import EnvState
 
@@ -47,6 +47,15 @@ def _memory_start(pos, yaw, goal, beams, params):
     if params.state_space == "plan":
         return plan.initial(pos, yaw, goal, beams, params)
     return None
+
+
+def _corrected(state, action, params):
+    """``residual``: the plan follower's command at ``state``, plus the policy's
+    ``action`` times ``params.residual``, clipped to [-1, 1]^2."""
+    rise = plan.read(state.memory, state.pos, state.yaw, state.goal, params)
+    rise = rise[: plan.PLAN_DIRECTIONS]
+    base = plan.follow(beam_angles(params), state.beam_distances, rise, **plan.FOLLOWER_NUMBERS)
+    return jnp.clip(base + params.residual * action, -1.0, 1.0)
 
 
 def _one_env(state) -> None:
@@ -142,6 +151,8 @@ class NavEnv:
         steps, and the LiDAR and clearance are measured at the body's planar pose."""
         del key
         _one_env(state)
+        if params.residual > 0:  # static: the action corrects the plan follower's
+            action = _corrected(state, dynamics.sanitize_action(action), params)
         v_lin, v_yaw = dynamics.action_to_velocity(action, params)
         a_lin, a_yaw = dynamics.accelerations(
             v_lin, v_yaw, state.v_lin, state.v_yaw, state.t == 0, params.dt

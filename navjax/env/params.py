@@ -162,6 +162,9 @@ class EnvParams:
         cells, of the window around the UAV where a scan is read into the plan's map
         (31: the 3.5 m range at 0.25 m cells); plan_inflate: the cells by which seen
         cells grow before the way is planned round them (1).
+      residual (ours; static): 0, or with ``state_space="plan"`` the weight of the
+        policy's action as a correction to the plan follower's: the command flown is
+        clip(follow + residual * action), the follower's from `navjax.env.plan.follow`.
       ablate: parts of the proposed state to zero, comma-separated from "beam_angles",
         "yaw", "deltas" (ablation studies; the observation keeps its size).
       reward_schedule: "dynamic", "model1", "model2" or "fixed".
@@ -248,6 +251,7 @@ class EnvParams:
     plan_sweeps: int = struct.field(pytree_node=False, default=1)
     plan_window: int = struct.field(pytree_node=False, default=31)
     plan_inflate: int = struct.field(pytree_node=False, default=1)
+    residual: float = struct.field(pytree_node=False, default=0.0)
 
     @property
     def may_move(self) -> jnp.ndarray:
@@ -384,6 +388,13 @@ def check_relations(p: EnvParams, scenario: str) -> None:
         raise ValueError(f"{scenario}: plan_cells={p.plan_cells} must be in [2, 400]")
     if not 1 <= p.plan_sweeps <= 64:
         raise ValueError(f"{scenario}: plan_sweeps={p.plan_sweeps} must be in [1, 64]")
+    if not 0 <= p.residual <= 2:
+        raise ValueError(f"{scenario}: residual={p.residual} must be in [0, 2]")
+    if p.residual > 0 and p.state_space != "plan":
+        raise ValueError(
+            f"{scenario}: residual={p.residual} corrects the plan follower, which reads "
+            f"state_space='plan', not {p.state_space!r}"
+        )
     if not 0 <= p.plan_inflate <= 8:
         raise ValueError(f"{scenario}: plan_inflate={p.plan_inflate} must be in [0, 8]")
     need = window_needed(float(p.field_half_size), float(p.range_max), p.plan_cells)

@@ -311,6 +311,9 @@ def run(
     ``dynamics``."""
 
     params = suite.params_for(policy.state_space, dynamics)
+    extra = dict(getattr(policy, "env_fields", ()))  # a `navjax.Policy`'s run's values
+    if extra:
+        params = params.replace(**extra)
     return run_scenes(policy, NavEnv(), params, suite.scenes, batch)
 
 

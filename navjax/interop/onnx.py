@@ -71,6 +71,12 @@ def to_onnx_model(policy: Policy, scenario: str = "train"):
             f"{policy.name or 'the policy'} is recurrent (agent.gru={policy.agent.units}): "
             "ONNX export takes feed-forward policies"
         )
+    if dict(policy.env_fields).get("residual"):
+        raise ExportError(
+            f"{policy.name or 'the policy'} corrects the plan follower "
+            f"(env.params.residual={dict(policy.env_fields)['residual']}): its action is not "
+            "the command; ONNX export takes policies that command the UAV themselves"
+        )
     to_onnx = _quiet_jax2onnx()
     _, params = navjax.make_env(scenario, state_space=policy.state_space)
     size = int(params.observation_size)

@@ -132,3 +132,13 @@ def test_export_errors_are_one_line(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.startswith("error: no such run") and err.count("\n") == 1
     assert not (tmp_path / "p.onnx").exists()
+
+
+def test_a_policy_that_corrects_the_plan_follower_is_not_exported_to_onnx():
+    from navjax.interop.onnx import ExportError, to_onnx_model
+    from navjax.policy import make_policy
+
+    policy = make_policy({}, None, "plan", "res", {"residual": 1.0})
+    assert policy.env_overrides() == {"state_space": "plan", "residual": 1.0}
+    with pytest.raises(ExportError, match="corrects the plan follower"):
+        to_onnx_model(policy)

@@ -257,3 +257,48 @@ def test_the_references_table_is_the_record():
         fam, held, paper = _means(got[name])
         share = sum(got[name][n]["of_bound"] for n in got[name] if n.startswith("heldout/")) / 10
         assert f"| {label} | {fam:.1f} | {held:.1f} ({share:.0f}) | {paper:.1f} |" in text
+
+
+@pytest.mark.parametrize(
+    ("folder", "label"),
+    [
+        ("residual/residual1-seed0", "`residual=1.0`"),
+        ("residual/residual1-seed1", "`residual=1.0`"),
+        ("policies/generalist-residual-seed0", "`residual=0.3 agent.init_alpha=0.05` (as shipped)"),
+        ("policies/generalist-residual-seed1", "`residual=0.3 agent.init_alpha=0.05` (as shipped)"),
+    ],
+)
+def test_the_residual_table_is_the_runs(folder, label):
+    """docs/generalisation.md's residual table: each run's own evaluation on its mix,
+    and the residual weight its policy carries."""
+    import json
+
+    run = ROOT / "results" / folder
+    ev = json.loads((run / "summary.json").read_text())["eval"]
+    lo, hi = ev["Rs"]["ci95"]
+    row = (
+        f"| {label} | {folder[-1]} | {ev['Rs']['value']:.1f} [{lo:.1f}, {hi:.1f}] | "
+        f"{ev['Rc']['value']:.1f} | {ev['Rl']['value']:.1f} |"
+    )
+    assert row in (ROOT / "docs" / "generalisation.md").read_text()
+    cfg = config.load(run / "config.yaml")
+    assert cfg.env.params["residual"] == (1.0 if "residual1" in folder else 0.3)
+    assert cfg.env.state_space == "plan"
+
+
+def test_the_residual_summary_is_the_record():
+    import json
+
+    rows = json.loads((ROOT / "results" / "generalise-residual.json").read_text())["rows"]
+    got: dict = {}
+    for r in rows:
+        for name, p in r["policies"].items():
+            got.setdefault(name, {})[r["suite"]] = p
+    text = (ROOT / "docs" / "generalisation.md").read_text()
+    for name, d in got.items():
+        fam, held, paper = _means(d)
+        share = sum(d[n]["of_bound"] for n in d if n.startswith("heldout/")) / 10
+        movers = f"{d['dynamic-4']['Rs']:.1f} / {d['dynamic-5']['Rs']:.1f}"
+        label = "the plan follower" if name == "plan follower" else name
+        row = f"| {label} | {fam:.1f} | {held:.1f} ({share:.0f}) | {paper:.1f} | {movers} |"
+        assert row in text, row

@@ -142,14 +142,19 @@ class Bug:
         return steer(self.angles, beams, target, self.turn_gain, self.slow_turn, self.slow_ahead)
 
 
+def _numbers(who: str, numbers: dict, names) -> dict:
+    """``numbers`` as floats; ValueError naming the first that ``who`` does not have."""
+    unknown = sorted(set(numbers) - set(names))
+    if unknown:
+        raise ValueError(f"{who}: unknown number {unknown[0]!r}")
+    return {k: float(v) for k, v in numbers.items()}
+
+
 def bug(params: EnvParams, **numbers) -> Bug:
     """DistBug for the observation and limits of ``params``; ``numbers`` override its
     thresholds by name (blocked, wall, step_back, sector, turn_gain, detour, slow_turn,
     slow_ahead)."""
-    names = {f.name for f in dataclasses.fields(Bug) if f.name not in _SET}
-    unknown = sorted(set(numbers) - names)
-    if unknown:
-        raise ValueError(f"bug: unknown number {unknown[0]!r}")
+    names = [f.name for f in dataclasses.fields(Bug) if f.name not in _SET]
     return Bug(
         scales=observation_scales(params),
         angles=beam_angles(params),
@@ -157,7 +162,7 @@ def bug(params: EnvParams, **numbers) -> Bug:
         max_yaw_rate=float(params.max_yaw_rate),
         state_space=params.state_space,
         num_beams=int(params.num_beams),
-        **{k: float(v) for k, v in numbers.items()},
+        **_numbers("bug", numbers, names),
     )
 
 
@@ -166,8 +171,8 @@ class PlanFollower:
     """A classical reference on ``state_space="plan"``: turn along the way planned on
     the map the LiDAR has built (`navjax.env.plan`) and fly as fast as the way ahead
     allows, turned off (by up to ``push`` rad) and slowed by a surface in front nearer
-    than ``keep`` m. Feed-forward: the memory is
-    the environment's map. Its numbers (m, rad) are pytree leaves."""
+    than ``keep`` m. Feed-forward: the memory is the environment's map. Its numbers
+    (m, rad) are pytree leaves."""
 
     scales: jnp.ndarray
     angles: jnp.ndarray
@@ -195,13 +200,9 @@ def plan_follower(params: EnvParams, **numbers) -> PlanFollower:
     keep, push, turn_gain, slow_turn and slow_ahead by name."""
     if params.state_space != "plan":
         raise ValueError(f"plan_follower reads state_space='plan', not {params.state_space!r}")
-    names = set(FOLLOWER_NUMBERS)
-    unknown = sorted(set(numbers) - names)
-    if unknown:
-        raise ValueError(f"plan_follower: unknown number {unknown[0]!r}")
     return PlanFollower(
         scales=observation_scales(params),
         angles=beam_angles(params),
         num_beams=int(params.num_beams),
-        **{k: float(v) for k, v in numbers.items()},
+        **_numbers("plan_follower", numbers, FOLLOWER_NUMBERS),
     )

@@ -126,6 +126,16 @@ def test_a_short_check_reads_the_bounds_of_a_longer_one(gen, monkeypatch):
         assert got["possible"] == [False] * 3 and got["shortest"] == [None] * 3
 
 
+def _mix_cells(run) -> str:
+    """A run's own final evaluation on its mix as table cells: Rs [interval] | Rc | Rl."""
+    import json
+
+    ev = json.loads((run / "summary.json").read_text())["eval"]
+    lo, hi = ev["Rs"]["ci95"]
+    rs, rc, rl = (ev[k]["value"] for k in ("Rs", "Rc", "Rl"))
+    return f"{rs:.1f} [{lo:.1f}, {hi:.1f}] | {rc:.1f} | {rl:.1f}"
+
+
 @pytest.mark.parametrize(
     ("folder", "label"),
     [
@@ -142,7 +152,6 @@ def test_the_margin_table_is_the_runs_and_their_evaluation(folder, label):
     import json
 
     run = ROOT / "results" / "policies" / folder
-    ev = json.loads((run / "summary.json").read_text())["eval"]
     rows = json.loads((ROOT / "results" / "generalise-margin.json").read_text())["rows"]
     got = {r["suite"]: r["policies"][folder] for r in rows}
 
@@ -155,10 +164,8 @@ def test_the_margin_table_is_the_runs_and_their_evaluation(folder, label):
     fam = {
         n: f"{got[n]['Rs']:.1f} / {got[n]['Rc']:.1f}" for n in ("corridor-clutter", "rooms-clutter")
     }
-    lo, hi = ev["Rs"]["ci95"]
     row = (
-        f"| {label} | {folder[-1]} | {ev['Rs']['value']:.1f} [{lo:.1f}, {hi:.1f}] | "
-        f"{ev['Rc']['value']:.1f} | {ev['Rl']['value']:.1f} | {fam['corridor-clutter']} | "
+        f"| {label} | {folder[-1]} | {_mix_cells(run)} | {fam['corridor-clutter']} | "
         f"{fam['rooms-clutter']} | {mean(held):.1f} | {mean(paper):.1f} |"
     )
     assert row in (ROOT / "docs" / "generalisation.md").read_text()
@@ -199,10 +206,11 @@ FAMILIES = ("wall-clutter", "shelves-clutter", "corridor-clutter", "rooms-clutte
             "cup-clutter", "dead-end", "shelves-movers")  # fmt: skip
 
 
-def _plan_record():
+def _plan_record(name: str = "generalise-plan.json") -> dict:
+    """A record's rows by policy, then suite."""
     import json
 
-    rows = json.loads((ROOT / "results" / "generalise-plan.json").read_text())["rows"]
+    rows = json.loads((ROOT / "results" / name).read_text())["rows"]
     got: dict = {}
     for r in rows:
         for name, p in r["policies"].items():
@@ -231,17 +239,9 @@ def test_the_plan_table_is_the_runs_and_their_evaluation(folder, label):
     """docs/generalisation.md's plan table: each run's own evaluation on its mix
     (summary.json) and its means in results/generalise-plan.json; the plan runs'
     policies read the plan."""
-    import json
-
     run = ROOT / "results" / "policies" / folder
-    ev = json.loads((run / "summary.json").read_text())["eval"]
     fam, held, paper = _means(_plan_record()[folder])
-    lo, hi = ev["Rs"]["ci95"]
-    row = (
-        f"| {label} | {folder[-1]} | {ev['Rs']['value']:.1f} [{lo:.1f}, {hi:.1f}] | "
-        f"{ev['Rc']['value']:.1f} | {ev['Rl']['value']:.1f} | {fam:.1f} | {held:.1f} | "
-        f"{paper:.1f} |"
-    )
+    row = f"| {label} | {folder[-1]} | {_mix_cells(run)} | {fam:.1f} | {held:.1f} | {paper:.1f} |"
     assert row in (ROOT / "docs" / "generalisation.md").read_text()
     space = config.load(run / "config.yaml").env.state_space
     assert space == ("plan" if "plan" in folder else "proposed")
@@ -271,15 +271,8 @@ def test_the_references_table_is_the_record():
 def test_the_residual_table_is_the_runs(folder, label):
     """docs/generalisation.md's residual table: each run's own evaluation on its mix,
     and the residual weight its policy carries."""
-    import json
-
     run = ROOT / "results" / folder
-    ev = json.loads((run / "summary.json").read_text())["eval"]
-    lo, hi = ev["Rs"]["ci95"]
-    row = (
-        f"| {label} | {folder[-1]} | {ev['Rs']['value']:.1f} [{lo:.1f}, {hi:.1f}] | "
-        f"{ev['Rc']['value']:.1f} | {ev['Rl']['value']:.1f} |"
-    )
+    row = f"| {label} | {folder[-1]} | {_mix_cells(run)} |"
     assert row in (ROOT / "docs" / "generalisation.md").read_text()
     cfg = config.load(run / "config.yaml")
     assert cfg.env.params["residual"] == (1.0 if "residual1" in folder else 0.3)
@@ -287,13 +280,7 @@ def test_the_residual_table_is_the_runs(folder, label):
 
 
 def test_the_residual_summary_is_the_record():
-    import json
-
-    rows = json.loads((ROOT / "results" / "generalise-residual.json").read_text())["rows"]
-    got: dict = {}
-    for r in rows:
-        for name, p in r["policies"].items():
-            got.setdefault(name, {})[r["suite"]] = p
+    got = _plan_record("generalise-residual.json")
     text = (ROOT / "docs" / "generalisation.md").read_text()
     for name, d in got.items():
         fam, held, paper = _means(d)

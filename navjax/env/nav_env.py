@@ -49,9 +49,20 @@ def _memory_start(pos, yaw, goal, beams, params):
     return None
 
 
+def _memory_next(state, pos, yaw, beams, params):
+    """The state's memory field after a step to ``pos``, ``yaw`` with ``beams``."""
+    if params.state_space == "plan":
+        return plan.update(state.memory, pos, yaw, state.goal, beams, params)
+    return memory.update(state.memory, pos, yaw, beams, params)
+
+
 def _corrected(state, action, params):
-    """``residual``: the plan follower's command at ``state``, plus the policy's
-    ``action`` times ``params.residual``, clipped to [-1, 1]^2."""
+    """The command: ``action`` itself, or with ``params.residual`` (static) > 0 the plan
+    follower's command at ``state`` plus ``action`` times the residual, clipped to
+    [-1, 1]^2."""
+    if params.residual <= 0:
+        return action
+    action = dynamics.sanitize_action(action)
     rise = plan.read(state.memory, state.pos, state.yaw, state.goal, params)
     rise = rise[: plan.PLAN_DIRECTIONS]
     base = plan.follow(beam_angles(params), state.beam_distances, rise, **plan.FOLLOWER_NUMBERS)
@@ -151,8 +162,7 @@ class NavEnv:
         steps, and the LiDAR and clearance are measured at the body's planar pose."""
         del key
         _one_env(state)
-        if params.residual > 0:  # static: the action corrects the plan follower's
-            action = _corrected(state, dynamics.sanitize_action(action), params)
+        action = _corrected(state, action, params)
         v_lin, v_yaw = dynamics.action_to_velocity(action, params)
         a_lin, a_yaw = dynamics.accelerations(
             v_lin, v_yaw, state.v_lin, state.v_yaw, state.t == 0, params.dt
@@ -209,14 +219,8 @@ class NavEnv:
             path_length=state.path_length + flown,
             body=body,
         )
-        if params.state_space == "memory":
-            new_state = new_state.replace(
-                memory=memory.update(state.memory, pos, yaw, beams, params)
-            )
-        elif params.state_space == "plan":
-            new_state = new_state.replace(
-                memory=plan.update(state.memory, pos, yaw, state.goal, beams, params)
-            )
+        if state.memory is not None:
+            new_state = new_state.replace(memory=_memory_next(state, pos, yaw, beams, params))
         info = {
             "outcome": outcome,
             "truncated": timeout,

@@ -22,7 +22,7 @@ from flax import struct
 
 from navjax.env.layouts import check_layout, keep_outs
 from navjax.env.memory import MEMORY_SIZE
-from navjax.env.plan import PLAN_SIZE, window_needed
+from navjax.env.plan import PLAN_SIZE, check_plan
 
 if TYPE_CHECKING:
     from navjax.env.geometry import Scene
@@ -152,19 +152,12 @@ class EnvParams:
     Static fields (shapes and code paths)
       max_cylinders, max_boxes: obstacle slots; slots [0, max_cylinders) hold
         cylinders and the rest boxes. num_beams: LiDAR beams (25).
-      state_space: "baseline" (31), "proposed" (83), "memory" (ours: 155, the
-        proposed state then a map-like memory of past LiDAR hits and visits read
-        around the UAV, `navjax.env.memory`) or "plan" (ours: 100, the proposed state
-        then how a way to the goal planned on the seen map falls around the UAV,
-        `navjax.env.plan`); memory_cells: that memory's grid, cells a side (40: 0.5 m
-        cells on the 20 m field); plan_cells: the plan's grid (80: 0.25 m cells);
-        plan_sweeps: the plan's Bellman sweeps a step (1); plan_window: the side, in
-        cells, of the window around the UAV where a scan is read into the plan's map
-        (31: the 3.5 m range at 0.25 m cells); plan_inflate: the cells by which seen
-        cells grow before the way is planned round them (1).
-      residual (ours; static): 0, or with ``state_space="plan"`` the weight of the
-        policy's action as a correction to the plan follower's: the command flown is
-        clip(follow + residual * action), the follower's from `navjax.env.plan.follow`.
+      state_space: "baseline" (31), "proposed" (83), "memory" (ours: 155,
+        `navjax.env.memory`) or "plan" (ours: 100, `navjax.env.plan`). memory_cells
+        (40: 0.5 m cells); plan_cells (80: 0.25 m), plan_sweeps (1), plan_window (31),
+        plan_inflate (1): the plan's grid, sweeps a step, scan window and growth of
+        seen cells. residual (ours): 0, or with "plan" the weight of the policy's
+        action as a correction to the plan follower's command (`navjax.env.plan`).
       ablate: parts of the proposed state to zero, comma-separated from "beam_angles",
         "yaw", "deltas" (ablation studies; the observation keeps its size).
       reward_schedule: "dynamic", "model1", "model2" or "fixed".
@@ -384,25 +377,7 @@ def check_relations(p: EnvParams, scenario: str) -> None:
         raise ValueError(f"{scenario}: memory_decay={p.memory_decay} must be in [0, 1]")
     if not 2 <= p.memory_cells <= 400:
         raise ValueError(f"{scenario}: memory_cells={p.memory_cells} must be in [2, 400]")
-    if not 2 <= p.plan_cells <= 400:
-        raise ValueError(f"{scenario}: plan_cells={p.plan_cells} must be in [2, 400]")
-    if not 1 <= p.plan_sweeps <= 64:
-        raise ValueError(f"{scenario}: plan_sweeps={p.plan_sweeps} must be in [1, 64]")
-    if not 0 <= p.residual <= 2:
-        raise ValueError(f"{scenario}: residual={p.residual} must be in [0, 2]")
-    if p.residual > 0 and p.state_space != "plan":
-        raise ValueError(
-            f"{scenario}: residual={p.residual} corrects the plan follower, which reads "
-            f"state_space='plan', not {p.state_space!r}"
-        )
-    if not 0 <= p.plan_inflate <= 8:
-        raise ValueError(f"{scenario}: plan_inflate={p.plan_inflate} must be in [0, 8]")
-    need = window_needed(float(p.field_half_size), float(p.range_max), p.plan_cells)
-    if p.state_space == "plan" and min(p.plan_window, p.plan_cells) < need:
-        raise ValueError(
-            f"{scenario}: plan_window={p.plan_window} must be at least {need} cells: the "
-            f"LiDAR's {float(p.range_max)} m at plan_cells={p.plan_cells}"
-        )
+    check_plan(p, scenario)
     if p.range_min >= p.range_max:
         raise ValueError(f"{scenario}: range_min={p.range_min} must be below range_max")
     if p.num_beams < 2:

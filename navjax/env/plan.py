@@ -63,6 +63,25 @@ def window_needed(field_half_size: float, range_max: float, cells: int) -> int:
     return min(cells, 2 * math.ceil(range_max / c) + 3)
 
 
+def check_plan(p, scenario: str) -> None:
+    """The plan's fields and ``residual``; ValueError naming the first that is wrong."""
+    for name, lo, hi in (("plan_cells", 2, 400), ("plan_sweeps", 1, 64),
+                         ("plan_inflate", 0, 8), ("residual", 0, 2)):  # fmt: skip
+        if not lo <= getattr(p, name) <= hi:
+            raise ValueError(f"{scenario}: {name}={getattr(p, name)} must be in [{lo}, {hi}]")
+    if p.residual > 0 and p.state_space != "plan":
+        raise ValueError(
+            f"{scenario}: residual={p.residual} corrects the plan follower, which reads "
+            f"state_space='plan', not {p.state_space!r}"
+        )
+    need = window_needed(float(p.field_half_size), float(p.range_max), p.plan_cells)
+    if p.state_space == "plan" and min(p.plan_window, p.plan_cells) < need:
+        raise ValueError(
+            f"{scenario}: plan_window={p.plan_window} must be at least {need} cells: the "
+            f"LiDAR's {float(p.range_max)} m at plan_cells={p.plan_cells}"
+        )
+
+
 def _window(params) -> int:
     return min(params.plan_cells, params.plan_window)
 

@@ -289,3 +289,14 @@ def test_the_residual_summary_is_the_record():
         label = "the plan follower" if name == "plan follower" else name
         row = f"| {label} | {fam:.1f} | {held:.1f} ({share:.0f}) | {paper:.1f} | {movers} |"
         assert row in text, row
+
+
+def test_the_single_seed_residual_run_is_its_summary():
+    import json
+
+    summary = json.loads((ROOT / "results/residual/single-seed0/summary.json").read_text())
+    rs = summary["eval"]["Rs"]
+    lo, hi = rs["ci95"]
+    text = " ".join((ROOT / "docs" / "generalisation.md").read_text().split())
+    assert f"{rs['value']:.1f}% [{lo:.1f}, {hi:.1f}] on its mix" in text
+    assert summary["env_steps"] >= 1_000_000 and summary["seeds_in_program"] == 1

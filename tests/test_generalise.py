@@ -264,6 +264,8 @@ def test_the_references_table_is_the_record():
     [
         ("residual/residual1-seed0", "`residual=1.0`"),
         ("residual/residual1-seed1", "`residual=1.0`"),
+        ("residual/residual06-seed0", "`residual=0.6 agent.init_alpha=0.05`"),
+        ("residual/residual06-seed1", "`residual=0.6 agent.init_alpha=0.05`"),
         ("policies/generalist-residual-seed0", "`residual=0.3 agent.init_alpha=0.05` (as shipped)"),
         ("policies/generalist-residual-seed1", "`residual=0.3 agent.init_alpha=0.05` (as shipped)"),
     ],
@@ -275,7 +277,8 @@ def test_the_residual_table_is_the_runs(folder, label):
     row = f"| {label} | {folder[-1]} | {_mix_cells(run)} |"
     assert row in (ROOT / "docs" / "generalisation.md").read_text()
     cfg = config.load(run / "config.yaml")
-    assert cfg.env.params["residual"] == (1.0 if "residual1" in folder else 0.3)
+    weight = 1.0 if "residual1" in folder else 0.6 if "residual06" in folder else 0.3
+    assert cfg.env.params["residual"] == weight
     assert cfg.env.state_space == "plan"
 
 

@@ -36,10 +36,11 @@ from flax import struct
 
 from navjax.env import EnvParams
 from navjax.env.dynamics import wrap_angle
+from navjax.env.follower import FOLLOWER_NUMBERS, follow, steer
 from navjax.env.lidar import beam_angles
 from navjax.env.observation import goal_index, observation_scales
 from navjax.env.params import observation_size
-from navjax.env.plan import FOLLOWER_NUMBERS, PLAN_DIRECTIONS, follow, steer
+from navjax.env.plan import PLAN_DIRECTIONS
 
 GO, FOLLOW = 0, 1
 # Fields that `bug` sets from the params, not from its numbers.

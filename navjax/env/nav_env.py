@@ -21,7 +21,17 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from navjax.env import dynamics, geodesic, geometry, memory, observation, plan, reward, scene
+from navjax.env import (
+    dynamics,
+    follower,
+    geodesic,
+    geometry,
+    memory,
+    observation,
+    plan,
+    reward,
+    scene,
+)
 from navjax.env.lidar import beam_angles, lidar, sense
 from navjax.env.params import MIX_FIELDS, EnvParams
 from navjax.env.state import EnvState
@@ -65,7 +75,8 @@ def _corrected(state, action, params):
     action = dynamics.sanitize_action(action)
     rise = plan.read(state.memory, state.pos, state.yaw, state.goal, params)
     rise = rise[: plan.PLAN_DIRECTIONS]
-    base = plan.follow(beam_angles(params), state.beam_distances, rise, **plan.FOLLOWER_NUMBERS)
+    numbers = follower.FOLLOWER_NUMBERS
+    base = follower.follow(beam_angles(params), state.beam_distances, rise, **numbers)
     return jnp.clip(base + params.residual * action, -1.0, 1.0)
 
 

@@ -102,9 +102,8 @@ def observation_bounds(params: EnvParams) -> tuple[jnp.ndarray, jnp.ndarray]:
 
     Every entry lies in [-1, 1] (distances in [range_min, range_max] / range_max,
     angles and velocities over their limits, the memory and the plan in [0, 1]), but
-    d_goal, which
-    is over the field's diagonal and may pass 1 slightly on a step that leaves the
-    field: its bound is 1.1.
+    d_goal, which is over the field's diagonal and may pass 1 slightly on a step that
+    leaves the field: its bound is 1.1.
     """
     size = observation_size(params.state_space, params.num_beams)
     low = jnp.full((size,), -1.0)

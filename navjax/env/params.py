@@ -157,7 +157,7 @@ class EnvParams:
         (40: 0.5 m cells); plan_cells (80: 0.25 m), plan_sweeps (1), plan_window (31),
         plan_inflate (1): the plan's grid, sweeps a step, scan window and growth of
         seen cells. residual (ours): 0, or with "plan" the weight of the policy's
-        action as a correction to the plan follower's command (`navjax.env.plan`).
+        action as a correction to the plan follower's command (`navjax.env.follower`).
       ablate: parts of the proposed state to zero, comma-separated from "beam_angles",
         "yaw", "deltas" (ablation studies; the observation keeps its size).
       reward_schedule: "dynamic", "model1", "model2" or "fixed".

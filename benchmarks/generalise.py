@@ -46,6 +46,7 @@ from navjax.env import PAPER_SCENES, SUCCESS  # noqa: E402
 from navjax.env.layouts import SCENARIOS as LAYOUT_SCENARIOS  # noqa: E402
 from navjax.evaluation import feasibility as F  # noqa: E402
 from navjax.evaluation import suites  # noqa: E402
+from navjax.policy import flight_fields  # noqa: E402
 from navjax.xla import machine  # noqa: E402
 
 HELDOUT_DIR = ROOT / "suites" / "heldout"
@@ -264,9 +265,7 @@ def on_mix(path: str, policies: dict, follower: bool = False) -> int:
         "| --- | ---: | ---: | ---: |",
     ]
     for name, policy in policies.items():
-        params = spec.params.replace(
-            episode=0.0, state_space=policy.state_space, **dict(getattr(policy, "env_fields", ()))
-        )
+        params = spec.params.replace(episode=0.0, **flight_fields(policy))
         r = evaluate(policy, params, eval_key(t.eval_seed), t.eval_episodes, width=200)
         lines.append(f"| {name} | " + " | ".join(
             f"{r[k]['value']:.1f} [{r[k]['ci95'][0]:.1f}, {r[k]['ci95'][1]:.1f}]"

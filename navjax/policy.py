@@ -58,7 +58,7 @@ class Policy:
     def env_overrides(self) -> dict:
         """The environment fields this policy flies under: its state space and its
         run's values of `POLICY_ENV_FIELDS` (``params.replace(**policy.env_overrides())``)."""
-        return {"state_space": self.state_space, **dict(self.env_fields)}
+        return flight_fields(self)
 
     def __call__(self, obs):
         """Deterministic action(s) in [-1, 1]^2 for observation(s) (..., obs_size)."""
@@ -96,6 +96,12 @@ def make_policy(
     kind = RecurrentPolicy if getattr(agent, "recurrent", False) else Policy
     fields = tuple(sorted((env_fields or {}).items()))
     return kind(params=params, agent=agent, state_space=state_space, name=name, env_fields=fields)
+
+
+def flight_fields(policy) -> dict:
+    """The environment fields any policy with a ``state_space`` (a `Policy`, or a
+    classical reference) flies under: that, and a `Policy`'s run's `env_fields`."""
+    return {"state_space": policy.state_space, **dict(getattr(policy, "env_fields", ()))}
 
 
 def policy_env_fields(cfg) -> dict:

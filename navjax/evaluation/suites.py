@@ -36,6 +36,7 @@ from navjax.env import EnvParams, NavEnv, make_params
 from navjax.env.geometry import Obstacles, Scene
 from navjax.evaluation.metrics import metrics
 from navjax.evaluation.rollouts import batch_keys, eval_key, run_scenes
+from navjax.policy import flight_fields
 
 FORMAT = "navjax-suite"
 
@@ -310,10 +311,7 @@ def run(
     ``state_space`` attribute (a `navjax.Policy`) on the suite's episodes, flown with
     ``dynamics``."""
 
-    params = suite.params_for(policy.state_space, dynamics)
-    extra = dict(getattr(policy, "env_fields", ()))  # a `navjax.Policy`'s run's values
-    if extra:
-        params = params.replace(**extra)
+    params = suite.params_for(policy.state_space, dynamics).replace(**flight_fields(policy))
     return run_scenes(policy, NavEnv(), params, suite.scenes, batch)
 
 

@@ -149,11 +149,42 @@ class SAC:
 
     def update(self, state: SACState, batch: Transition, key: jax.Array):
         k_next, k_new = jax.random.split(key)
-        a_opt, c_opt, t_opt = self._opts()
+        a_opt, _, t_opt = self._opts()
         alpha = jnp.exp(state.log_alpha)
+        critic, critic_opt, c_loss, q = self._critic_step(state, batch, alpha, k_next)
 
+        def actor_loss(params):
+            mean, log_std = self.actor_net.apply(params, batch.obs)
+            action, logp = sample_tanh_gaussian(mean, log_std, k_new)
+            q_new = self._q(critic, batch.obs, action)[0].min(0)
+            return (alpha * logp - q_new).mean(), logp
+
+        (a_loss, logp), grads = jax.value_and_grad(actor_loss, has_aux=True)(state.actor)
+        updates, actor_opt = a_opt.update(grads, state.actor_opt, state.actor)
+        actor = optax.apply_updates(state.actor, updates)
+
+        logp = jax.lax.stop_gradient(logp)
+        t_loss, log_alpha, alpha_opt = temperature_step(
+            t_opt, state.log_alpha, state.alpha_opt, logp, self.target_entropy
+        )
+
+        new = state.replace(
+            actor=actor,
+            critic=critic,
+            target_critic=({} if self.crossq else polyak(state.target_critic, critic, self.tau)),
+            log_alpha=log_alpha,
+            actor_opt=actor_opt,
+            critic_opt=critic_opt,
+            alpha_opt=alpha_opt,
+            steps=state.steps + 1,
+        )
+        return new, sac_metrics(c_loss, a_loss, t_loss, alpha, q, logp)
+
+    def _critic_step(self, state: SACState, batch: Transition, alpha, key: jax.Array):
+        """One gradient step of the critics on ``batch``, their targets from actions drawn
+        with ``key`` at the next observations: (critic, its optimiser state, the loss, Q)."""
         mean, log_std = self.actor_net.apply(state.actor, batch.next_obs)
-        next_action, next_logp = sample_tanh_gaussian(mean, log_std, k_next)
+        next_action, next_logp = sample_tanh_gaussian(mean, log_std, key)
 
         def target_from(next_q):
             target = td_target(
@@ -187,34 +218,8 @@ class SAC:
 
         trainable = {"params": state.critic["params"]}
         (c_loss, (q, stats)), grads = jax.value_and_grad(critic_loss, has_aux=True)(trainable)
-        updates, critic_opt = c_opt.update(grads, state.critic_opt, trainable)
+        updates, critic_opt = self._opts()[1].update(grads, state.critic_opt, trainable)
         critic = {**state.critic, **optax.apply_updates(trainable, updates)}
         if stats is not None:
             critic["batch_stats"] = stats
-
-        def actor_loss(params):
-            mean, log_std = self.actor_net.apply(params, batch.obs)
-            action, logp = sample_tanh_gaussian(mean, log_std, k_new)
-            q_new = self._q(critic, batch.obs, action)[0].min(0)
-            return (alpha * logp - q_new).mean(), logp
-
-        (a_loss, logp), grads = jax.value_and_grad(actor_loss, has_aux=True)(state.actor)
-        updates, actor_opt = a_opt.update(grads, state.actor_opt, state.actor)
-        actor = optax.apply_updates(state.actor, updates)
-
-        logp = jax.lax.stop_gradient(logp)
-        t_loss, log_alpha, alpha_opt = temperature_step(
-            t_opt, state.log_alpha, state.alpha_opt, logp, self.target_entropy
-        )
-
-        new = state.replace(
-            actor=actor,
-            critic=critic,
-            target_critic=({} if self.crossq else polyak(state.target_critic, critic, self.tau)),
-            log_alpha=log_alpha,
-            actor_opt=actor_opt,
-            critic_opt=critic_opt,
-            alpha_opt=alpha_opt,
-            steps=state.steps + 1,
-        )
-        return new, sac_metrics(c_loss, a_loss, t_loss, alpha, q, logp)
+        return critic, critic_opt, c_loss, q

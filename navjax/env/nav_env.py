@@ -80,6 +80,39 @@ def _corrected(state, action, params):
     return jnp.clip(base + params.residual * action, -1.0, 1.0)
 
 
+def _moved(obstacles, params):
+    """The obstacles one period on; static scenes skip the motion update (a real branch
+    unless the params are batched)."""
+    return jax.lax.cond(
+        params.may_move,
+        lambda o: scene.advance(o, params.dt, params.field_half_size),
+        lambda o: o,
+        obstacles,
+    )
+
+
+def _ways(state, pos, d_goal, params):
+    """The goal distances before and after the step to ``pos`` that r_dis reads: straight,
+    or around the obstacles with a geodesic field in the state."""
+    if state.geo is None:
+        return observation.goal_distance(state), d_goal
+    before = geodesic.distance(state.geo, state.pos, state.goal, params)
+    return before, geodesic.distance(state.geo, pos, state.goal, params)
+
+
+def _ending(t, pos, clearance, d_goal, params):
+    """(collision, success, timeout, outcome code) of the step that ends at ``pos`` as
+    step ``t``."""
+    left_field = jnp.any(jnp.abs(pos) > params.field_half_size)
+    collision = (clearance < params.collision_clearance) | left_field
+    success = (d_goal <= params.goal_radius) & ~collision
+    timeout = (t >= params.max_steps) & ~collision & ~success
+    outcome = jnp.where(
+        collision, COLLISION, jnp.where(success, SUCCESS, jnp.where(timeout, TIMEOUT, RUNNING))
+    ).astype(jnp.int32)
+    return collision, success, timeout, outcome
+
+
 def _one_env(state) -> None:
     """Refuse a batched state where the functions of one environment expect one."""
     if not isinstance(state, EnvState):
@@ -181,30 +214,13 @@ class NavEnv:
         pos, yaw, body, flown = dynamics.move(
             state.pos, state.yaw, state.body, v_lin, v_yaw, params
         )
-        # Static scenes skip the motion update (a real branch unless params are batched).
-        obstacles = jax.lax.cond(
-            params.may_move,
-            lambda o: scene.advance(o, params.dt, params.field_half_size),
-            lambda o: o,
-            state.obstacles,
-        )
+        obstacles = _moved(state.obstacles, params)
         beams, clearance = sense(pos, yaw, obstacles, params)
 
-        d_prev = observation.goal_distance(state)
         d_goal = jnp.linalg.norm(state.goal - pos)
-        way_prev, way = d_prev, d_goal  # what r_dis reads: straight, or around (geodesic)
-        if state.geo is not None:
-            way_prev = geodesic.distance(state.geo, state.pos, state.goal, params)
-            way = geodesic.distance(state.geo, pos, state.goal, params)
-        left_field = jnp.any(jnp.abs(pos) > params.field_half_size)
-        collision = (clearance < params.collision_clearance) | left_field
-        success = (d_goal <= params.goal_radius) & ~collision
         t = state.t + 1
-        timeout = (t >= params.max_steps) & ~collision & ~success
-        outcome = jnp.where(
-            collision, COLLISION, jnp.where(success, SUCCESS, jnp.where(timeout, TIMEOUT, RUNNING))
-        ).astype(jnp.int32)
-
+        collision, success, timeout, outcome = _ending(t, pos, clearance, d_goal, params)
+        way_prev, way = _ways(state, pos, d_goal, params)
         terms = reward.reward_terms(
             prev_goal_distance=way_prev,
             goal_distance=way,

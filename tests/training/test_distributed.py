@@ -19,7 +19,6 @@ import navjax
 
 ROOT = Path(__file__).resolve().parents[2]
 SMOKE = str(ROOT / "configs" / "smoke.yaml")
-CHUNKS = 2
 
 
 def free_port() -> int:
@@ -34,16 +33,16 @@ def child_flags(devices: int) -> str:
     return " ".join([*kept, f"--xla_force_host_platform_device_count={devices}"])
 
 
-def launch(process_id, num_processes, port, devices, out):
+def launch_one(out, run):
+    """The reference: FOLDER_RUN in one process of two CPU devices, its arrays to ``out``."""
     env = {
         **{k: v for k, v in os.environ.items() if k != "JAX_NUM_CPU_DEVICES"},
-        "XLA_FLAGS": child_flags(devices),
+        "XLA_FLAGS": child_flags(2),
         "JAX_PLATFORMS": "cpu",
     }
-    cmd = [sys.executable, "-m", "navjax.distributed", "--coordinator", f"localhost:{port}"]
-    cmd += ["--num-processes", str(num_processes), "--process-id", str(process_id)]
-    cmd += ["--config", SMOKE, "--chunks", str(CHUNKS), "--arrays", str(out), "--no-progress"]
-    cmd += ["--run-dir", str(out.with_suffix(""))]
+    cmd = [sys.executable, "-m", "navjax.distributed", "--coordinator", f"localhost:{free_port()}"]
+    cmd += ["--num-processes", "1", "--process-id", "0", *FOLDER_RUN]
+    cmd += ["--arrays", str(out), "--run-dir", str(run)]
     return subprocess.Popen(
         cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
     )
@@ -58,23 +57,10 @@ def finish(procs, timeout=400):
     return outs
 
 
-@pytest.fixture(scope="module")
-def runs(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("distributed")
-    one, two = tmp / "one.npz", tmp / "two.npz"
-    # Both at once: the two-process run's processes and the reference.
-    port_a, port_b = free_port(), free_port()
-    procs = [launch(0, 1, port_a, 2, one)]
-    procs += [launch(i, 2, port_b, 1, two if i == 0 else tmp / "unused.npz") for i in range(2)]
-    outs = finish(procs)
-    return dict(np.load(one)), dict(np.load(two)), outs
-
-
 @pytest.mark.slow
-def test_two_processes_train_what_one_process_of_two_devices_trains(runs):
-    one, two, outs = runs
+def test_two_processes_train_what_one_process_of_two_devices_trains(uninterrupted):
+    _, _, one, two = uninterrupted
     assert sorted(one) == sorted(two)
-    assert "done in" in outs[1] and "run:" not in outs[2]  # process 1 is quiet
     np.testing.assert_array_equal(one["summary/env_steps"], two["summary/env_steps"])
     np.testing.assert_array_equal(one["summary/updates"], two["summary/updates"])
     assert one["summary/updates"][-1] > 0
@@ -168,17 +154,23 @@ def untimed(run):
 
 @pytest.fixture(scope="module")
 def uninterrupted(tmp_path_factory):
-    run = tmp_path_factory.mktemp("folders") / "straight"
-    results = both(*FOLDER_RUN, "--run-dir", str(run))
+    """FOLDER_RUN over two processes and, at the same time, in one process of two
+    devices: the two processes' folder, their (returncode, stdout, stderr), and the
+    arrays of the reference and of the pair."""
+    tmp = tmp_path_factory.mktemp("folders")
+    run, one, two = tmp / "straight", tmp / "one.npz", tmp / "two.npz"
+    reference = launch_one(one, tmp / "one")
+    results = both(*FOLDER_RUN, "--arrays", str(two), "--run-dir", str(run))
+    finish([reference])
     for code, _, err in results:
         assert code == 0, err[-3000:]
-    return run, results
+    return run, results, dict(np.load(one)), dict(np.load(two))
 
 
 @pytest.mark.slow
 def test_two_processes_share_one_run_folder(uninterrupted):
-    run, ((_, out0, _), (_, out1, _)) = uninterrupted
-    assert "done in" in out0 and "run:" not in out1  # process 0 speaks for both
+    run, ((_, out0, _), (_, out1, _)), _, _ = uninterrupted
+    assert "done in" in out0 and "run:" not in out1  # process 0 speaks for both, 1 is quiet
     records = untimed(run)
     assert [r["chunk"] for r in records] == [1, 2, 3, 4, 5, 6]
     assert all("heldout_Rs" in r for r in records[1::2])

@@ -44,6 +44,7 @@ POLICY_ENV_FIELDS = (
     "plan_sweeps",
     "plan_inflate",
     "residual",
+    "residual_near",
 )
 
 

@@ -124,3 +124,19 @@ def test_a_residual_needs_the_plan_and_a_weight_in_range():
         navjax.make_env("train", residual=1.0)
     with pytest.raises(ValueError, match=r"residual=3.0 must be in \[0, 2\]"):
         navjax.make_env("train", state_space="plan", residual=3.0)
+    with pytest.raises(ValueError, match="residual_near=1.0 raises the weight of a correction"):
+        navjax.make_env("train", state_space="plan", residual_near=1.0)
+    with pytest.raises(ValueError, match=r"residual_near=-1.0 must be in \[0, 10\]"):
+        navjax.make_env("train", state_space="plan", residual=0.3, residual_near=-1.0)
+
+
+def test_the_weight_of_a_correction_rises_as_the_nearest_hit_nears():
+    from navjax.env.nav_env import residual_weight
+
+    _, p = navjax.make_env("train", state_space="plan", residual=0.3)
+    beams = np.full(p.num_beams, 4.0, np.float32)
+    assert residual_weight(beams, p) == 0.3  # residual_near=0: the fixed weight
+    near = p.replace(residual_near=1.0)
+    for nearest, weight in ((4.0, 0.3), (1.0, 0.3), (0.5, 0.65), (0.0, 1.0)):
+        beams[7] = nearest
+        assert float(residual_weight(beams, near)) == pytest.approx(weight, abs=1e-6)

@@ -68,8 +68,9 @@ def _memory_next(state, pos, yaw, beams, params):
 
 def _corrected(state, action, params):
     """The command: ``action`` itself, or with ``params.residual`` (static) > 0 the plan
-    follower's command at ``state`` plus ``action`` times the residual, clipped to
-    [-1, 1]^2."""
+    follower's command at ``state`` plus ``action`` times the weight, clipped to
+    [-1, 1]^2. The weight is ``residual``; with ``residual_near`` > 0 it rises linearly
+    to 1 as the nearest beam's hit comes from ``residual_near`` metres to none."""
     if params.residual <= 0:
         return action
     action = dynamics.sanitize_action(action)
@@ -77,7 +78,16 @@ def _corrected(state, action, params):
     rise = rise[: plan.PLAN_DIRECTIONS]
     numbers = follower.FOLLOWER_NUMBERS
     base = follower.follow(beam_angles(params), state.beam_distances, rise, **numbers)
-    return jnp.clip(base + params.residual * action, -1.0, 1.0)
+    return jnp.clip(base + residual_weight(state.beam_distances, params) * action, -1.0, 1.0)
+
+
+def residual_weight(beams, params):
+    """The weight of the policy's correction at a scan ``beams`` (m): ``residual``, or
+    with ``residual_near`` > 0 rising linearly to 1 as the nearest hit nears."""
+    if params.residual_near <= 0:
+        return params.residual
+    near = jnp.clip(1.0 - jnp.min(beams) / params.residual_near, 0.0, 1.0)
+    return params.residual + (1.0 - params.residual) * near
 
 
 def _moved(obstacles, params):

@@ -157,7 +157,9 @@ class EnvParams:
         (40: 0.5 m cells); plan_cells (80: 0.25 m), plan_sweeps (1), plan_window (31),
         plan_inflate (1): the plan's grid, sweeps a step, scan window and growth of
         seen cells. residual (ours): 0, or with "plan" the weight of the policy's
-        action as a correction to the plan follower's command (`navjax.env.follower`).
+        action as a correction to the plan follower's command (`navjax.env.follower`);
+        residual_near (ours, m): 0, or the weight rises to 1 as the nearest beam's hit
+        comes from this distance to none.
       ablate: parts of the proposed state to zero, comma-separated from "beam_angles",
         "yaw", "deltas" (ablation studies; the observation keeps its size).
       reward_schedule: "dynamic", "model1", "model2" or "fixed".
@@ -245,6 +247,7 @@ class EnvParams:
     plan_window: int = struct.field(pytree_node=False, default=31)
     plan_inflate: int = struct.field(pytree_node=False, default=1)
     residual: float = struct.field(pytree_node=False, default=0.0)
+    residual_near: float = struct.field(pytree_node=False, default=0.0)
 
     @property
     def may_move(self) -> jnp.ndarray:
@@ -367,16 +370,12 @@ def check_relations(p: EnvParams, scenario: str) -> None:
             f"{scenario}: ablate={p.ablate!r} applies to the proposed state (and to memory"
             " and plan, which extend it) only"
         )
-    if not 0 <= p.min_active_fraction <= 1:
-        raise ValueError(
-            f"{scenario}: min_active_fraction={p.min_active_fraction} must be in [0, 1]"
-        )
+    for name, lo, hi in (("min_active_fraction", 0, 1), ("memory_decay", 0, 1),
+                         ("memory_cells", 2, 400)):  # fmt: skip
+        if not lo <= getattr(p, name) <= hi:
+            raise ValueError(f"{scenario}: {name}={getattr(p, name)} must be in [{lo}, {hi}]")
     if not 0 < p.placement_failure_rate < 1:
         raise ValueError(f"{scenario}: placement_failure_rate must be in (0, 1)")
-    if not 0 <= p.memory_decay <= 1:
-        raise ValueError(f"{scenario}: memory_decay={p.memory_decay} must be in [0, 1]")
-    if not 2 <= p.memory_cells <= 400:
-        raise ValueError(f"{scenario}: memory_cells={p.memory_cells} must be in [2, 400]")
     check_plan(p, scenario)
     if p.range_min >= p.range_max:
         raise ValueError(f"{scenario}: range_min={p.range_min} must be below range_max")

@@ -64,15 +64,22 @@ def window_needed(field_half_size: float, range_max: float, cells: int) -> int:
 
 
 def check_plan(p, scenario: str) -> None:
-    """The plan's fields and ``residual``; ValueError naming the first that is wrong."""
+    """The plan's fields, ``residual`` and ``residual_near``; ValueError naming the first
+    that is wrong."""
     for name, lo, hi in (("plan_cells", 2, 400), ("plan_sweeps", 1, 64),
-                         ("plan_inflate", 0, 8), ("residual", 0, 2)):  # fmt: skip
+                         ("plan_inflate", 0, 8), ("residual", 0, 2),
+                         ("residual_near", 0, 10)):  # fmt: skip
         if not lo <= getattr(p, name) <= hi:
             raise ValueError(f"{scenario}: {name}={getattr(p, name)} must be in [{lo}, {hi}]")
     if p.residual > 0 and p.state_space != "plan":
         raise ValueError(
             f"{scenario}: residual={p.residual} corrects the plan follower, which reads "
             f"state_space='plan', not {p.state_space!r}"
+        )
+    if p.residual_near > 0 and p.residual <= 0:
+        raise ValueError(
+            f"{scenario}: residual_near={p.residual_near} raises the weight of a correction: "
+            "it needs residual > 0"
         )
     need = window_needed(float(p.field_half_size), float(p.range_max), p.plan_cells)
     if p.state_space == "plan" and min(p.plan_window, p.plan_cells) < need:

@@ -185,7 +185,17 @@ def run_programs(cfg) -> list[tuple]:
     else:
         widths = [t.heldout_episodes] * bool(t.heldout_every) + [min(t.eval_episodes, 1000)]
         widths = [w for w in dict.fromkeys(widths) if w > 0]
-    env, params = navjax.make_env(t.eval_scenario, **config_lib.env_overrides(cfg))
+    try:  # what the run's evaluations fly: a scenario, or the training mix's params
+        from navjax.spec import resolve
+        from navjax.training.evaluations import _target
+
+        scenario, overrides = _target(resolve(cfg))
+    except ImportError:  # an older checkout: a scenario name only
+        scenario, overrides = t.eval_scenario, config_lib.env_overrides(cfg)
+    if isinstance(scenario, str):
+        env, params = navjax.make_env(scenario, **overrides)
+    else:
+        env, params = navjax.NavEnv(), scenario
     run = evaluate._batch_runner(env, int(params.max_steps), False, False)
     jobs = [("init", init, lambda: (seeds,)), ("chunk", chunk, lambda: (state(),))]
     for w in widths:

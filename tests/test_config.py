@@ -29,27 +29,17 @@ ADDED_OFF = {
 }
 
 
-@pytest.mark.parametrize(
-    "name",
-    [
-        "ours",
-        "sac",
-        "td3",
-        "ddpg",
-        "model1",
-        "model2",
-        "paper",
-        "smoke",
-        "fast",
-        "fast-mjx",
-        "generalist",
-        "generalist-plan",
-        "navjax",
-    ],  # fmt: skip
-)
+@pytest.mark.parametrize("name", sorted(p.stem for p in CONFIGS.glob("*.yaml")))
 def test_shipped_configs_load(name):
     cfg = config.load(CONFIGS / f"{name}.yaml")
     assert cfg.name == name
+
+
+def test_the_near_weight_generalist_is_the_residual_one_with_the_weight():
+    near = config.to_dict(config.load(CONFIGS / "generalist-near.yaml"))
+    base = config.to_dict(config.load(CONFIGS / "generalist-residual.yaml"))
+    assert near["env"]["params"].pop("residual_near") == 1.0
+    assert {**near, "name": "generalist-residual"} == base
 
 
 def test_the_plan_generalist_is_the_generalist_with_the_plan():

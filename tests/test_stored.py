@@ -113,6 +113,7 @@ def test_what_export_cannot_keep_runs_as_the_plain_jit(store):
     assert seen == [3.0] and not list(store.glob("*.jaxprog"))
 
 
+@pytest.mark.slow
 def test_a_second_process_loads_the_run_programs(tmp_path):
     # Two runs of one config, each a process of its own, with one compilation cache:
     # the second traces neither the init nor the chunk, and trains the same bits.

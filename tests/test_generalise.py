@@ -303,3 +303,50 @@ def test_the_single_seed_residual_run_is_its_summary():
     text = " ".join((ROOT / "docs" / "generalisation.md").read_text().split())
     assert f"{rs['value']:.1f}% [{lo:.1f}, {hi:.1f}] on its mix" in text
     assert summary["env_steps"] >= 1_000_000 and summary["seeds_in_program"] == 1
+
+
+@pytest.mark.parametrize(
+    ("folder", "record", "label", "near"),
+    [
+        (
+            "policies/generalist-residual-seed0",
+            "generalise-residual.json",
+            "`residual_near=0` (`generalist-residual`, as shipped)",
+            0.0,
+        ),
+        (
+            "policies/generalist-residual-seed1",
+            "generalise-residual.json",
+            "`residual_near=0` (`generalist-residual`, as shipped)",
+            0.0,
+        ),
+        ("near/near-seed0", "generalise-near.json", "`residual_near=1.0`", 1.0),
+        ("near/near-seed1", "generalise-near.json", "`residual_near=1.0`", 1.0),
+        ("near/near06-seed0", "generalise-near.json", "`residual_near=0.6`", 0.6),
+        ("near/near06-seed1", "generalise-near.json", "`residual_near=0.6`", 0.6),
+    ],  # fmt: skip
+)
+def test_the_near_weight_table_is_the_runs_and_their_record(folder, record, label, near):
+    """docs/generalisation.md's table of the weight that grows near obstacles: each run's
+    own evaluation on its mix, its means in the record, and the distance it carries."""
+    import json
+
+    run = ROOT / "results" / folder
+    ev = json.loads((run / "summary.json").read_text())["eval"]
+    lo, hi = ev["Rs"]["ci95"]
+    d = _plan_record(record)[run.name]
+    fam, held, paper = _means(d)
+    share = sum(d[n]["of_bound"] for n in d if n.startswith("heldout/")) / 10
+    cells = [
+        f"{ev['Rs']['value']:.1f} [{lo:.1f}, {hi:.1f}]",
+        f"{ev['Rc']['value']:.1f}",
+        f"{fam:.1f}",
+        f"{d['corridor-clutter']['Rs']:.1f}",
+        f"{paper:.1f}",
+        f"{d['dynamic-4']['Rs']:.1f} / {d['dynamic-5']['Rs']:.1f}",
+        f"{held:.1f} ({share:.0f})",
+    ]
+    row = f"| {label} | {folder[-1]} | " + " | ".join(cells) + " |"
+    assert row in (ROOT / "docs" / "generalisation.md").read_text(), row
+    params = config.load(run / "config.yaml").env.params
+    assert params.get("residual_near", 0.0) == near and params["residual"] == 0.3

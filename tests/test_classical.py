@@ -99,6 +99,10 @@ def test_the_plan_follower_reads_the_plan_and_names_unknown_numbers():
         plan_follower(p.replace(state_space="plan"), speed=1.0)
 
 
+def _constant(action, obs):
+    return jnp.broadcast_to(action, obs.shape[:-1] + (2,))
+
+
 def test_a_residual_policy_that_does_nothing_flies_the_plan_follower():
     """``residual``: the command is the follower's plus the policy's correction, so a
     policy of zeros flies exactly as the follower does."""
@@ -106,14 +110,13 @@ def test_a_residual_policy_that_does_nothing_flies_the_plan_follower():
     planned = Suite(suite.scenes, suite.params_for("plan"), suite.meta)
     corrected = Suite(suite.scenes, planned.params.replace(residual=1.0), suite.meta)
     follower = _fly(planned, plan_follower(planned.params))
-    nothing = _fly(corrected, lambda obs: jnp.zeros(obs.shape[:-1] + (2,)))
+    # Constant policies as pytrees of one structure: the two share one program.
+    nothing = _fly(corrected, jax.tree_util.Partial(_constant, jnp.zeros(2)))
     np.testing.assert_array_equal(follower["outcome"], nothing["outcome"])
     # The follower reads the normalised observation, the residual the state: the last
     # bits differ, and over hundreds of steps a path may drift by a little.
     np.testing.assert_allclose(follower["path_length"], nothing["path_length"], rtol=0.05)
-    full_left = _fly(
-        corrected, lambda obs: jnp.stack([-jnp.ones(obs.shape[0]), jnp.ones(obs.shape[0])], -1)
-    )
+    full_left = _fly(corrected, jax.tree_util.Partial(_constant, jnp.array([-1.0, 1.0])))
     assert not np.array_equal(
         np.asarray(full_left["path_length"]), np.asarray(follower["path_length"])
     )

@@ -116,6 +116,24 @@ def _problem(args) -> str | None:
     return check_coordinator(args.coordinator, args.process_id, args.timeout)
 
 
+class _Relay:
+    """What of the child's stderr reaches the user: its lines, less JAX's runtime log
+    and everything after a runtime error; the child's own ``error: ...`` line is held
+    and printed once, at the end, so that a runtime report seen after it adds nothing."""
+
+    def __init__(self, out):
+        self.out, self.runtime_failed, self.held = out, False, None
+
+    def line(self, line: bytes) -> None:
+        level = _RUNTIME_LOG.match(line)
+        self.runtime_failed |= bool(level and level.group(1) in b"EF")
+        if line.startswith(b"error: "):
+            self.held = line.rstrip(b"\r\n") + b"\n"
+        elif not (self.runtime_failed or level):
+            self.out.write(line)
+            self.out.flush()
+
+
 def _watch(argv: list[str], args) -> int:
     """Run this process's work in a child and pass on what it prints; where JAX's
     runtime ends it with its own report, print one line instead."""
@@ -125,39 +143,40 @@ def _watch(argv: list[str], args) -> int:
     )
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the child; it checkpoints
     signal.signal(signal.SIGTERM, lambda *_: child.send_signal(signal.SIGTERM))
-    runtime_failed = False
-    pending = b""
+    relay, pending = _Relay(sys.stderr.buffer), b""
     while chunk := os.read(child.stderr.fileno(), 65536):
         pending += chunk
         *lines, pending = re.split(rb"(?<=[\r\n])", pending)
         for line in lines:
-            level = _RUNTIME_LOG.match(line)
-            runtime_failed |= bool(level and level.group(1) in b"EF")
-            if not (runtime_failed or level):
-                sys.stderr.buffer.write(line)
-                sys.stderr.flush()
-    if pending and not runtime_failed:
-        sys.stderr.buffer.write(pending)
-    code = child.wait()
-    if code != 0 and runtime_failed:
-        run = args.resume or args.run_dir or "the run folder"
-        print(
+            relay.line(line)
+    if pending:
+        relay.line(pending)
+    return _ending(child.wait(), relay, args)
+
+
+def _ending(code: int, relay: _Relay, args) -> int:
+    """The command's exit status for the child's ``code``; its one line of error, if
+    any, goes to the relay's output."""
+    run = args.resume or args.run_dir or "the run folder"
+    again = f"continue with --resume {run} on every process"
+    line, status = None, code
+    if relay.held is not None:  # the child said what went wrong: that line alone
+        line = relay.held.decode(errors="replace").rstrip("\n")
+        if code < 0:
+            status = 5 if relay.runtime_failed else 128 - code
+    elif code != 0 and relay.runtime_failed:
+        line = (
             f"error: process {args.process_id}: lost the other processes (JAX's runtime "
-            f"stopped this one: its coordinator or a peer is gone); continue with --resume "
-            f"{run} on every process",
-            file=sys.stderr,
+            f"stopped this one: its coordinator or a peer is gone); {again}"
         )
-        return 5
-    if code < 0:
+        status = 5
+    elif code < 0:
         name = signal.Signals(-code).name
-        run = args.resume or args.run_dir or "the run folder"
-        print(
-            f"error: process {args.process_id}: ended by {name}; continue with --resume "
-            f"{run} on every process",
-            file=sys.stderr,
-        )
-        return 128 - code
-    return code
+        line, status = f"error: process {args.process_id}: ended by {name}; {again}", 128 - code
+    if line is not None:
+        relay.out.write(line.encode() + b"\n")
+        relay.out.flush()
+    return status
 
 
 def _die_with_parent() -> None:

@@ -129,6 +129,8 @@ def test_a_residual_needs_the_plan_and_a_weight_in_range():
         navjax.make_env("train", state_space="plan", residual=3.0)
     with pytest.raises(ValueError, match="residual_near=1.0 raises the weight of a correction"):
         navjax.make_env("train", state_space="plan", residual_near=1.0)
+    with pytest.raises(ValueError, match="it needs 0 < residual <= 1, not 1.5"):
+        navjax.make_env("train", state_space="plan", residual=1.5, residual_near=1.0)
     with pytest.raises(ValueError, match=r"residual_near=-1.0 must be in \[0, 10\]"):
         navjax.make_env("train", state_space="plan", residual=0.3, residual_near=-1.0)
 

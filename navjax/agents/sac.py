@@ -149,9 +149,9 @@ class SAC:
 
     def update(self, state: SACState, batch: Transition, key: jax.Array):
         k_next, k_new = jax.random.split(key)
-        a_opt, _, t_opt = self._opts()
+        a_opt, c_opt, t_opt = self._opts()
         alpha = jnp.exp(state.log_alpha)
-        critic, critic_opt, c_loss, q = self._critic_step(state, batch, alpha, k_next)
+        critic, critic_opt, c_loss, q = self._critic_step(state, batch, alpha, k_next, c_opt)
 
         def actor_loss(params):
             mean, log_std = self.actor_net.apply(params, batch.obs)
@@ -180,9 +180,10 @@ class SAC:
         )
         return new, sac_metrics(c_loss, a_loss, t_loss, alpha, q, logp)
 
-    def _critic_step(self, state: SACState, batch: Transition, alpha, key: jax.Array):
-        """One gradient step of the critics on ``batch``, their targets from actions drawn
-        with ``key`` at the next observations: (critic, its optimiser state, the loss, Q)."""
+    def _critic_step(self, state: SACState, batch: Transition, alpha, key: jax.Array, c_opt):
+        """One gradient step of the critics on ``batch`` with the optimiser ``c_opt``,
+        their targets from actions drawn with ``key`` at the next observations: (critic,
+        its optimiser state, the loss, Q)."""
         mean, log_std = self.actor_net.apply(state.actor, batch.next_obs)
         next_action, next_logp = sample_tanh_gaussian(mean, log_std, key)
 
@@ -218,7 +219,7 @@ class SAC:
 
         trainable = {"params": state.critic["params"]}
         (c_loss, (q, stats)), grads = jax.value_and_grad(critic_loss, has_aux=True)(trainable)
-        updates, critic_opt = self._opts()[1].update(grads, state.critic_opt, trainable)
+        updates, critic_opt = c_opt.update(grads, state.critic_opt, trainable)
         critic = {**state.critic, **optax.apply_updates(trainable, updates)}
         if stats is not None:
             critic["batch_stats"] = stats

@@ -76,10 +76,10 @@ def check_plan(p, scenario: str) -> None:
             f"{scenario}: residual={p.residual} corrects the plan follower, which reads "
             f"state_space='plan', not {p.state_space!r}"
         )
-    if p.residual_near > 0 and p.residual <= 0:
+    if p.residual_near > 0 and not 0 < p.residual <= 1:
         raise ValueError(
-            f"{scenario}: residual_near={p.residual_near} raises the weight of a correction: "
-            "it needs residual > 0"
+            f"{scenario}: residual_near={p.residual_near} raises the weight of a correction "
+            f"to 1: it needs 0 < residual <= 1, not {p.residual}"
         )
     need = window_needed(float(p.field_half_size), float(p.range_max), p.plan_cells)
     if p.state_space == "plan" and min(p.plan_window, p.plan_cells) < need:

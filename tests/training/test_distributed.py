@@ -21,6 +21,17 @@ ROOT = Path(__file__).resolve().parents[2]
 SMOKE = str(ROOT / "configs" / "smoke.yaml")
 
 
+# A run folder over two processes: 6 chunks, a checkpoint every 2, held-out every 2.
+FOLDER_RUN = [
+    "--config",
+    SMOKE,
+    "--no-progress",
+    "train.total_env_steps=2400",
+    "train.heldout_every=2",
+    "train.heldout_episodes=10",
+]
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("localhost", 0))
@@ -70,6 +81,49 @@ def test_two_processes_train_what_one_process_of_two_devices_trains(uninterrupte
         np.testing.assert_allclose(two[key], one[key], rtol=1e-4, atol=1e-5, err_msg=key)
 
 
+RUNTIME_ERROR = (
+    b"E1222 11:40:01.123456   4242 coordination_service_agent.cc:512] Heartbeat failed\n"
+)
+LOST = b"error: process 1: lost the other processes (peer gone); continue with --resume r\n"
+
+
+def _relayed(lines, code):
+    """What the command prints and returns for a child that printed ``lines`` and ended
+    with ``code``."""
+    import argparse
+    import io
+
+    from navjax import distributed
+
+    out = io.BytesIO()
+    relay = distributed._Relay(out)
+    for line in lines:
+        relay.line(line)
+    args = argparse.Namespace(resume=None, run_dir="r", process_id=1)
+    status = distributed._ending(code, relay, args)
+    return out.getvalue().decode().splitlines(), status
+
+
+def test_the_childs_own_error_is_the_one_line_whatever_the_runtime_reports_after():
+    # The child's error, then the runtime's report of the lost peer: one line, the child's.
+    printed, code = _relayed([b"wrote checkpoint\n", LOST, RUNTIME_ERROR], 5)
+    assert printed == ["wrote checkpoint", LOST.decode().strip()] and code == 5
+    # The runtime first and the child aborted by it: the runtime's report becomes one line.
+    printed, code = _relayed([b"I1222 11:40:00.000001   4242 x.cc:1] hello\n", RUNTIME_ERROR], -6)
+    assert code == 5 and len(printed) == 1
+    assert printed[0].startswith("error: process 1: lost the other processes (JAX's runtime")
+    # Its error line, then killed by the runtime: still its line, and the runtime's status.
+    printed, code = _relayed([LOST, RUNTIME_ERROR], -6)
+    assert printed == [LOST.decode().strip()] and code == 5
+    # Killed by a signal with nothing said: one line naming it.
+    printed, code = _relayed([], -9)
+    assert printed == [
+        "error: process 1: ended by SIGKILL; continue with --resume r on every process"
+    ]
+    assert code == 137
+    assert _relayed([b"done\n"], 0) == (["done"], 0)
+
+
 @pytest.mark.parametrize(
     "args,match",
     [
@@ -84,17 +138,6 @@ def test_a_coordinator_that_cannot_be_reached_is_one_line(args, match):
     out = subprocess.run([*cmd, *args], cwd=ROOT, capture_output=True, text=True, timeout=120)
     lines = out.stderr.strip().splitlines()
     assert out.returncode == 2 and len(lines) == 1 and match in lines[0], out.stderr
-
-
-# A run folder over two processes: 6 chunks, a checkpoint every 2, held-out every 2.
-FOLDER_RUN = [
-    "--config",
-    SMOKE,
-    "--no-progress",
-    "train.total_env_steps=2400",
-    "train.heldout_every=2",
-    "train.heldout_episodes=10",
-]
 
 
 def start(process_id, port, *args):
@@ -191,16 +234,17 @@ def test_a_process_that_dies_stops_the_other_and_a_resume_ends_as_the_straight_r
     # Process 1 dies: process 0 finds its peer gone in a collective.
     (c0, _, e0), (c1, _, _) = both(*FOLDER_RUN, "--run-dir", str(run), kill=1, run=run)
     assert c0 == 5 and c1 == 137, e0
-    (line,) = e0.strip().splitlines()
-    assert line.startswith("error: process 0: lost the other processes in chunk ")
-    assert f"continue with --resume {run} on every process" in line
+    lines = e0.strip().splitlines()
+    assert len(lines) == 1, e0
+    assert lines[0].startswith("error: process 0: lost the other processes in chunk ")
+    assert f"continue with --resume {run} on every process" in lines[0]
     # Resumed, then process 0 (the coordinator) dies: JAX's runtime ends process 1,
     # whose command says so in one line instead of the runtime's report.
     (c0, _, _), (c1, _, e1) = both("--resume", str(run), "--no-progress", kill=0, run=run)
     assert c1 == 5 and c0 == 137, e1
     # (after the warning that it took over the lock its killed worker left)
-    (line,) = [x for x in e1.strip().splitlines() if not x.startswith("warning: took over")]
-    assert line.startswith("error: process 1: lost the other processes")
+    lines = [x for x in e1.strip().splitlines() if not x.startswith("warning: took over")]
+    assert len(lines) == 1 and lines[0].startswith("error: process 1: lost the other"), e1
     # Resumed again, to the end: the run of the uninterrupted one, bit for bit.
     for code, _, err in both("--resume", str(run), "--no-progress"):
         assert code == 0, err[-3000:]

@@ -218,6 +218,11 @@ def _plan_record(name: str = "generalise-plan.json") -> dict:
     return got
 
 
+def _share(d):
+    """The mean over the held-out families of Rs as a share of each family's bound."""
+    return sum(d[n]["of_bound"] for n in d if n.startswith("heldout/")) / 10
+
+
 def _means(d):
     held = [d[n]["Rs"] for n in d if n.startswith("heldout/")]
     paper = [d[n]["Rs"] for n in d if n.startswith(("density-", "dynamic-"))]
@@ -255,7 +260,7 @@ def test_the_references_table_is_the_record():
         ("plan follower", "the plan follower, 500 steps"),
     ):
         fam, held, paper = _means(got[name])
-        share = sum(got[name][n]["of_bound"] for n in got[name] if n.startswith("heldout/")) / 10
+        share = _share(got[name])
         assert f"| {label} | {fam:.1f} | {held:.1f} ({share:.0f}) | {paper:.1f} |" in text
 
 
@@ -287,7 +292,7 @@ def test_the_residual_summary_is_the_record():
     text = (ROOT / "docs" / "generalisation.md").read_text()
     for name, d in got.items():
         fam, held, paper = _means(d)
-        share = sum(d[n]["of_bound"] for n in d if n.startswith("heldout/")) / 10
+        share = _share(d)
         movers = f"{d['dynamic-4']['Rs']:.1f} / {d['dynamic-5']['Rs']:.1f}"
         label = "the plan follower" if name == "plan follower" else name
         row = f"| {label} | {fam:.1f} | {held:.1f} ({share:.0f}) | {paper:.1f} | {movers} |"
@@ -329,17 +334,13 @@ def test_the_single_seed_residual_run_is_its_summary():
 def test_the_near_weight_table_is_the_runs_and_their_record(folder, record, label, near):
     """docs/generalisation.md's table of the weight that grows near obstacles: each run's
     own evaluation on its mix, its means in the record, and the distance it carries."""
-    import json
 
     run = ROOT / "results" / folder
-    ev = json.loads((run / "summary.json").read_text())["eval"]
-    lo, hi = ev["Rs"]["ci95"]
     d = _plan_record(record)[run.name]
     fam, held, paper = _means(d)
-    share = sum(d[n]["of_bound"] for n in d if n.startswith("heldout/")) / 10
+    share = _share(d)
     cells = [
-        f"{ev['Rs']['value']:.1f} [{lo:.1f}, {hi:.1f}]",
-        f"{ev['Rc']['value']:.1f}",
+        _mix_cells(run).rsplit(" | ", 1)[0],  # Rs [interval] | Rc
         f"{fam:.1f}",
         f"{d['corridor-clutter']['Rs']:.1f}",
         f"{paper:.1f}",

@@ -6,7 +6,8 @@ folder. The command is `navjax.distributed`.
 
 Processes of one host share their compiled programs (`share_programs`): process 0
 compiles each program of all processes and hands it to the others, and JAX's
-persistent compilation cache keeps it for the next run of the same processes.
+persistent compilation cache keeps it for the next run of the same processes; each
+process keeps there the programs of its own devices alone.
 """
 
 from __future__ import annotations
@@ -74,7 +75,40 @@ def share_programs(process_id: int, num_processes: int, timeout: int = 300) -> b
         return False
     cache_key._hash_accelerator_config = _hash_devices
     jax.config.update("jax_share_binary_between_hosts", True)
+    if process_id != 0:
+        _write_own_programs()
     return True
+
+
+def _write_own_programs() -> None:
+    """Let this process (not process 0) keep the programs of its own devices alone in
+    the persistent cache. JAX writes the cache from process 0 only, so each other
+    process compiled its own programs (its init, its held-out evaluation) again in every
+    run. Their keys name this process's devices (`_hash_devices`), so no two processes
+    write one entry; a program over several processes' devices is still process 0's to
+    compile and write."""
+    from jax._src import compilation_cache, compiler
+
+    original = compiler._cache_write
+    if getattr(original, "navjax_own", False) or not hasattr(
+        compilation_cache, "put_executable_and_time"
+    ):
+        return
+
+    def write(cache_key, compile_time_secs, module_name, backend, executable, host_callbacks):
+        slow = compile_time_secs >= jax.config.jax_persistent_cache_min_compile_time_secs
+        if host_callbacks or not slow:
+            return None
+        try:
+            compilation_cache.put_executable_and_time(
+                cache_key, module_name, executable, backend, int(compile_time_secs)
+            )
+        except Exception:  # a cache that cannot be written costs a compile, no more
+            return None
+        return None
+
+    write.navjax_own = True
+    compiler._cache_write = write
 
 
 def _hash_devices(hash_obj, devices: np.ndarray) -> None:

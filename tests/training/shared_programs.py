@@ -2,7 +2,7 @@
 distributed tests: ``python tests/training/shared_programs.py PORT PROCESSES ID``.
 Prints a JSON line: whether the processes share programs, the names of the programs
 this process compiled itself (not loaded from the cache, not handed over by process 0),
-and the program's result."""
+and the results of the program over all devices and of one on this process's own."""
 
 import json
 import sys
@@ -40,5 +40,12 @@ def over_all_devices(x):
 
 out = jax.jit(over_all_devices, out_shardings=NamedSharding(mesh, P()))(x)
 value = float(distributed.local_value(out))
-print(json.dumps({"shared": shared, "compiled": compiled, "value": value}), flush=True)
+
+
+def on_own_device(x):  # this process's device alone: not process 0's to compile
+    return jnp.sum(jnp.cos(x) ** 2)
+
+
+own = float(jax.jit(on_own_device)(jnp.asarray(local)))
+print(json.dumps({"shared": shared, "compiled": compiled, "value": value, "own": own}), flush=True)
 jax.distributed.shutdown()

@@ -314,10 +314,18 @@ def test_the_processes_of_one_host_compile_a_program_once(tmp_path):
         == first[1]["value"]
         == pytest.approx(np.sum(np.sin(np.r_[0:4, 1:5]) ** 2))
     )
-    # The next processes of the same host load it from the cache: neither compiles it.
+    # A program on a process's own device is its own to compile (and to keep: JAX's
+    # cache keeps process 0's alone).
+    own = "jit_on_own_device"
+    assert all(own in p["compiled"] for p in first)
+    assert [p["own"] for p in first] == pytest.approx(
+        [np.sum(np.cos(np.r_[0:4] + i) ** 2) for i in (0, 1)]
+    )
+    # The next processes of the same host load both from the cache: neither compiles.
     again = shared_programs([tmp_path / "cache"] * 2)
-    assert all(program not in p["compiled"] for p in again)
+    assert all(program not in p["compiled"] and own not in p["compiled"] for p in again)
     assert [p["value"] for p in again] == [p["value"] for p in first]
+    assert [p["own"] for p in again] == [p["own"] for p in first]
     # Two cache folders: each process could miss what the other finds, so each compiles.
     apart = shared_programs([tmp_path / "a", tmp_path / "b"])
     assert [p["shared"] for p in apart] == [False, False]

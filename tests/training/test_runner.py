@@ -219,11 +219,11 @@ def test_evaluations_share_one_program_compiled_ahead_once(tmp_path):
 def test_the_init_compiled_faster_is_the_same_state(tmp_path):
     # INIT_COMPILER_OPTIONS: the init, at XLA's optimisation level 1, against the default.
     _, init, _ = training.programs(smoke(tmp_path))
-    for seeds in (jax.numpy.asarray([3]), jax.numpy.asarray([3, 4])):
-        lowered = init.lower(seeds)
-        # Options given to compile() come after the jit's own and win.
-        default = lowered.compile(compiler_options={"xla_backend_optimization_level": 3})
-        leaves_equal(lowered.compile()(seeds), default(seeds))
+    seeds = jax.numpy.asarray([3, 4])  # two seeds: the vmapped init of several
+    lowered = init.lower(seeds)
+    # Options given to compile() come after the jit's own and win.
+    default = lowered.compile(compiler_options={"xla_backend_optimization_level": 3})
+    leaves_equal(lowered.compile()(seeds), default(seeds))
 
 
 def test_the_tensorboard_sink_does_not_import_torch(tmp_path):

@@ -45,6 +45,7 @@ POLICY_ENV_FIELDS = (
     "plan_inflate",
     "residual",
     "residual_near",
+    "residual_near_speed",
 )
 
 

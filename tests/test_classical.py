@@ -133,6 +133,8 @@ def test_a_residual_needs_the_plan_and_a_weight_in_range():
         navjax.make_env("train", state_space="plan", residual=1.5, residual_near=1.0)
     with pytest.raises(ValueError, match=r"residual_near=-1.0 must be in \[0, 10\]"):
         navjax.make_env("train", state_space="plan", residual=0.3, residual_near=-1.0)
+    with pytest.raises(ValueError, match="residual_near_speed=True raises the speed's weight"):
+        navjax.make_env("train", state_space="plan", residual=0.3, residual_near_speed=True)
 
 
 def test_the_weight_of_a_correction_rises_as_the_nearest_hit_nears():
@@ -145,3 +147,8 @@ def test_the_weight_of_a_correction_rises_as_the_nearest_hit_nears():
     for nearest, weight in ((4.0, 0.3), (1.0, 0.3), (0.5, 0.65), (0.0, 1.0)):
         beams[7] = nearest
         assert float(residual_weight(beams, near)) == pytest.approx(weight, abs=1e-6)
+    # The speed's weight alone rises, to 2; the yaw rate's stays.
+    speed = near.replace(residual_near_speed=True)
+    for nearest, weight in ((4.0, 0.3), (0.5, 1.15), (0.0, 2.0)):
+        beams[7] = nearest
+        np.testing.assert_allclose(residual_weight(beams, speed), [weight, 0.3], atol=1e-6)

@@ -310,6 +310,9 @@ def test_the_single_seed_residual_run_is_its_summary():
     assert summary["env_steps"] >= 1_000_000 and summary["seeds_in_program"] == 1
 
 
+SPEED = "`residual_near=1.0 residual_near_speed=true`"
+
+
 @pytest.mark.parametrize(
     ("folder", "record", "label", "near"),
     [
@@ -329,6 +332,8 @@ def test_the_single_seed_residual_run_is_its_summary():
         ("near/near-seed1", "generalise-near.json", "`residual_near=1.0`", 1.0),
         ("near/near06-seed0", "generalise-near.json", "`residual_near=0.6`", 0.6),
         ("near/near06-seed1", "generalise-near.json", "`residual_near=0.6`", 0.6),
+        ("near/nearspeed-seed0", "generalise-nearspeed.json", SPEED, 1.0),
+        ("near/nearspeed-seed1", "generalise-nearspeed.json", SPEED, 1.0),
     ],  # fmt: skip
 )
 def test_the_near_weight_table_is_the_runs_and_their_record(folder, record, label, near):
@@ -351,3 +356,4 @@ def test_the_near_weight_table_is_the_runs_and_their_record(folder, record, labe
     assert row in (ROOT / "docs" / "generalisation.md").read_text(), row
     params = config.load(run / "config.yaml").env.params
     assert params.get("residual_near", 0.0) == near and params["residual"] == 0.3
+    assert params.get("residual_near_speed", False) == (label == SPEED)

@@ -70,7 +70,8 @@ def _corrected(state, action, params):
     """The command: ``action`` itself, or with ``params.residual`` (static) > 0 the plan
     follower's command at ``state`` plus ``action`` times the weight, clipped to
     [-1, 1]^2. The weight is ``residual``; with ``residual_near`` > 0 it rises linearly
-    to 1 as the nearest beam's hit comes from ``residual_near`` metres to none."""
+    to 1 as the nearest beam's hit comes from ``residual_near`` metres to none
+    (`residual_weight`)."""
     if params.residual <= 0:
         return action
     action = dynamics.sanitize_action(action)
@@ -83,10 +84,15 @@ def _corrected(state, action, params):
 
 def residual_weight(beams, params):
     """The weight of the policy's correction at a scan ``beams`` (m): ``residual``, or
-    with ``residual_near`` > 0 rising linearly to 1 as the nearest hit nears."""
+    with ``residual_near`` > 0 rising linearly to 1 as the nearest hit nears; with
+    ``residual_near_speed``, the speed's weight alone rises, to 2 (enough to stop the
+    follower's full speed), and the yaw rate's stays ``residual``."""
     if params.residual_near <= 0:
         return params.residual
     near = jnp.clip(1.0 - jnp.min(beams) / params.residual_near, 0.0, 1.0)
+    if params.residual_near_speed:
+        speed = params.residual + (2.0 - params.residual) * near
+        return jnp.stack([speed, jnp.full_like(speed, params.residual)])
     return params.residual + (1.0 - params.residual) * near
 
 

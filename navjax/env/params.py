@@ -158,8 +158,8 @@ class EnvParams:
         plan_inflate (1): the plan's grid, sweeps a step, scan window and growth of
         seen cells. residual (ours): 0, or with "plan" the weight of the policy's
         action as a correction to the plan follower's command (`navjax.env.follower`);
-        residual_near (ours, m): 0, or the weight rises toward 1 as the nearest beam's
-        hit comes from this distance toward none.
+        residual_near (ours, m): 0, or the weight rises toward 1 as the nearest hit nears
+        from this distance (with residual_near_speed, the speed's alone, to 2).
       ablate: parts of the proposed state to zero, comma-separated from "beam_angles",
         "yaw", "deltas" (ablation studies; the observation keeps its size).
       reward_schedule: "dynamic", "model1", "model2" or "fixed".
@@ -248,6 +248,7 @@ class EnvParams:
     plan_inflate: int = struct.field(pytree_node=False, default=1)
     residual: float = struct.field(pytree_node=False, default=0.0)
     residual_near: float = struct.field(pytree_node=False, default=0.0)
+    residual_near_speed: bool = struct.field(pytree_node=False, default=False)
 
     @property
     def may_move(self) -> jnp.ndarray:

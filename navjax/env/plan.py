@@ -64,8 +64,8 @@ def window_needed(field_half_size: float, range_max: float, cells: int) -> int:
 
 
 def check_plan(p, scenario: str) -> None:
-    """The plan's fields, ``residual`` and ``residual_near``; ValueError naming the first
-    that is wrong."""
+    """The plan's fields, ``residual``, ``residual_near`` and ``residual_near_speed``;
+    ValueError naming the first that is wrong."""
     for name, lo, hi in (("plan_cells", 2, 400), ("plan_sweeps", 1, 64),
                          ("plan_inflate", 0, 8), ("residual", 0, 2),
                          ("residual_near", 0, 10)):  # fmt: skip
@@ -75,6 +75,11 @@ def check_plan(p, scenario: str) -> None:
         raise ValueError(
             f"{scenario}: residual={p.residual} corrects the plan follower, which reads "
             f"state_space='plan', not {p.state_space!r}"
+        )
+    if p.residual_near_speed and p.residual_near <= 0:
+        raise ValueError(
+            f"{scenario}: residual_near_speed=True raises the speed's weight near obstacles: "
+            f"it needs residual_near > 0, not {p.residual_near}"
         )
     if p.residual_near > 0 and not 0 < p.residual <= 1:
         raise ValueError(

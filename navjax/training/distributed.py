@@ -87,12 +87,17 @@ def _write_own_programs() -> None:
     run. Their keys name this process's devices (`_hash_devices`), so no two processes
     write one entry; a program over several processes' devices is still process 0's to
     compile and write."""
+    import inspect
+
     from jax._src import compilation_cache, compiler
 
     original = compiler._cache_write
+    known = ["cache_key", "compile_time_secs", "module_name", "backend", "executable"]
     if getattr(original, "navjax_own", False) or not hasattr(
         compilation_cache, "put_executable_and_time"
     ):
+        return
+    if list(inspect.signature(original).parameters)[:5] != known:  # another JAX: as it is
         return
 
     def write(cache_key, compile_time_secs, module_name, backend, executable, host_callbacks):

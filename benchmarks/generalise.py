@@ -178,6 +178,13 @@ def main(argv=None) -> int:
         help="only this config's training mix: each policy on its final evaluation's "
         "episodes (no bound)",
     )
+    ap.add_argument(
+        "--mix-set",
+        nargs="*",
+        default=[],
+        metavar="KEY=VALUE",
+        help="with --mix: overrides of that config, e.g. env.params.plan_sweeps=2",
+    )
     ap.add_argument("--bounds", default="results/generalise-bounds.json")
     ap.add_argument(
         "--add-to",
@@ -196,7 +203,7 @@ def main(argv=None) -> int:
             return figure_layouts()
         policies = {Path(r).name: navjax.load_policy(r) for r in args.run}
         if args.mix:
-            return on_mix(args.mix, policies, args.follower)
+            return on_mix(args.mix, policies, args.follower, args.mix_set)
         paths = sorted(HELDOUT_DIR.glob("*.npz"))
         if not paths:
             raise suites.SuiteError(f"{HELDOUT_DIR} holds no suite; run with --build first")
@@ -244,14 +251,14 @@ def main(argv=None) -> int:
     return 0
 
 
-def on_mix(path: str, policies: dict, follower: bool = False) -> int:
-    """Each policy on a config's training mix: the episodes of its final evaluation
-    (``eval_key(train.eval_seed)``, ``train.eval_episodes`` of them); with ``follower``
-    the plan follower too."""
+def on_mix(path: str, policies: dict, follower: bool = False, overrides=()) -> int:
+    """Each policy on a config's training mix (with ``overrides``): the episodes of its
+    final evaluation (``eval_key(train.eval_seed)``, ``train.eval_episodes`` of them);
+    with ``follower`` the plan follower too."""
     from navjax.evaluation.rollouts import eval_key, evaluate
     from navjax.spec import resolve
 
-    spec = resolve(config.load(path))
+    spec = resolve(config.load(path, list(overrides)))
     if not spec.cfg.env.mix:
         raise ValueError(f"{path}: env.mix is empty; --mix needs a config with a mix")
     t = spec.cfg.train
@@ -261,7 +268,7 @@ def on_mix(path: str, policies: dict, follower: bool = False) -> int:
             "plan follower": plan_follower(spec.params.replace(state_space="plan")),
         }
     lines = [
-        f"| policy | Rs (%) on the mix of {path} | Rc (%) | Rl (%) |",
+        f"| policy | Rs (%) on the mix of {' '.join([path, *overrides])} | Rc (%) | Rl (%) |",
         "| --- | ---: | ---: | ---: |",
     ]
     for name, policy in policies.items():

@@ -88,6 +88,16 @@ def test_a_missing_heldout_suite_is_one_line(gen, monkeypatch, tmp_path, capsys)
     )
 
 
+def test_the_mix_takes_overrides_and_a_bad_one_is_one_line(gen, capsys):
+    # The overrides reach the mix's params: a plan of no sweeps is refused before any
+    # episode flies.
+    args = ["--mix", "configs/generalist.yaml", "--follower", "--mix-set"]
+    assert gen.main([*args, "env.params.plan_sweeps=0"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: ") and "plan_sweeps=0 must be in [1, 64]" in err
+    assert len(err.splitlines()) == 1
+
+
 def test_turned_goals_keep_their_distance_from_the_start(load_benchmark):
     directions = load_benchmark("directions")
     turned = np.asarray(directions.turned_goals("dynamic-3", 90.0))

@@ -185,6 +185,13 @@ def main(argv=None) -> int:
         metavar="KEY=VALUE",
         help="with --mix: overrides of that config, e.g. env.params.plan_sweeps=2",
     )
+    ap.add_argument(
+        "--follower-set",
+        nargs="*",
+        default=[],
+        metavar="NAME=VALUE",
+        help="the plan follower's numbers (keep, push, turn_gain, slow_turn, slow_ahead)",
+    )
     ap.add_argument("--bounds", default="results/generalise-bounds.json")
     ap.add_argument(
         "--add-to",
@@ -203,7 +210,11 @@ def main(argv=None) -> int:
             return figure_layouts()
         policies = {Path(r).name: navjax.load_policy(r) for r in args.run}
         if args.mix:
-            return on_mix(args.mix, policies, args.follower, args.mix_set)
+            numbers = dict(n.split("=", 1) for n in args.follower_set if "=" in n)
+            if len(numbers) != len(args.follower_set):
+                raise ValueError(f"--follower-set {args.follower_set}: each NAME=VALUE")
+            follower = numbers if args.follower else None
+            return on_mix(args.mix, policies, follower, args.mix_set)
         paths = sorted(HELDOUT_DIR.glob("*.npz"))
         if not paths:
             raise suites.SuiteError(f"{HELDOUT_DIR} holds no suite; run with --build first")
@@ -251,10 +262,10 @@ def main(argv=None) -> int:
     return 0
 
 
-def on_mix(path: str, policies: dict, follower: bool = False, overrides=()) -> int:
+def on_mix(path: str, policies: dict, follower: dict | None = None, overrides=()) -> int:
     """Each policy on a config's training mix (with ``overrides``): the episodes of its
     final evaluation (``eval_key(train.eval_seed)``, ``train.eval_episodes`` of them);
-    with ``follower`` the plan follower too."""
+    with ``follower`` (its numbers, or {}) the plan follower too."""
     from navjax.evaluation.rollouts import eval_key, evaluate
     from navjax.spec import resolve
 
@@ -262,10 +273,12 @@ def on_mix(path: str, policies: dict, follower: bool = False, overrides=()) -> i
     if not spec.cfg.env.mix:
         raise ValueError(f"{path}: env.mix is empty; --mix needs a config with a mix")
     t = spec.cfg.train
-    if follower:
+    if follower is not None:
         policies = {
             **policies,
-            "plan follower": plan_follower(spec.params.replace(state_space="plan")),
+            " ".join(["plan follower", *(f"{k}={v}" for k, v in follower.items())]): plan_follower(
+                spec.params.replace(state_space="plan"), **follower
+            ),
         }
     lines = [
         f"| policy | Rs (%) on the mix of {' '.join([path, *overrides])} | Rc (%) | Rl (%) |",

@@ -96,6 +96,34 @@ def test_the_mix_takes_overrides_and_a_bad_one_is_one_line(gen, capsys):
     err = capsys.readouterr().err.strip()
     assert err.startswith("error: ") and "plan_sweeps=0 must be in [1, 64]" in err
     assert len(err.splitlines()) == 1
+    for numbers, message in ((["speed=2"], "unknown number 'speed'"), (["keep"], "NAME=VALUE")):
+        assert gen.main([*args, "train.eval_episodes=4", "--follower-set", *numbers]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.startswith("error: ") and message in err and len(err.splitlines()) == 1
+
+
+@pytest.mark.parametrize("record", ["follower-plan-settings.md", "follower-numbers.md"])
+def test_the_follower_settings_tables_are_their_records(record):
+    """docs/generalisation.md's tables of the follower's settings: each row's Rs, Rc and
+    Rl are the record's."""
+    import re
+
+    def rows(text):
+        for line in text.splitlines():
+            cells = [c.strip() for c in line.strip("|").split("|")]
+            if len(cells) == 4 and re.search(r"\[\d", cells[1]):
+                label = "own" if "navjax's own" in cells[0] else cells[0].strip("`")
+                yield label.replace("env.params.", ""), cells[1:]
+
+    kept = dict(rows((ROOT / "results" / record).read_text()))
+    text = (ROOT / "docs" / "generalisation.md").read_text()
+    checked = 0
+    for label, (rs, rc, rl) in rows(text):
+        if label in kept and (label != "own" or kept["own"][0] == rs):
+            want = kept[label]
+            assert [rs, rc, rl] == [want[0], *(w.split(" [")[0] for w in want[1:])], label
+            checked += 1
+    assert checked >= 4, checked
 
 
 def test_turned_goals_keep_their_distance_from_the_start(load_benchmark):

@@ -11,6 +11,8 @@ direction. It never feeds training, a stop rule or a choice of design.
     python benchmarks/generalise.py --run results/default-run --bug --bug-steps 2000
     python benchmarks/generalise.py --run results/default-run --follower  # the plan follower
     python benchmarks/generalise.py --figure-layouts     # one episode of each family
+    python benchmarks/generalise.py --mix configs/generalist.yaml --follower \
+        --mix-set env.params.plan_sweeps=2 --follower-set slow_turn=4.0  # on a mix
 
 Per suite: the feasibility bound (the share of episodes where a path may exist that a
 flight can cover before its timeout; for moving fields that of the static part, a

@@ -37,6 +37,11 @@ def _batch(key, terminal):
     )
 
 
+def gap(a, b) -> float:
+    """The largest difference of two arrays, in NumPy (no program to compile)."""
+    return float(np.abs(np.asarray(a) - np.asarray(b)).max())
+
+
 def fixed_batch(n=64, seed=0):
     return _batch(jax.random.key(seed), (np.arange(n) % 5 == 0).astype(np.float32))
 
@@ -83,7 +88,7 @@ def test_actions_in_range(trained, name):
         agent.policy(agent.actor_params(state), obs),
     ):
         assert a.shape == (64, 2)
-        assert float(jnp.abs(a).max()) <= 1.0
+        assert float(np.abs(np.asarray(a)).max()) <= 1.0
 
 
 def test_sac_target_moves_by_tau():
@@ -91,12 +96,14 @@ def test_sac_target_moves_by_tau():
     s0 = init(agent)
     s1, _ = jax.jit(agent.update)(s0, fixed_batch(), jax.random.key(1))
     expected = jax.tree.map(
-        lambda t, o: (1 - agent.tau) * t + agent.tau * o, s0.target_critic, s1.critic
+        lambda t, o: (1 - agent.tau) * np.asarray(t) + agent.tau * np.asarray(o),
+        s0.target_critic,
+        s1.critic,
     )
     for got, want in zip(jax.tree.leaves(s1.target_critic), jax.tree.leaves(expected), strict=True):
         np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-7)
     moved = [
-        float(jnp.abs(a - b).max())
+        gap(a, b)
         for a, b in zip(
             jax.tree.leaves(s1.target_critic), jax.tree.leaves(s0.target_critic), strict=True
         )
@@ -113,7 +120,7 @@ def test_sac_temperature_moves_toward_the_entropy_target(target_entropy, directi
     step = jax.jit(agent.update)
     for i in range(20):
         s, m = step(s, fixed_batch(seed=i), jax.random.key(i))
-    assert direction * (float(jnp.exp(s.log_alpha)) - 1.0) > 0.05
+    assert direction * (float(np.exp(np.asarray(s.log_alpha))) - 1.0) > 0.05
 
 
 def test_td3_updates_its_actor_every_second_step():
@@ -124,11 +131,11 @@ def test_td3_updates_its_actor_every_second_step():
     for i in range(6):
         new, _ = step(s, fixed_batch(seed=i), jax.random.key(i))
         diff = max(
-            float(jnp.abs(a - b).max())
+            gap(a, b)
             for a, b in zip(jax.tree.leaves(new.actor), jax.tree.leaves(s.actor), strict=True)
         )
         tdiff = max(
-            float(jnp.abs(a - b).max())
+            gap(a, b)
             for a, b in zip(
                 jax.tree.leaves(new.target_actor), jax.tree.leaves(s.target_actor), strict=True
             )
@@ -141,13 +148,13 @@ def test_td3_updates_its_actor_every_second_step():
 def test_ddpg_updates_its_actor_every_step_with_one_critic():
     agent = AGENTS["ddpg"]
     s = init(agent)
-    q = agent.critic_net.apply(s.critic, fixed_batch().obs, fixed_batch().action)
+    q = jax.jit(agent.critic_net.apply)(s.critic, fixed_batch().obs, fixed_batch().action)
     assert q.shape == (1, 64)
     step = jax.jit(agent.update)
     for i in range(3):
         new, _ = step(s, fixed_batch(seed=i), jax.random.key(i))
         assert any(
-            float(jnp.abs(a - b).max()) > 0
+            gap(a, b) > 0
             for a, b in zip(jax.tree.leaves(new.actor), jax.tree.leaves(s.actor), strict=True)
         )
         s = new
@@ -171,15 +178,16 @@ def test_terminal_transitions_do_not_bootstrap_in_the_update(name):
     term = big._replace(terminal=jnp.ones(64))
     boot = big._replace(terminal=jnp.zeros(64))
 
+    @jax.jit  # one program for both batches
     def fit(b):
         def body(st, k):
             return agent.update(st, b, k)
 
         st, _ = jax.lax.scan(body, s, jax.random.split(jax.random.key(1), 200))
         q = agent.critic_net.apply(st.critic, b.obs, b.action)[0]
-        return float(jnp.abs(q - b.reward).mean())
+        return jnp.abs(q - b.reward).mean()
 
-    assert fit(term) < fit(boot)
+    assert float(fit(term)) < float(fit(boot))
 
 
 def test_n_step_discount_replaces_gamma_in_the_target():
@@ -197,8 +205,8 @@ def test_n_step_discount_replaces_gamma_in_the_target():
         st, _ = jax.jit(
             lambda s, a=agent, b=body: jax.lax.scan(b, s, jax.random.split(jax.random.key(1), 300))
         )(s)
-        q = agent.critic_net.apply(st.critic, batch.obs, batch.action)[0]
-        assert float(jnp.abs(q - batch.reward).mean()) < 0.3
+        q = jax.jit(agent.critic_net.apply)(st.critic, batch.obs, batch.action)[0]
+        assert float(np.abs(np.asarray(q) - np.asarray(batch.reward)).mean()) < 0.3
 
 
 def test_critic_layer_norm():
@@ -242,8 +250,8 @@ def fit_to_reward(agent, updates=300):
         return jax.lax.scan(lambda st, k: agent.update(st, batch, k), s, keys)
 
     st, history = jax.jit(run)(s)
-    q = agent._q(st.critic, batch.obs, batch.action)[0]
-    return st, history, float(jnp.abs(q - batch.reward).mean())
+    q = jax.jit(agent._q)(st.critic, batch.obs, batch.action)[0]
+    return st, history, float(np.abs(np.asarray(q) - np.asarray(batch.reward)).mean())
 
 
 def test_distributional_critics_fit_the_target():
@@ -264,23 +272,27 @@ def test_crossq_has_no_target_network_and_normalises_its_batches():
     s1, m = jax.jit(agent.update)(s, batch, jax.random.key(3))
     # The critic loss is over both critics in training mode, (s, a) and (s', a') in one
     # batch, against their own stop-gradient values at (s', a').
-    mean, log_std = agent.actor_net.apply(s.actor, batch.next_obs)
     from navjax.agents.networks import sample_tanh_gaussian
 
-    next_a, next_logp = sample_tanh_gaussian(mean, log_std, jax.random.split(jax.random.key(3))[0])
-    q_all, _ = agent.critic_net.apply(
-        s.critic,
-        jnp.concatenate([batch.obs, batch.next_obs]),
-        jnp.concatenate([batch.action, next_a]),
-        train=True,
-        mutable=["batch_stats"],
-    )
-    q, next_q = q_all[:, :64], q_all[:, 64:].min(0)
-    target = batch.reward + 0.99 * (1 - batch.terminal) * (next_q - 1.0 * next_logp)
-    want = 0.5 * ((q - target) ** 2).mean(axis=1).sum()
-    np.testing.assert_allclose(float(m["critic_loss"]), float(want), rtol=1e-5)
+    @jax.jit  # one program, not one per operation
+    def loss(s, batch):
+        mean, log_std = agent.actor_net.apply(s.actor, batch.next_obs)
+        key = jax.random.split(jax.random.key(3))[0]
+        next_a, next_logp = sample_tanh_gaussian(mean, log_std, key)
+        q_all, _ = agent.critic_net.apply(
+            s.critic,
+            jnp.concatenate([batch.obs, batch.next_obs]),
+            jnp.concatenate([batch.action, next_a]),
+            train=True,
+            mutable=["batch_stats"],
+        )
+        q, next_q = q_all[:, :64], q_all[:, 64:].min(0)
+        target = batch.reward + 0.99 * (1 - batch.terminal) * (next_q - 1.0 * next_logp)
+        return 0.5 * ((q - target) ** 2).mean(axis=1).sum()
+
+    np.testing.assert_allclose(float(m["critic_loss"]), float(loss(s, batch)), rtol=1e-5)
     # The running statistics moved, towards the batch's.
-    moved = jax.tree.map(lambda a, b: float(jnp.abs(a - b).max()), stats0, s1.critic["batch_stats"])
+    moved = jax.tree.map(gap, stats0, s1.critic["batch_stats"])
     assert min(jax.tree.leaves(moved)) > 0
 
 
@@ -291,12 +303,12 @@ def test_crossq_batch_statistics_are_averaged_over_devices():
 
     batch = fixed_batch()
     one, two = Critics((32, 32), 2, "batch"), Critics((32, 32), 2, "batch", axis_name="data")
-    variables = one.init(jax.random.key(0), batch.obs, batch.action)
+    variables = jax.jit(one.init)(jax.random.key(0), batch.obs, batch.action)
 
     def apply(net, obs, action):
         return net.apply(variables, obs, action, train=True, mutable=["batch_stats"])
 
-    q, new = apply(one, batch.obs, batch.action)
+    q, new = jax.jit(apply, static_argnums=0)(one, batch.obs, batch.action)
     mesh = jax.make_mesh((2,), ("data",), devices=jax.devices()[:2])
     spec, rep = jax.sharding.PartitionSpec("data"), jax.sharding.PartitionSpec()
     split = jax.sharding.NamedSharding(mesh, spec)

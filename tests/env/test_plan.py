@@ -126,15 +126,15 @@ def test_in_a_cup_the_way_leads_out_of_its_mouth_once_seen(setup):
 def test_a_seen_cell_is_freed_when_a_beam_passes_through_it(setup):
     _, p, _, _ = setup
     n = p.plan_cells
-    seen = jnp.zeros((n, n)).at[48, 40].set(1.0)  # a cell 2 m ahead of the UAV at (0, 0)
-    beams = jnp.full(p.num_beams, p.range_max)  # nothing in sight now
-    grid = jnp.stack([seen, jnp.zeros((n, n))], -1)
-    after = plan.update(grid, jnp.zeros(2), jnp.zeros(()), jnp.array([0.0, 9.0]), beams, p)
-    assert float(after[48, 40, 0]) == 0.0
-    behind = jnp.zeros((n, n)).at[32, 40].set(1.0)  # 2 m behind: outside the 240 degrees
-    grid = jnp.stack([behind, jnp.zeros((n, n))], -1)
-    after = plan.update(grid, jnp.zeros(2), jnp.zeros(()), jnp.array([0.0, 9.0]), beams, p)
-    assert float(after[32, 40, 0]) == 1.0
+    update = jax.jit(plan.update)  # one program for both grids
+    beams = np.full(p.num_beams, p.range_max, np.float32)  # nothing in sight now
+    at = (np.zeros(2, np.float32), np.float32(0.0), np.array([0.0, 9.0], np.float32))
+    seen = np.zeros((n, n, 2), np.float32)
+    seen[48, 40, 0] = 1.0  # a cell 2 m ahead of the UAV at (0, 0)
+    assert float(update(seen, *at, beams, p)[48, 40, 0]) == 0.0
+    behind = np.zeros((n, n, 2), np.float32)
+    behind[32, 40, 0] = 1.0  # 2 m behind: outside the 240 degrees
+    assert float(update(behind, *at, beams, p)[32, 40, 0]) == 1.0
 
 
 def test_a_window_smaller_than_the_lidar_s_range_is_refused():

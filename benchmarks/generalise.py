@@ -210,12 +210,10 @@ def main(argv=None) -> int:
             return 0
         if args.figure_layouts:
             return figure_layouts()
+        args.numbers = follower_numbers(args)
         policies = {Path(r).name: navjax.load_policy(r) for r in args.run}
         if args.mix:
-            numbers = dict(n.split("=", 1) for n in args.follower_set if "=" in n)
-            if len(numbers) != len(args.follower_set):
-                raise ValueError(f"--follower-set {args.follower_set}: each NAME=VALUE")
-            follower = numbers if args.follower else None
+            follower = args.numbers if args.follower else None
             return on_mix(args.mix, policies, follower, args.mix_set)
         paths = sorted(HELDOUT_DIR.glob("*.npz"))
         if not paths:
@@ -262,6 +260,17 @@ def main(argv=None) -> int:
     print(f"\n{m['cpu']}, {m['cores']} cores, f32 matmul {m['matmul_gflops']} GFLOP/s; "
           f"wrote {out} and {args.figure}")  # fmt: skip
     return 0
+
+
+def follower_numbers(args) -> dict:
+    """``--follower-set``'s numbers by name; ValueError where one is not NAME=VALUE or
+    where there is no ``--follower`` to take them."""
+    numbers = dict(n.split("=", 1) for n in args.follower_set if "=" in n)
+    if len(numbers) != len(args.follower_set):
+        raise ValueError(f"--follower-set {' '.join(args.follower_set)}: each NAME=VALUE")
+    if numbers and not args.follower:
+        raise ValueError("--follower-set sets the plan follower's numbers: add --follower")
+    return numbers
 
 
 def on_mix(path: str, policies: dict, follower: dict | None = None, overrides=()) -> int:
@@ -327,7 +336,7 @@ def evaluate_all(loaded: dict, policies: dict, args) -> dict:
                 label = f"bug ({args.bug_steps} steps)"
                 entry["policies"][label] = row(bug(longer.params_for("proposed")), longer, bound)
         if args.follower:
-            reference = plan_follower(suite.params_for("plan"))
+            reference = plan_follower(suite.params_for("plan"), **args.numbers)
             entry["policies"]["plan follower"] = row(reference, suite, bound)
         rows.append(entry)
         print(f"{suite.name}: bound {entry['bound']:.1f}%  " + "  ".join(

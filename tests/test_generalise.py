@@ -100,6 +100,9 @@ def test_the_mix_takes_overrides_and_a_bad_one_is_one_line(gen, capsys):
         assert gen.main([*args, "train.eval_episodes=4", "--follower-set", *numbers]) == 2
         err = capsys.readouterr().err.strip()
         assert err.startswith("error: ") and message in err and len(err.splitlines()) == 1
+    # Numbers with no follower to take them are refused, not dropped.
+    assert gen.main(["--no-paper", "--follower-set", "keep=0.4"]) == 2
+    assert "add --follower" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("record", ["follower-plan-settings.md", "follower-numbers.md"])

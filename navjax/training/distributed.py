@@ -102,15 +102,13 @@ def _write_own_programs() -> None:
 
     def write(cache_key, compile_time_secs, module_name, backend, executable, host_callbacks):
         slow = compile_time_secs >= jax.config.jax_persistent_cache_min_compile_time_secs
-        if host_callbacks or not slow:
-            return None
-        try:
-            compilation_cache.put_executable_and_time(
-                cache_key, module_name, executable, backend, int(compile_time_secs)
-            )
-        except Exception:  # a cache that cannot be written costs a compile, no more
-            return None
-        return None
+        if slow and not host_callbacks:
+            try:
+                compilation_cache.put_executable_and_time(
+                    cache_key, module_name, executable, backend, int(compile_time_secs)
+                )
+            except Exception:  # a cache that cannot be written costs a compile, no more
+                pass
 
     write.navjax_own = True
     compiler._cache_write = write

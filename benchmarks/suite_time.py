@@ -11,9 +11,11 @@ module's seconds, not in its compilation.
     python benchmarks/suite_time.py --marker "not slow"   # the quick selection
     python benchmarks/suite_time.py --marker "not slow" --top 30 -- tests/env
 
-Prints the totals, the ``--top`` modules by seconds and the ``--top`` slowest tests;
-writes ``--out`` (default ``results/speed/suite.json``) with every module, those tests,
-pytest's last line, the machine and its f32 matmul GFLOP/s.
+Prints the totals, the ``--top`` modules by seconds, the ``--top`` slowest tests and
+the ``--top`` programs by compile seconds (by the name JAX compiles them under, with the
+modules that compiled them); writes ``--out`` (default ``results/speed/suite.json``)
+with every module, those tests and programs, pytest's last line, the machine and its
+f32 matmul GFLOP/s.
 """
 
 from __future__ import annotations
@@ -74,6 +76,27 @@ def slowest(report: Path, top: int) -> list[tuple[str, float]]:
     return sorted(seconds.items(), key=lambda kv: -kv[1])[:top]
 
 
+def programs(report: Path, top: int) -> list[dict]:
+    """The ``top`` programs by compile seconds, added up over every process."""
+    merged: dict[str, dict] = {}
+    for path in sorted(report.glob("programs-*.json")):
+        for name, p in json.loads(path.read_text()).items():
+            m = merged.setdefault(name, {"name": name, "compile_s": 0.0, "compiles": 0})
+            m["compile_s"] += p["compile_s"]
+            m["compiles"] += p["compiles"]
+            m["modules"] = sorted(set(m.get("modules", [])) | set(p["modules"]))
+    return sorted(merged.values(), key=lambda m: -m["compile_s"])[:top]
+
+
+def program_table(rows: list[dict]) -> str:
+    head = "| program | compiles | compile seconds | modules |\n|---|---:|---:|---:|"
+    body = [
+        f"| `{r['name']}` | {r['compiles']} | {r['compile_s']:.1f} | {len(r['modules'])} |"
+        for r in rows
+    ]
+    return "\n".join([head, *body])
+
+
 def totals(modules: dict[str, dict]) -> dict:
     return {f: sum(m.get(f, 0.0) for m in modules.values()) for f in (*FIELDS, "tests")}
 
@@ -120,6 +143,7 @@ def main(argv=None) -> int:
         result = run_suite(args.marker, args.paths, args.warm, Path(folder))
         modules = merge(Path(folder))
         tests = slowest(Path(folder), args.top)
+        compiled = programs(Path(folder), args.top)
     if result["returncode"] not in (0, 5) or not modules:
         why = f"pytest exited {result['returncode']}: {result['last_line']}"
         if result["failed"]:
@@ -137,6 +161,7 @@ def main(argv=None) -> int:
         "totals": totals(modules),
         "modules": modules,
         "slowest_tests": tests,
+        "programs": compiled,
         "machine": machine(),
     }
     out = Path(args.out)
@@ -145,6 +170,7 @@ def main(argv=None) -> int:
     print(table(record, args.top))
     print("\n| slowest test | seconds |\n|---|---:|")
     print("\n".join(f"| `{name}` | {sec:.1f} |" for name, sec in tests))
+    print("\n" + program_table(compiled))
     return 0
 
 

@@ -111,8 +111,9 @@ def pytest_collection_modifyitems(config, items):
 
 # NAVJAX_TEST_COMPILE_REPORT=FOLDER: each pytest process writes there, per test module,
 # its seconds and how many of them JAX spent tracing, lowering, compiling and loading
-# programs from the compilation cache (benchmarks/suite_time.py adds them up). Child
-# processes that tests start are not counted.
+# programs from the compilation cache, and per program name its compile seconds and the
+# modules that compiled it (benchmarks/suite_time.py adds them up). Child processes that
+# tests start are not counted.
 _REPORT = os.environ.get("NAVJAX_TEST_COMPILE_REPORT")
 if _REPORT:
     import collections
@@ -129,13 +130,20 @@ if _REPORT:
     }
     _by_module: dict = collections.defaultdict(collections.Counter)
     _by_test: dict = {}
+    _by_program: dict = collections.defaultdict(lambda: {"compile_s": 0.0, "compiles": 0, "modules": []})
     _current = ["(collection)"]
 
-    def _on_event(event: str, seconds: float, **_) -> None:
+    def _on_event(event: str, seconds: float, fun_name: str = "?", **_) -> None:
         if event in _EVENTS:
             total, count = _EVENTS[event]
             _by_module[_current[0]][total] += seconds
             _by_module[_current[0]][count] += 1
+        if event == "/jax/core/compile/backend_compile_duration":
+            program = _by_program[fun_name]
+            program["compile_s"] += seconds
+            program["compiles"] += 1
+            if _current[0] not in program["modules"]:
+                program["modules"].append(_current[0])
 
     monitoring.register_event_duration_secs_listener(_on_event)
 
@@ -157,3 +165,5 @@ if _REPORT:
                 json.dump(_by_module, f, indent=1)
             with open(os.path.join(_REPORT, f"tests-{os.getpid()}.json"), "w") as f:
                 json.dump(_by_test, f, indent=1)
+            with open(os.path.join(_REPORT, f"programs-{os.getpid()}.json"), "w") as f:
+                json.dump(_by_program, f, indent=1)

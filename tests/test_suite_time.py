@@ -37,6 +37,15 @@ def test_the_processes_reports_add_up_by_module(bench, tmp_path):
     assert bench.slowest(tmp_path, 2) == [("a::y", 9.0), ("b::z", 5.0)]
     summary = ["FAILED tests/a.py::x - AssertionError: no", "ERROR tests/b.py::y", "1 failed"]
     assert bench.failures(summary) == ["tests/a.py::x", "tests/b.py::y"]
+    one = {"reset": {"compile_s": 2.0, "compiles": 2, "modules": ["a"]}}
+    two = {"reset": {"compile_s": 1.5, "compiles": 1, "modules": ["b"]}}
+    two["step"] = {"compile_s": 3.0, "compiles": 1, "modules": ["b"]}
+    (tmp_path / "programs-1.json").write_text(json.dumps(one))
+    (tmp_path / "programs-2.json").write_text(json.dumps(two))
+    rows = bench.programs(tmp_path, 5)
+    assert [r["name"] for r in rows] == ["reset", "step"]
+    assert rows[0] == {"name": "reset", "compile_s": 3.5, "compiles": 3, "modules": ["a", "b"]}
+    assert "| `reset` | 3 | 3.5 | 2 |" in bench.program_table(rows)
 
 
 @pytest.mark.slow
@@ -52,6 +61,11 @@ def test_a_run_reports_each_module_and_its_compilation(bench, tmp_path, capsys):
     assert f"| `{test}` |" in capsys.readouterr().out
     names = [name for name, _ in record["slowest_tests"]]
     assert names and all(name.startswith(test + "::") for name in names)
+    compiled = record["programs"]
+    assert compiled and all(set(p["modules"]) <= {test, "(collection)"} for p in compiled)
+    assert sum(p["compiles"] for p in compiled) <= sum(
+        m.get("compiles", 0) for m in record["modules"].values()
+    )
 
 
 @pytest.mark.slow  # a pytest of its own

@@ -20,12 +20,16 @@ os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.3")
 os.environ.setdefault("JAX_NUM_CPU_DEVICES", "2")
 
 # The tests check behaviour, not speed: they compile with XLA's backend optimisation
-# level 1 and its older CPU kernel emitters (`--xla_cpu_use_fusion_emitters=false`),
-# which compile their programs in well under the default's time; programs run a little
-# slower. The tests that check committed figures and stored draws pass with them as
-# with the defaults. NAVJAX_TEST_XLA_OPT=default keeps XLA's defaults. Child processes
-# inherit the options through XLA_FLAGS.
-TEST_XLA_FLAGS = ("--xla_backend_optimization_level=1", "--xla_cpu_use_fusion_emitters=false")
+# level 0 and its older CPU kernel emitters (`--xla_cpu_use_fusion_emitters=false`),
+# which compile their programs in well under the default's time; programs run slower.
+# Level 0 rounds some sums otherwise than the levels navjax runs at (1 and up): the
+# tests that compare floats bit for bit with stored data or between two programs are
+# marked `bits` and run at level 1 (`pytest_pyfunc_call` below).
+# NAVJAX_TEST_XLA_OPT=default keeps XLA's defaults. Child processes inherit the options
+# through XLA_FLAGS.
+TEST_LEVEL = "--xla_backend_optimization_level=0"
+BITS_LEVEL = "--xla_backend_optimization_level=1"
+TEST_XLA_FLAGS = (TEST_LEVEL, "--xla_cpu_use_fusion_emitters=false")
 if os.environ.get("NAVJAX_TEST_XLA_OPT", "fast") != "default":
     _flags = os.environ.get("XLA_FLAGS", "").split()
     _names = {f.split("=")[0] for f in _flags}
@@ -104,6 +108,39 @@ LONGEST_FIRST = [
 ]
 
 
+def _at_level(flags: list[str], level: str) -> list[str]:
+    """XLA options with their optimisation level replaced by ``level``."""
+    return [f for f in flags if not f.startswith(level.split("=")[0] + "=")] + [level]
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_pyfunc_call(pyfuncitem):
+    """A `bits` test in a process at the tests' level 0 runs in a pytest process of its
+    own at level 1, and fails with that process's report."""
+    flags = os.environ.get("XLA_FLAGS", "").split()
+    if pyfuncitem.get_closest_marker("bits") is None or TEST_LEVEL not in flags:
+        return None
+    import subprocess
+    import sys
+
+    env = dict(os.environ, XLA_FLAGS=" ".join(_at_level(flags, BITS_LEVEL)))
+    env.pop("NAVJAX_TEST_COMPILE_REPORT", None)
+    cmd = [sys.executable, "-m", "pytest", "-q", "-n0", "-p", "no:cacheprovider"]
+    done = subprocess.run(
+        [*cmd, pyfuncitem.nodeid],
+        cwd=pyfuncitem.config.rootpath,
+        env=env,
+        capture_output=True,
+        text=True,
+    )
+    if done.returncode != 0:
+        report = (done.stdout[-8000:] + done.stderr[-2000:]).strip()
+        pytest.fail(f"at {BITS_LEVEL}, in a process of its own:\n{report}", pytrace=False)
+    if " passed" not in done.stdout:
+        pytest.skip(f"at {BITS_LEVEL}, in a process of its own: {done.stdout.strip()[-300:]}")
+    return True
+
+
 def pytest_collection_modifyitems(config, items):
     rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
     items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
@@ -130,7 +167,9 @@ if _REPORT:
     }
     _by_module: dict = collections.defaultdict(collections.Counter)
     _by_test: dict = {}
-    _by_program: dict = collections.defaultdict(lambda: {"compile_s": 0.0, "compiles": 0, "modules": []})
+    _by_program: dict = collections.defaultdict(
+        lambda: {"compile_s": 0.0, "compiles": 0, "modules": []}
+    )
     _current = ["(collection)"]
 
     def _on_event(event: str, seconds: float, fun_name: str = "?", **_) -> None:

@@ -101,6 +101,7 @@ def test_same_seed_same_numbers_and_own_stream():
 
 
 @pytest.mark.slow
+@pytest.mark.bits
 def test_the_width_flies_the_same_episodes():
     # The episodes are the batches' keys; flying them a few at a time (the last call
     # padded) changes neither which episodes fly nor how each ends.

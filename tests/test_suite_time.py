@@ -52,7 +52,7 @@ def test_the_processes_reports_add_up_by_module(bench, tmp_path):
 def test_a_run_reports_each_module_and_its_compilation(bench, tmp_path, capsys):
     out = tmp_path / "suite.json"
     test = "tests/env/test_dynamics.py"
-    assert bench.main(["--marker", "not slow", "--out", str(out), "--", test]) == 0
+    assert bench.main(["--marker", "not slow", "--out", str(out), "--", "-n0", test]) == 0
     record = json.loads(out.read_text())
     module = record["modules"][test]
     assert module["tests"] >= 5 and module["compiles"] >= 1
@@ -70,7 +70,7 @@ def test_a_run_reports_each_module_and_its_compilation(bench, tmp_path, capsys):
 
 @pytest.mark.slow  # a pytest of its own
 def test_a_failing_selection_is_one_line(bench, tmp_path, capsys):
-    assert bench.main(["--out", str(tmp_path / "x.json"), "--", "tests/no_such_file.py"]) == 1
+    assert bench.main(["--out", str(tmp_path / "x.json"), "--", "-n0", "tests/no_such_file.py"]) == 1
     err = capsys.readouterr().err.strip()
     assert err.startswith("error: pytest exited 4: ") and "\n" not in err
     assert not (tmp_path / "x.json").exists()

@@ -31,6 +31,7 @@ os.environ.setdefault("JAX_NUM_CPU_DEVICES", "2")
 TEST_LEVEL = "--xla_backend_optimization_level=0"
 BITS_LEVEL = "--xla_backend_optimization_level=1"
 TEST_XLA_FLAGS = (TEST_LEVEL, "--xla_cpu_use_fusion_emitters=false")
+USER_FLAGS = "NAVJAX_TEST_USER_XLA_FLAGS"
 
 
 def _with(flags: list[str], extra) -> list[str]:
@@ -44,7 +45,9 @@ def _at_level(flags: list[str], level: str) -> list[str]:
     return [f for f in flags if not f.startswith(level.split("=")[0] + "=")] + [level]
 
 
-_USER_FLAGS = os.environ.get("XLA_FLAGS", "").split()
+# The options the user gave, kept for the processes this one starts (pytest-xdist's
+# workers among them), which see XLA_FLAGS with the tests' options added.
+_USER_FLAGS = os.environ.setdefault(USER_FLAGS, os.environ.get("XLA_FLAGS", "")).split()
 if os.environ.get("NAVJAX_TEST_XLA_OPT", "fast") != "default":
     os.environ["XLA_FLAGS"] = " ".join(_with(_USER_FLAGS, TEST_XLA_FLAGS))
 
@@ -52,13 +55,8 @@ from navjax.xla import configure_cache  # noqa: E402
 
 configure_cache()
 
-# This process's options, read by XLA as its backend starts; children get level 1.
+# This process's options, read by XLA as its backend starts.
 PROCESS_FLAGS = os.environ.get("XLA_FLAGS", "").split()
-if TEST_LEVEL in PROCESS_FLAGS and TEST_LEVEL not in _USER_FLAGS:
-    import jax
-
-    jax.devices()
-    os.environ["XLA_FLAGS"] = " ".join(_at_level(PROCESS_FLAGS, BITS_LEVEL))
 
 BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
 
@@ -128,6 +126,19 @@ LONGEST_FIRST = [
 ]
 
 
+@pytest.fixture(scope="session", autouse=True)
+def children_at_level_1():
+    """In a process that runs tests, once its backend has started at level 0: the
+    processes its tests start get level 1. (Not at import: pytest-xdist's controller
+    imports this file too, and its workers must start at level 0.)"""
+    if TEST_LEVEL in PROCESS_FLAGS and TEST_LEVEL not in _USER_FLAGS:
+        import jax
+
+        jax.devices()
+        os.environ["XLA_FLAGS"] = " ".join(_at_level(PROCESS_FLAGS, BITS_LEVEL))
+    yield
+
+
 @pytest.hookimpl(tryfirst=True)
 def pytest_pyfunc_call(pyfuncitem):
     """A `bits` test in a process at the tests' level 0 runs in a pytest process of its
@@ -137,7 +148,8 @@ def pytest_pyfunc_call(pyfuncitem):
     import subprocess
     import sys
 
-    env = dict(os.environ, XLA_FLAGS=" ".join(_at_level(PROCESS_FLAGS, BITS_LEVEL)))
+    flags = " ".join(_at_level(PROCESS_FLAGS, BITS_LEVEL))
+    env = dict(os.environ, XLA_FLAGS=flags, **{USER_FLAGS: flags})
     env.pop("NAVJAX_TEST_COMPILE_REPORT", None)
     cmd = [sys.executable, "-m", "pytest", "-q", "-n0", "-p", "no:cacheprovider"]
     done = subprocess.run(

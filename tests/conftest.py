@@ -22,41 +22,23 @@ os.environ.setdefault("JAX_NUM_CPU_DEVICES", "2")
 # The tests check behaviour, not speed: they compile with XLA's backend optimisation
 # level 0 and its older CPU kernel emitters (`--xla_cpu_use_fusion_emitters=false`),
 # which compile their programs in well under the default's time; programs run slower.
-# The processes the tests start (commands, two-process runs, notebooks) train for
-# longer and compile at level 1, with the same emitters. Level 0 rounds some sums
-# otherwise than the levels navjax runs at (1 and up): the tests that compare floats
-# bit for bit with stored data or between two programs are marked `bits` and run at
-# level 1 (`pytest_pyfunc_call` below). NAVJAX_TEST_XLA_OPT=default keeps XLA's
-# defaults, and a level set in XLA_FLAGS holds everywhere.
+# Level 0 rounds some sums otherwise than the levels navjax runs at (1 and up): the
+# tests that compare floats bit for bit with stored data or between two programs are
+# marked `bits` and run at level 1 (`pytest_pyfunc_call` below).
+# NAVJAX_TEST_XLA_OPT=default keeps XLA's defaults. Child processes inherit the options
+# through XLA_FLAGS.
 TEST_LEVEL = "--xla_backend_optimization_level=0"
 BITS_LEVEL = "--xla_backend_optimization_level=1"
 TEST_XLA_FLAGS = (TEST_LEVEL, "--xla_cpu_use_fusion_emitters=false")
-USER_FLAGS = "NAVJAX_TEST_USER_XLA_FLAGS"
-
-
-def _with(flags: list[str], extra) -> list[str]:
-    """XLA options with ``extra`` added where ``flags`` does not set them."""
-    names = {f.split("=")[0] for f in flags}
-    return flags + [f for f in extra if f.split("=")[0] not in names]
-
-
-def _at_level(flags: list[str], level: str) -> list[str]:
-    """XLA options with their optimisation level replaced by ``level``."""
-    return [f for f in flags if not f.startswith(level.split("=")[0] + "=")] + [level]
-
-
-# The options the user gave, kept for the processes this one starts (pytest-xdist's
-# workers among them), which see XLA_FLAGS with the tests' options added.
-_USER_FLAGS = os.environ.setdefault(USER_FLAGS, os.environ.get("XLA_FLAGS", "")).split()
 if os.environ.get("NAVJAX_TEST_XLA_OPT", "fast") != "default":
-    os.environ["XLA_FLAGS"] = " ".join(_with(_USER_FLAGS, TEST_XLA_FLAGS))
+    _flags = os.environ.get("XLA_FLAGS", "").split()
+    _names = {f.split("=")[0] for f in _flags}
+    _flags += [f for f in TEST_XLA_FLAGS if f.split("=")[0] not in _names]
+    os.environ["XLA_FLAGS"] = " ".join(_flags)
 
 from navjax.xla import configure_cache  # noqa: E402
 
 configure_cache()
-
-# This process's options, read by XLA as its backend starts.
-PROCESS_FLAGS = os.environ.get("XLA_FLAGS", "").split()
 
 BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
 
@@ -126,30 +108,22 @@ LONGEST_FIRST = [
 ]
 
 
-@pytest.fixture(scope="session", autouse=True)
-def children_at_level_1():
-    """In a process that runs tests, once its backend has started at level 0: the
-    processes its tests start get level 1. (Not at import: pytest-xdist's controller
-    imports this file too, and its workers must start at level 0.)"""
-    if TEST_LEVEL in PROCESS_FLAGS and TEST_LEVEL not in _USER_FLAGS:
-        import jax
-
-        jax.devices()
-        os.environ["XLA_FLAGS"] = " ".join(_at_level(PROCESS_FLAGS, BITS_LEVEL))
-    yield
+def _at_level(flags: list[str], level: str) -> list[str]:
+    """XLA options with their optimisation level replaced by ``level``."""
+    return [f for f in flags if not f.startswith(level.split("=")[0] + "=")] + [level]
 
 
 @pytest.hookimpl(tryfirst=True)
 def pytest_pyfunc_call(pyfuncitem):
     """A `bits` test in a process at the tests' level 0 runs in a pytest process of its
     own at level 1, and fails with that process's report."""
-    if pyfuncitem.get_closest_marker("bits") is None or TEST_LEVEL not in PROCESS_FLAGS:
+    flags = os.environ.get("XLA_FLAGS", "").split()
+    if pyfuncitem.get_closest_marker("bits") is None or TEST_LEVEL not in flags:
         return None
     import subprocess
     import sys
 
-    flags = " ".join(_at_level(PROCESS_FLAGS, BITS_LEVEL))
-    env = dict(os.environ, XLA_FLAGS=flags, **{USER_FLAGS: flags})
+    env = dict(os.environ, XLA_FLAGS=" ".join(_at_level(flags, BITS_LEVEL)))
     env.pop("NAVJAX_TEST_COMPILE_REPORT", None)
     cmd = [sys.executable, "-m", "pytest", "-q", "-n0", "-p", "no:cacheprovider"]
     done = subprocess.run(

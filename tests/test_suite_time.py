@@ -70,7 +70,9 @@ def test_a_run_reports_each_module_and_its_compilation(bench, tmp_path, capsys):
 
 @pytest.mark.slow  # a pytest of its own
 def test_a_failing_selection_is_one_line(bench, tmp_path, capsys):
-    assert bench.main(["--out", str(tmp_path / "x.json"), "--", "-n0", "tests/no_such_file.py"]) == 1
+    assert (
+        bench.main(["--out", str(tmp_path / "x.json"), "--", "-n0", "tests/no_such_file.py"]) == 1
+    )
     err = capsys.readouterr().err.strip()
     assert err.startswith("error: pytest exited 4: ") and "\n" not in err
     assert not (tmp_path / "x.json").exists()

@@ -81,10 +81,12 @@ def programs(report: Path, top: int) -> list[dict]:
     merged: dict[str, dict] = {}
     for path in sorted(report.glob("programs-*.json")):
         for name, p in json.loads(path.read_text()).items():
-            m = merged.setdefault(name, {"name": name, "compile_s": 0.0, "compiles": 0})
+            m = merged.setdefault(
+                name, {"name": name, "compile_s": 0.0, "compiles": 0, "modules": []}
+            )
             m["compile_s"] += p["compile_s"]
             m["compiles"] += p["compiles"]
-            m["modules"] = sorted(set(m.get("modules", [])) | set(p["modules"]))
+            m["modules"] = sorted(set(m["modules"]) | set(p["modules"]))
     return sorted(merged.values(), key=lambda m: -m["compile_s"])[:top]
 
 

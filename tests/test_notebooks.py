@@ -3,7 +3,6 @@
 import json
 from pathlib import Path
 
-import papermill as pm
 import pytest
 
 pytestmark = pytest.mark.slow
@@ -25,6 +24,8 @@ EXTRA = {
 
 @pytest.mark.parametrize("name", ["ablation_state_space", "ablation_reward"])
 def test_notebook_runs_with_a_tiny_budget(name, tmp_path):
+    import papermill as pm  # here, not at collection: it takes 0.7 s to import
+
     out = tmp_path / "out"
     pm.execute_notebook(
         str(NOTEBOOKS / f"{name}.ipynb"),

@@ -9,7 +9,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from scipy import stats
 
 import navjax
 from navjax import config
@@ -34,6 +33,8 @@ def test_metrics_on_hand_made_outcomes():
     assert m["Rs"]["value"] + m["Rc"]["value"] + m["Rl"]["value"] == 100.0
     assert m["L_dis"]["value"] == pytest.approx(3.5)  # successes only
     assert m["N_step"]["value"] == pytest.approx(35.0)
+    from scipy import stats
+
     half = stats.t.ppf(0.975, 5) * np.std([1, 2, 3, 4, 5, 6], ddof=1) / math.sqrt(6)
     np.testing.assert_allclose(m["L_dis"]["ci95"], [3.5 - half, 3.5 + half])
 

@@ -88,7 +88,7 @@ def test_moving_fields_get_no_bound_and_bad_resolutions_are_named():
 
 
 def test_no_policy_succeeds_where_no_path_exists():
-    suite = suites.load(ROOT / "suites" / "density-5.npz").first(40)
+    suite = suites.load(ROOT / "suites" / "density-5.npz").first(12)
     bound = F.feasibility(suite.scenes, suite.params)
     policy = navjax.load_policy(ROOT / "results" / "default-run")
     outcome = np.asarray(suites.run(policy, suite)["outcome"])

@@ -5,9 +5,18 @@ import warnings
 
 import jax
 import numpy as np
+import pytest
 
 import navjax
-from navjax.evaluation import plots
+
+
+@pytest.fixture(scope="module")
+def plots():
+    """navjax.evaluation.plots, imported when a test here runs rather than while every
+    pytest process collects (matplotlib takes 0.4 s to import)."""
+    from navjax.evaluation import plots
+
+    return plots
 
 
 def fake_run(path, seed):
@@ -34,7 +43,7 @@ def nonempty_png(path):
     assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 2000
 
 
-def test_training_curves(tmp_path):
+def test_training_curves(plots, tmp_path):
     runs = {
         "ours": [fake_run(tmp_path / f"o{s}", s) for s in range(3)],
         "sac": [fake_run(tmp_path / "s0", 7)],
@@ -46,7 +55,7 @@ def test_training_curves(tmp_path):
     assert len(ax_return.collections) == 1  # a band only where there are several seeds
 
 
-def test_training_curves_before_any_episode_ends(tmp_path):
+def test_training_curves_before_any_episode_ends(plots, tmp_path):
     """Early chunks of a short run have no finished episode yet (None in the
     metrics): the curve is blank there, with no numpy warning."""
     runs = []
@@ -64,7 +73,7 @@ def test_training_curves_before_any_episode_ends(tmp_path):
     assert np.isfinite(y).any() and np.isnan(y[:5]).all()
 
 
-def test_trajectories(tmp_path):
+def test_trajectories(plots, tmp_path):
     env, params = navjax.make_env("dynamic-3")
     _, state = jax.jit(env.reset)(jax.random.key(0), params)
     paths = np.cumsum(np.random.default_rng(0).normal(0, 0.05, (10, 51, 2)), axis=1)
@@ -85,7 +94,7 @@ def test_trajectories(tmp_path):
     assert sum(1 for t in ax.texts) >= 30  # and its motion arrow
 
 
-def test_episode_gif_moves_the_obstacles(tmp_path):
+def test_episode_gif_moves_the_obstacles(plots, tmp_path):
     from PIL import Image
 
     from navjax.env.lidar import beam_angles
@@ -110,7 +119,7 @@ def test_episode_gif_moves_the_obstacles(tmp_path):
     assert first.shape == last.shape and (first != last).any(axis=-1).mean() > 0.005
 
 
-def test_bars_and_success_curve(tmp_path):
+def test_bars_and_success_curve(plots, tmp_path):
     rows = [
         dict(
             run=r,

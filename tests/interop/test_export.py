@@ -14,8 +14,10 @@ import pytest
 import navjax
 from navjax.env import make_env
 
-pytest.importorskip("jax2onnx")
-pytest.importorskip("onnxruntime")
+# Skipped without the `onnx` extra. Found, not imported: jax2onnx takes 0.6 s to import,
+# which every pytest process would pay while it collects; the tests import it on use.
+_MISSING = [m for m in ("jax2onnx", "onnxruntime") if importlib.util.find_spec(m) is None]
+pytestmark = pytest.mark.skipif(bool(_MISSING), reason=f"needs {', '.join(_MISSING)}")
 
 from navjax import export  # noqa: E402
 

@@ -78,33 +78,47 @@ def ray_local():
 
 # The longest modules first: xdist hands modules to whichever worker is free, and a long
 # module started last leaves the other core idle until it ends. The order of their
-# seconds in a whole run (pytest --junitxml, summed per module) on the 2-core AMD EPYC.
+# seconds in a whole run (`python benchmarks/suite_time.py`'s modules) on the 2-core AMD
+# EPYC. pyproject's `--no-loadscope-reorder` keeps it: pytest-xdist 3.5 and later queue
+# the modules by their number of tests otherwise.
 LONGEST_FIRST = [
     "test_distributed.py",
     "test_runner.py",
     "test_faults.py",
-    "test_layouts.py",
-    "test_train.py",
-    "test_agents.py",
-    "test_reproduce.py",
     "test_sweep.py",
-    "test_evaluate.py",
-    "test_recurrent.py",
     "test_mjx_env.py",
+    "test_train.py",
     "test_paper_protocol.py",
+    "test_layouts.py",
     "test_notebooks.py",
-    "test_classical.py",
-    "test_time_to_success.py",
+    "test_evaluate.py",
     "test_compile_flags.py",
-    "test_stored.py",
+    "test_time_to_success.py",
     "test_suite.py",
-    "test_suite_time.py",
-    "test_export.py",
-    "test_wrappers.py",
-    "test_gym.py",
+    "test_classical.py",
+    "test_recurrent.py",
+    "test_reproduce.py",
+    "test_agents.py",
     "test_feasibility.py",
+    "test_stored.py",
+    "test_cluster.py",
+    "test_export.py",
     "test_geodesic.py",
+    "test_wrappers.py",
     "test_mjx_quadrotor.py",
+    "test_generalise.py",
+    "test_gym.py",
+    "test_suite_time.py",
+    "test_nav_env.py",
+    "test_mix.py",
+    "test_memory.py",
+    "test_plan.py",
+    "test_lidar.py",
+    "test_scene.py",
+    "test_docs.py",
+    "test_config.py",
+    "test_plots.py",
+    "test_xla.py",
 ]
 
 

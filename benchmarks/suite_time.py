@@ -12,10 +12,10 @@ module's seconds, not in its compilation.
     python benchmarks/suite_time.py --marker "not slow" --top 30 -- tests/env
 
 Prints the totals, the ``--top`` modules by seconds, the ``--top`` slowest tests and
-the ``--top`` programs by compile seconds (by the name JAX compiles them under, with the
-modules that compiled them); writes ``--out`` (default ``results/speed/suite.json``)
-with every module, those tests and programs, pytest's last line, the machine and its
-f32 matmul GFLOP/s.
+the ``--top`` programs by compile seconds, with their tracing and lowering (by the name
+JAX compiles them under, with the modules that compiled them); writes ``--out``
+(default ``results/speed/suite.json``) with every module, those tests and programs,
+pytest's last line, the machine and its f32 matmul GFLOP/s.
 """
 
 from __future__ import annotations
@@ -82,18 +82,23 @@ def programs(report: Path, top: int) -> list[dict]:
     for path in sorted(report.glob("programs-*.json")):
         for name, p in json.loads(path.read_text()).items():
             m = merged.setdefault(
-                name, {"name": name, "compile_s": 0.0, "compiles": 0, "modules": []}
+                name,
+                {"name": name, "compile_s": 0.0, "compiles": 0, "trace_s": 0.0, "lower_s": 0.0},
             )
-            m["compile_s"] += p["compile_s"]
-            m["compiles"] += p["compiles"]
-            m["modules"] = sorted(set(m["modules"]) | set(p["modules"]))
+            for field in ("compile_s", "compiles", "trace_s", "lower_s"):
+                m[field] += p.get(field, 0)
+            m["modules"] = sorted(set(m.get("modules", [])) | set(p["modules"]))
     return sorted(merged.values(), key=lambda m: -m["compile_s"])[:top]
 
 
 def program_table(rows: list[dict]) -> str:
-    head = "| program | compiles | compile seconds | modules |\n|---|---:|---:|---:|"
+    head = (
+        "| program | compiles | compile seconds | tracing | lowering | modules |\n"
+        "|---|---:|---:|---:|---:|---:|"
+    )
     body = [
-        f"| `{r['name']}` | {r['compiles']} | {r['compile_s']:.1f} | {len(r['modules'])} |"
+        f"| `{r['name']}` | {r['compiles']} | {r['compile_s']:.1f} | {r['trace_s']:.1f} "
+        f"| {r['lower_s']:.1f} | {len(r['modules'])} |"
         for r in rows
     ]
     return "\n".join([head, *body])

@@ -162,9 +162,9 @@ def pytest_collection_modifyitems(config, items):
 
 # NAVJAX_TEST_COMPILE_REPORT=FOLDER: each pytest process writes there, per test module,
 # its seconds and how many of them JAX spent tracing, lowering, compiling and loading
-# programs from the compilation cache, and per program name its compile seconds and the
-# modules that compiled it (benchmarks/suite_time.py adds them up). Child processes that
-# tests start are not counted.
+# programs from the compilation cache, and per program name its tracing, lowering and
+# compile seconds and the modules that compiled it (benchmarks/suite_time.py adds them
+# up). Child processes that tests start are not counted.
 _REPORT = os.environ.get("NAVJAX_TEST_COMPILE_REPORT")
 if _REPORT:
     import collections
@@ -182,7 +182,7 @@ if _REPORT:
     _by_module: dict = collections.defaultdict(collections.Counter)
     _by_test: dict = {}
     _by_program: dict = collections.defaultdict(
-        lambda: {"compile_s": 0.0, "compiles": 0, "modules": []}
+        lambda: {"compile_s": 0.0, "compiles": 0, "trace_s": 0.0, "lower_s": 0.0, "modules": []}
     )
     _current = ["(collection)"]
 
@@ -191,12 +191,15 @@ if _REPORT:
             total, count = _EVENTS[event]
             _by_module[_current[0]][total] += seconds
             _by_module[_current[0]][count] += 1
-        if event == "/jax/core/compile/backend_compile_duration":
-            program = _by_program[fun_name]
-            program["compile_s"] += seconds
-            program["compiles"] += 1
-            if _current[0] not in program["modules"]:
-                program["modules"].append(_current[0])
+        if event in _EVENTS and event != "/jax/compilation_cache/cache_retrieval_time_sec":
+            # A trace names the function, the lowering and compile its program: "f", "jit(f)".
+            named = fun_name if fun_name.startswith("jit(") else f"jit({fun_name})"
+            program = _by_program[named]
+            program[total] += seconds
+            if count == "compiles":
+                program["compiles"] += 1
+                if _current[0] not in program["modules"]:
+                    program["modules"].append(_current[0])
 
     monitoring.register_event_duration_secs_listener(_on_event)
 

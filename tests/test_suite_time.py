@@ -37,15 +37,19 @@ def test_the_processes_reports_add_up_by_module(bench, tmp_path):
     assert bench.slowest(tmp_path, 2) == [("a::y", 9.0), ("b::z", 5.0)]
     summary = ["FAILED tests/a.py::x - AssertionError: no", "ERROR tests/b.py::y", "1 failed"]
     assert bench.failures(summary) == ["tests/a.py::x", "tests/b.py::y"]
-    one = {"reset": {"compile_s": 2.0, "compiles": 2, "modules": ["a"]}}
+    one = {"reset": {"compile_s": 2.0, "compiles": 2, "trace_s": 0.5, "modules": ["a"]}}
     two = {"reset": {"compile_s": 1.5, "compiles": 1, "modules": ["b"]}}
     two["step"] = {"compile_s": 3.0, "compiles": 1, "modules": ["b"]}
     (tmp_path / "programs-1.json").write_text(json.dumps(one))
     (tmp_path / "programs-2.json").write_text(json.dumps(two))
     rows = bench.programs(tmp_path, 5)
     assert [r["name"] for r in rows] == ["reset", "step"]
-    assert rows[0] == {"name": "reset", "compile_s": 3.5, "compiles": 3, "modules": ["a", "b"]}
-    assert "| `reset` | 3 | 3.5 | 2 |" in bench.program_table(rows)
+    assert rows[0] == {
+        "name": "reset",
+        **{"compile_s": 3.5, "compiles": 3, "trace_s": 0.5, "lower_s": 0.0},
+        "modules": ["a", "b"],
+    }  # records without tracing or lowering (made before they were kept) count 0
+    assert "| `reset` | 3 | 3.5 | 0.5 | 0.0 | 2 |" in bench.program_table(rows)
 
 
 @pytest.mark.slow

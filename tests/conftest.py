@@ -187,19 +187,20 @@ if _REPORT:
     _current = ["(collection)"]
 
     def _on_event(event: str, seconds: float, fun_name: str = "?", **_) -> None:
-        if event in _EVENTS:
-            total, count = _EVENTS[event]
-            _by_module[_current[0]][total] += seconds
-            _by_module[_current[0]][count] += 1
-        if event in _EVENTS and event != "/jax/compilation_cache/cache_retrieval_time_sec":
-            # A trace names the function, the lowering and compile its program: "f", "jit(f)".
-            named = fun_name if fun_name.startswith("jit(") else f"jit({fun_name})"
-            program = _by_program[named]
-            program[total] += seconds
-            if count == "compiles":
-                program["compiles"] += 1
-                if _current[0] not in program["modules"]:
-                    program["modules"].append(_current[0])
+        if event not in _EVENTS:
+            return
+        total, count = _EVENTS[event]
+        _by_module[_current[0]][total] += seconds
+        _by_module[_current[0]][count] += 1
+        if count == "cache_loads":
+            return
+        # A trace names the function, the lowering and compile its program: "f", "jit(f)".
+        program = _by_program[fun_name if fun_name.startswith("jit(") else f"jit({fun_name})"]
+        program[total] += seconds
+        if count == "compiles":
+            program["compiles"] += 1
+            if _current[0] not in program["modules"]:
+                program["modules"].append(_current[0])
 
     monitoring.register_event_duration_secs_listener(_on_event)
 

@@ -12,14 +12,13 @@ import numpy as np
 import pytest
 
 import navjax
+from navjax import export
 from navjax.env import make_env
 
 # Skipped without the `onnx` extra. Found, not imported: jax2onnx takes 0.6 s to import,
 # which every pytest process would pay while it collects; the tests import it on use.
 _MISSING = [m for m in ("jax2onnx", "onnxruntime") if importlib.util.find_spec(m) is None]
 pytestmark = pytest.mark.skipif(bool(_MISSING), reason=f"needs {', '.join(_MISSING)}")
-
-from navjax import export  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 RUN = ROOT / "results" / "default-run"

@@ -10,6 +10,7 @@ module's seconds, not in its compilation.
     python benchmarks/suite_time.py                       # the whole suite, cold
     python benchmarks/suite_time.py --marker "not slow"   # the quick selection
     python benchmarks/suite_time.py --marker "not slow" --top 30 -- tests/env
+    python benchmarks/suite_time.py --workers 3           # three xdist processes
 
 Prints the totals, the ``--top`` modules by seconds, the ``--top`` slowest tests and
 the ``--top`` programs by compile seconds, with their tracing and lowering (by the name
@@ -34,14 +35,18 @@ ROOT = Path(__file__).resolve().parents[1]
 FIELDS = ("wall_s", "trace_s", "lower_s", "compile_s", "cache_load_s")
 
 
-def run_suite(marker: str | None, paths: list[str], warm: bool, report: Path) -> dict:
-    """Run pytest once; its exit status, seconds and last line."""
+def run_suite(
+    marker: str | None, paths: list[str], warm: bool, report: Path, workers: int | None = None
+) -> dict:
+    """Run pytest once (with ``workers`` xdist processes, else pyproject's); its exit
+    status, seconds and last line."""
     env = dict(os.environ, NAVJAX_TEST_COMPILE_REPORT=str(report))
     with tempfile.TemporaryDirectory(prefix="navjax-suite-cache-") as cache:
         if not warm:
             env["NAVJAX_CACHE_DIR"] = cache
         cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider"]
         cmd += ["-m", marker] if marker else []
+        cmd += ["-n", str(workers)] if workers else []
         t0 = time.perf_counter()
         proc = subprocess.run([*cmd, *paths], cwd=ROOT, env=env, capture_output=True, text=True)
         seconds = time.perf_counter() - t0
@@ -125,6 +130,7 @@ def table(record: dict, top: int) -> str:
     rows = [row("**all**", record["totals"]), *(row(f"`{m}`", modules[m]) for m in ranked)]
     m = record["machine"]
     marker = f' -m "{record["marker"]}"' if record["marker"] else ""
+    marker += f" -n {record['workers']}" if record.get("workers") else ""
     marker += "".join(f" {p}" for p in record["paths"])
     cache = "warm cache" if record["warm"] else "empty cache"
     foot = (
@@ -140,14 +146,20 @@ def main(argv=None) -> int:
     ap.add_argument("--marker", default=None, help='pytest -m expression, e.g. "not slow"')
     ap.add_argument("--warm", action="store_true", help="keep the test compilation cache")
     ap.add_argument("--top", type=int, default=15, help="modules in the table")
+    ap.add_argument(
+        "--workers", type=int, default=None, help="pytest-xdist processes (default: pyproject's)"
+    )
     ap.add_argument("--out", default="results/speed/suite.json")
     ap.add_argument("paths", nargs="*", help="test paths (after --)")
     args = ap.parse_args(argv)
     if args.top < 1:
         print("error: --top must be >= 1", file=sys.stderr)
         return 2
+    if args.workers is not None and args.workers < 1:
+        print("error: --workers must be >= 1", file=sys.stderr)
+        return 2
     with tempfile.TemporaryDirectory(prefix="navjax-suite-report-") as folder:
-        result = run_suite(args.marker, args.paths, args.warm, Path(folder))
+        result = run_suite(args.marker, args.paths, args.warm, Path(folder), args.workers)
         modules = merge(Path(folder))
         tests = slowest(Path(folder), args.top)
         compiled = programs(Path(folder), args.top)
@@ -164,6 +176,7 @@ def main(argv=None) -> int:
         "marker": args.marker,
         "paths": args.paths,
         "warm": args.warm,
+        "workers": args.workers,
         "pytest": result,
         "totals": totals(modules),
         "modules": modules,

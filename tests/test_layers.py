@@ -15,6 +15,7 @@ LAYERS = {
     "navjax.stored": 0,
     "navjax.storage": 0,
     "navjax.cluster": 0,
+    "navjax.coordinator": 0,
     "navjax.env": 1,
     "navjax.mjx": 1,
     "navjax.agents": 2,

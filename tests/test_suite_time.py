@@ -32,6 +32,7 @@ def test_the_processes_reports_add_up_by_module(bench, tmp_path):
     assert "| `tests/a.py` | 3 | 15.0 | 1.0 | 0.0 | 6.0 | 0.0 | 47% |" in text
     assert "tests/b.py" not in text  # beyond --top
     assert '`python -m pytest -m "not slow"` (3 passed in 9s; 10 s, empty cache)' in text
+    assert '`python -m pytest -m "not slow" -n 3` (' in bench.table({**record, "workers": 3}, 1)
     (tmp_path / "tests-1.json").write_text(json.dumps({"a::x": 3.0, "a::y": 9.0}))
     (tmp_path / "tests-2.json").write_text(json.dumps({"b::z": 5.0}))
     assert bench.slowest(tmp_path, 2) == [("a::y", 9.0), ("b::z", 5.0)]
@@ -70,6 +71,24 @@ def test_a_run_reports_each_module_and_its_compilation(bench, tmp_path, capsys):
     assert sum(p["compiles"] for p in compiled) <= sum(
         m.get("compiles", 0) for m in record["modules"].values()
     )
+
+
+def test_the_workers_go_to_pytest_and_a_bad_count_is_one_line(bench, tmp_path, capsys, monkeypatch):
+    ran = []
+
+    def fake_run(cmd, **kw):
+        ran.append(cmd)
+        return bench.subprocess.CompletedProcess(cmd, 5, "no tests ran in 0.01s\n", "")
+
+    monkeypatch.setattr(bench.subprocess, "run", fake_run)
+    result = bench.run_suite("not slow", ["tests/x.py"], True, tmp_path, workers=3)
+    assert ran[0][-4:] == ["not slow", "-n", "3", "tests/x.py"]
+    assert result["returncode"] == 5 and result["last_line"] == "no tests ran in 0.01s"
+    bench.run_suite(None, [], True, tmp_path)
+    assert "-n" not in ran[1]  # pyproject's own
+    assert bench.main(["--workers", "0", "--out", str(tmp_path / "x.json")]) == 2
+    assert capsys.readouterr().err.strip() == "error: --workers must be >= 1"
+    assert not (tmp_path / "x.json").exists()
 
 
 @pytest.mark.slow  # a pytest of its own

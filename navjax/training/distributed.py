@@ -14,12 +14,12 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import time
 
 import jax
 import numpy as np
 
 from navjax import config as config_lib
+from navjax.coordinator import check_coordinator as check_coordinator  # re-exported
 from navjax.training import loop
 from navjax.training.loop import RunResult
 
@@ -118,35 +118,6 @@ def _hash_devices(hash_obj, devices: np.ndarray) -> None:
     """A program's devices in its cache key, alike in every process of one host."""
     for d in devices.flat:
         hash_obj.update(f"{d.platform}:{d.device_kind}:{d.id}:{d.process_index};".encode())
-
-
-def check_coordinator(coordinator: str, process_id: int, timeout: float) -> str | None:
-    """Why the distributed runtime could not start, or None. JAX's runtime aborts the
-    process (with a C++ stack trace) when it cannot reach the coordinator, so this is
-    asked first: process 0 must be able to listen on the port, the others to connect
-    to it within ``timeout`` seconds."""
-    import socket
-
-    host, _, port = coordinator.rpartition(":")
-    if not host or not port.isdigit():
-        return f"--coordinator {coordinator!r} is not of the form HOST:PORT"
-    if process_id == 0:
-        with socket.socket() as s:
-            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-            try:
-                s.bind(("", int(port)))
-            except OSError as err:
-                return f"process 0 cannot listen on port {port}: {err.strerror}"
-        return None
-    deadline = time.monotonic() + timeout
-    while True:
-        try:
-            with socket.create_connection((host, int(port)), timeout=2):
-                return None
-        except OSError as err:
-            if time.monotonic() > deadline:
-                return f"no coordinator answers at {coordinator} ({err.strerror or err})"
-            time.sleep(0.5)
 
 
 def local_value(x: jax.Array) -> np.ndarray:

@@ -140,6 +140,19 @@ def test_a_coordinator_that_cannot_be_reached_is_one_line(args, match):
     assert out.returncode == 2 and len(lines) == 1 and match in lines[0], out.stderr
 
 
+def test_the_command_that_watches_the_work_imports_no_jax():
+    # It checks the coordinator and relays the worker's output: JAX is the worker's.
+    code = (
+        "import sys, argparse, navjax, navjax.distributed as d; "
+        "args = argparse.Namespace(coordinator='localhost:x', process_id=0, num_processes=2,"
+        " timeout=1); "
+        "assert 'is not of the form' in d._problem(args); "
+        "assert 'jax' not in sys.modules, 'jax imported'"
+    )
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+
+
 def start(process_id, port, *args):
     env = {
         **{k: v for k, v in os.environ.items() if k != "JAX_NUM_CPU_DEVICES"},

@@ -13,6 +13,8 @@ flags (the first set, ``""``).
     python benchmarks/compile_flags.py                          # configs/fast.yaml
     python benchmarks/compile_flags.py --rounds 5 --flags "" xla_backend_optimization_level=1
     python benchmarks/compile_flags.py --config configs/fast-mjx.yaml
+    python benchmarks/compile_flags.py --base xla_backend_optimization_level=1 \
+        --flags xla_llvm_disable_expensive_passes=true    # sets on top of a base
 
 Two kinds of option besides XLA's: ``jax_<name>=<value>`` sets JAX's own option (as
 the environment variable ``JAX_<NAME>``), e.g. ``jax_default_prng_impl=rbg``; and
@@ -195,13 +197,16 @@ def table(record: dict) -> str:
     def cell(v):
         return f"{v[0]:.2f} [{v[1]:.2f}, {v[2]:.2f}]"
 
+    base = record.get("base")
+    first = f"options before navjax's, after `{base}`" if base else "options before navjax's"
+    own = "the base alone's" if base else "navjax's own"
     rows = [
-        "| options before navjax's | init compile (s) | chunk compile (s) | later chunk (s) "
-        "| kernels | loops | same state as navjax's own |",
+        f"| {first} | init compile (s) | chunk compile (s) | later chunk (s) "
+        f"| kernels | loops | same state as {own} |",
         "|---|---|---|---|---|---|---|",
     ]
     for flags, s in record["sets"].items():
-        name = f"`{flags}`" if flags else "(none: navjax's own)"
+        name = f"`{flags}`" if flags else ("(the base alone)" if base else "(none: navjax's own)")
         if "error" in s:
             rows.append(f"| {name} | {s['error']} | | | | | |")
             continue
@@ -226,6 +231,9 @@ def main(argv=None) -> int:
     ap.add_argument("--flags", nargs="+", default=list(DEFAULT_FLAGS),
                     help='XLA option sets, each one argument, options without their '
                          '"--" ("a=1 b=2"); "" is navjax\'s own')  # fmt: skip
+    ap.add_argument("--base", default="",
+                    help="options put before every set's, navjax's own included "
+                         "(which then means the base alone)")  # fmt: skip
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--chunks", type=int, default=4, help="chunks each process trains")
     ap.add_argument("--out", default="results/speed/compile-flags.json")
@@ -242,12 +250,13 @@ def main(argv=None) -> int:
         return 2
     # navjax's own first: the reference of the state's bits.
     sets = list(dict.fromkeys(["", *map(normalise, args.flags)]))
+    base = normalise(args.base)
     runs: dict[str, list[dict]] = {s: [] for s in sets}
     for r in range(args.rounds):
         for flags in sets:
             if runs[flags] and "error" in runs[flags][-1]:
                 continue  # refused once, refused again
-            runs[flags].append(measure(args.config, args.chunks, flags))
+            runs[flags].append(measure(args.config, args.chunks, f"{base} {flags}".strip()))
             print(f"round {r + 1}/{args.rounds}: {flags or '(navjax own)'} done", flush=True)
     reference = runs[""][0].get("state_sha256")
     from navjax.xla import configure_cpu, machine
@@ -257,6 +266,7 @@ def main(argv=None) -> int:
         "config": args.config,
         "rounds": args.rounds,
         "chunks": args.chunks,
+        "base": base,
         "argv": sys.argv[1:] if argv is None else list(argv),
         "sets": {s: summarise(runs[s], reference) for s in sets},
         "runs": runs,

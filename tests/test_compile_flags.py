@@ -4,6 +4,8 @@ import json
 
 import pytest
 
+TESTS_OWN = "xla_backend_optimization_level=0 xla_cpu_use_fusion_emitters=false"
+
 
 @pytest.fixture(scope="module")
 def bench(load_benchmark):
@@ -43,6 +45,9 @@ def test_rounds_are_summarised_and_bits_compared(bench):
 def test_the_benchmark_compares_option_sets_in_processes_of_their_own(bench, tmp_path, capsys):
     out = tmp_path / "flags.json"
     args = ["--config", "configs/smoke.yaml", "--rounds", "2", "--chunks", "2", "--out", str(out)]
+    # On top of the tests' own options (tests/conftest.py), which compile in a third of
+    # XLA's default time: every set's process, the reference's included, takes them.
+    args += ["--base", TESTS_OWN]
     # navjax's own set is always run (the reference); one set XLA does not know.
     flags = ["--flags", "xla_no_such_option=1", "jax_no_such_option=1"]
     assert bench.main([*args, *flags]) == 0
@@ -58,4 +63,5 @@ def test_the_benchmark_compares_option_sets_in_processes_of_their_own(bench, tmp
     assert jax_bad.endswith(": Unknown option --jax_no_such_option: JAX has no option of that name")
     assert record["machine"]["matmul_gflops"] > 0
     table = capsys.readouterr().out
-    assert "| (none: navjax's own) |" in table and "python benchmarks/compile_flags.py" in table
+    assert record["base"] == "--" + TESTS_OWN.replace(" ", " --")
+    assert "| (the base alone) |" in table and "python benchmarks/compile_flags.py" in table

@@ -47,6 +47,12 @@ def __getattr__(name: str):
         value = getattr(importlib.import_module(_WHERE[name]), name)
         globals()[name] = value
         return value
+    if not name.startswith("_"):  # a subpackage or module: ``navjax.env.make_params``
+        try:
+            return importlib.import_module(f"{__name__}.{name}")
+        except ModuleNotFoundError as err:
+            if err.name != f"{__name__}.{name}":
+                raise
     raise AttributeError(f"module 'navjax' has no attribute {name!r}")
 
 

@@ -121,3 +121,19 @@ def test_modules_and_functions_are_short():
 def test_the_layer_map_covers_every_module():
     assert all(_layer(name) >= 0 for name in MODULES)
     assert {_layer(n) for n in MODULES} == set(LAYERS.values())
+
+
+def test_the_package_imports_its_names_when_first_used():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, navjax; assert 'jax' not in sys.modules, 'import navjax imported jax'; "
+        "assert navjax.make_env.__module__ == 'navjax.env.scenarios'; "
+        "assert navjax.load_policy.__module__ == 'navjax.policy'; "
+        "assert navjax.env.make_params is navjax.env.scenarios.make_params; "
+        "assert 'make_env' in dir(navjax) and set(navjax.__all__) <= set(dir(navjax)); "
+        "import pytest; pytest.raises(AttributeError, getattr, navjax, 'no_such_name')"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr

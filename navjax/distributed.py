@@ -34,8 +34,9 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from navjax.coordinator import check_coordinator  # sockets alone: no JAX in this process
+
 if TYPE_CHECKING:
-    from navjax.coordinator import check_coordinator
     from navjax.training.distributed import initialize, local_value, train
 
 __all__ = ["check_coordinator", "initialize", "local_value", "main", "train"]
@@ -47,10 +48,6 @@ _RUNTIME_LOG = re.compile(rb"^([IWEF])\d{4} \d\d:\d\d:\d\d\.\d+\s+\d+ \S+:\d+\]"
 
 
 def __getattr__(name: str):  # the library's names, imported only when asked for
-    if name == "check_coordinator":
-        from navjax import coordinator
-
-        return coordinator.check_coordinator
     if name in ("initialize", "local_value", "train"):
         from navjax.training import distributed
 
@@ -114,8 +111,6 @@ def main(argv: list[str] | None = None) -> int:
 
 def _problem(args) -> str | None:
     """What is wrong with the process's place among the others, or None."""
-    from navjax.coordinator import check_coordinator  # sockets alone: no JAX here
-
     if not 0 <= args.process_id < args.num_processes:
         return f"--process-id {args.process_id} must be in [0, {args.num_processes})"
     return check_coordinator(args.coordinator, args.process_id, args.timeout)

@@ -45,8 +45,8 @@ def test_rounds_are_summarised_and_bits_compared(bench):
 def test_the_benchmark_compares_option_sets_in_processes_of_their_own(bench, tmp_path, capsys):
     out = tmp_path / "flags.json"
     args = ["--config", "configs/smoke.yaml", "--rounds", "2", "--chunks", "2", "--out", str(out)]
-    # On top of the tests' own options (tests/conftest.py), which compile in a third of
-    # XLA's default time: every set's process, the reference's included, takes them.
+    # On top of the tests' own options (tests/conftest.py), which compile sooner than
+    # XLA's defaults: every set's process, the reference's included, takes them.
     args += ["--base", TESTS_OWN]
     # navjax's own set is always run (the reference); one set XLA does not know.
     flags = ["--flags", "xla_no_such_option=1", "jax_no_such_option=1"]

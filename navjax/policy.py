@@ -46,6 +46,7 @@ POLICY_ENV_FIELDS = (
     "residual",
     "residual_near",
     "residual_near_speed",
+    "residual_max",
 )
 
 

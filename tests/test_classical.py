@@ -135,6 +135,14 @@ def test_a_residual_needs_the_plan_and_a_weight_in_range():
         navjax.make_env("train", state_space="plan", residual=0.3, residual_near=-1.0)
     with pytest.raises(ValueError, match="residual_near_speed=True raises the speed's weight"):
         navjax.make_env("train", state_space="plan", residual=0.3, residual_near_speed=True)
+    with pytest.raises(ValueError, match="it needs 0 < residual < residual_max, not 0.0"):
+        navjax.make_env("train", state_space="plan", residual_max=2.0)
+    with pytest.raises(ValueError, match=r"residual_max=2.5 must be in \[0, 2\]"):
+        navjax.make_env("train", state_space="plan", residual=0.3, residual_max=2.5)
+    with pytest.raises(ValueError, match="both set the correction's weight: choose one"):
+        navjax.make_env(
+            "train", state_space="plan", residual=0.3, residual_max=2.0, residual_near=1.0
+        )
 
 
 def test_the_weight_of_a_correction_rises_as_the_nearest_hit_nears():
@@ -152,3 +160,24 @@ def test_the_weight_of_a_correction_rises_as_the_nearest_hit_nears():
     for nearest, weight in ((4.0, 0.3), (0.5, 1.15), (0.0, 2.0)):
         beams[7] = nearest
         np.testing.assert_allclose(residual_weight(beams, speed), [weight, 0.3], atol=1e-6)
+
+
+def test_the_weight_of_a_correction_rises_with_its_size_and_a_full_push_takes_over():
+    from navjax.env.nav_env import _corrected, residual_weight
+
+    env, p = navjax.make_env("train", state_space="plan", residual=0.3, residual_max=2.0)
+    beams = np.full(p.num_beams, 4.0, np.float32)
+    for size, weight in ((0.0, 0.3), (0.5, 1.15), (1.0, 2.0)):
+        action = np.array([size, -size], np.float32)
+        np.testing.assert_allclose(residual_weight(beams, p, action), [weight] * 2, atol=1e-6)
+    _, state = env.reset(jax.random.key(3), p)
+    follow = _corrected(state, np.zeros(2, np.float32), p)  # no correction: the follower's
+    assert np.all(np.abs(follow) <= 1)
+    np.testing.assert_allclose(
+        _corrected(state, np.full(2, 0.1, np.float32), p),
+        np.clip(follow + 0.1 * (0.3 + 1.7 * 0.1), -1, 1),
+        atol=1e-6,
+    )
+    # Pushed fully, either component reaches either end whatever the follower commands.
+    np.testing.assert_array_equal(_corrected(state, np.array([-1, 1], np.float32), p), [-1, 1])
+    np.testing.assert_array_equal(_corrected(state, np.array([1, -1], np.float32), p), [1, -1])

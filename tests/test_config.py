@@ -42,6 +42,13 @@ def test_the_near_weight_generalist_is_the_residual_one_with_the_weight():
     assert {**near, "name": "generalist-residual"} == base
 
 
+def test_the_max_weight_generalist_is_the_residual_one_with_the_weight():
+    grown = config.to_dict(config.load(CONFIGS / "generalist-max.yaml"))
+    base = config.to_dict(config.load(CONFIGS / "generalist-residual.yaml"))
+    assert grown["env"]["params"].pop("residual_max") == 2.0
+    assert {**grown, "name": "generalist-residual"} == base
+
+
 def test_the_plan_generalist_is_the_generalist_with_the_plan():
     plan = config.to_dict(config.load(CONFIGS / "generalist-plan.yaml"))
     base = config.to_dict(config.load(CONFIGS / "generalist.yaml"))

@@ -399,3 +399,36 @@ def test_the_near_weight_table_is_the_runs_and_their_record(folder, record, labe
     params = config.load(run / "config.yaml").env.params
     assert params.get("residual_near", 0.0) == near and params["residual"] == 0.3
     assert params.get("residual_near_speed", False) == (label == SPEED)
+
+
+MAX = "`residual_max=0` (`generalist-residual`, as shipped)"
+
+
+@pytest.mark.parametrize(
+    ("folder", "record", "label", "grown"),
+    [
+        ("policies/generalist-residual-seed0", "generalise-residual.json", MAX, 0.0),
+        ("policies/generalist-residual-seed1", "generalise-residual.json", MAX, 0.0),
+        ("max/max-seed0", "generalise-max.json", "`residual_max=2.0`", 2.0),
+        ("max/max-seed1", "generalise-max.json", "`residual_max=2.0`", 2.0),
+    ],
+)
+def test_the_grown_weight_table_is_the_runs_and_their_record(folder, record, label, grown):
+    """docs/generalisation.md's table of the weight that grows with the correction: each
+    run's own evaluation on its mix, its means in the record, and the weight it carries."""
+    run = ROOT / "results" / folder
+    d = _plan_record(record)[run.name]
+    fam, held, paper = _means(d)
+    cells = [
+        _mix_cells(run).rsplit(" | ", 1)[0],
+        f"{fam:.1f}",
+        f"{d['corridor-clutter']['Rs']:.1f}",
+        f"{paper:.1f}",
+        f"{d['dynamic-4']['Rs']:.1f} / {d['dynamic-5']['Rs']:.1f}",
+        f"{held:.1f} ({_share(d):.0f})",
+    ]
+    row = f"| {label} | {folder[-1]} | " + " | ".join(cells) + " |"
+    assert row in (ROOT / "docs" / "generalisation.md").read_text(), row
+    params = config.load(run / "config.yaml").env.params
+    assert params.get("residual_max", 0.0) == grown and params["residual"] == 0.3
+    assert params.get("residual_near", 0.0) == 0.0

@@ -70,8 +70,9 @@ def _corrected(state, action, params):
     """The command: ``action`` itself, or with ``params.residual`` (static) > 0 the plan
     follower's command at ``state`` plus ``action`` times the weight, clipped to
     [-1, 1]^2. The weight is ``residual``; with ``residual_near`` > 0 it rises linearly
-    to 1 as the nearest beam's hit comes from ``residual_near`` metres to none
-    (`residual_weight`)."""
+    to 1 as the nearest beam's hit comes from ``residual_near`` metres to none; with
+    ``residual_max`` > 0 each component's rises with that component's size, to
+    ``residual_max`` at 1 (`residual_weight`)."""
     if params.residual <= 0:
         return action
     action = dynamics.sanitize_action(action)
@@ -79,14 +80,20 @@ def _corrected(state, action, params):
     rise = rise[: plan.PLAN_DIRECTIONS]
     numbers = follower.FOLLOWER_NUMBERS
     base = follower.follow(beam_angles(params), state.beam_distances, rise, **numbers)
-    return jnp.clip(base + residual_weight(state.beam_distances, params) * action, -1.0, 1.0)
+    weight = residual_weight(state.beam_distances, params, action)
+    return jnp.clip(base + weight * action, -1.0, 1.0)
 
 
-def residual_weight(beams, params):
+def residual_weight(beams, params, action=None):
     """The weight of the policy's correction at a scan ``beams`` (m): ``residual``, or
     with ``residual_near`` > 0 rising linearly to 1 as the nearest hit nears; with
     ``residual_near_speed``, the speed's weight alone rises, to 2 (enough to stop the
-    follower's full speed), and the yaw rate's stays ``residual``."""
+    follower's full speed), and the yaw rate's stays ``residual``. With
+    ``residual_max`` > 0, each component's weight rises linearly with the size of
+    ``action``'s component, from ``residual`` at 0 to ``residual_max`` at 1: a small
+    correction stays small, and the policy takes the command over by pushing hard."""
+    if params.residual_max > 0:
+        return params.residual + (params.residual_max - params.residual) * jnp.abs(action)
     if params.residual_near <= 0:
         return params.residual
     near = jnp.clip(1.0 - jnp.min(beams) / params.residual_near, 0.0, 1.0)

@@ -156,10 +156,9 @@ class EnvParams:
         `navjax.env.memory`) or "plan" (ours: 100, `navjax.env.plan`). memory_cells
         (40: 0.5 m cells); plan_cells (80: 0.25 m), plan_sweeps (1), plan_window (31),
         plan_inflate (1): the plan's grid, sweeps a step, scan window and growth of
-        seen cells. residual (ours): 0, or with "plan" the weight of the policy's
-        action as a correction to the plan follower's command (`navjax.env.follower`);
-        residual_near (ours, m): 0, or the weight rises toward 1 as the nearest hit nears
-        from this distance (with residual_near_speed, the speed's alone, to 2).
+        seen cells. residual, residual_near, residual_near_speed, residual_max (ours):
+        the policy's action as a correction to the plan follower's command, and its
+        weight (`navjax.env.nav_env.residual_weight`; 0 and False: off).
       ablate: parts of the proposed state to zero, comma-separated from "beam_angles",
         "yaw", "deltas" (ablation studies; the observation keeps its size).
       reward_schedule: "dynamic", "model1", "model2" or "fixed".
@@ -249,6 +248,7 @@ class EnvParams:
     residual: float = struct.field(pytree_node=False, default=0.0)
     residual_near: float = struct.field(pytree_node=False, default=0.0)
     residual_near_speed: bool = struct.field(pytree_node=False, default=False)
+    residual_max: float = struct.field(pytree_node=False, default=0.0)
 
     @property
     def may_move(self) -> jnp.ndarray:

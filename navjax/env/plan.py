@@ -64,11 +64,12 @@ def window_needed(field_half_size: float, range_max: float, cells: int) -> int:
 
 
 def check_plan(p, scenario: str) -> None:
-    """The plan's fields, ``residual``, ``residual_near`` and ``residual_near_speed``;
-    ValueError naming the first that is wrong."""
+    """The plan's fields and those of the correction (``residual``, ``residual_near``,
+    ``residual_near_speed``, ``residual_max``); ValueError naming the first that is
+    wrong."""
     for name, lo, hi in (("plan_cells", 2, 400), ("plan_sweeps", 1, 64),
                          ("plan_inflate", 0, 8), ("residual", 0, 2),
-                         ("residual_near", 0, 10)):  # fmt: skip
+                         ("residual_near", 0, 10), ("residual_max", 0, 2)):  # fmt: skip
         if not lo <= getattr(p, name) <= hi:
             raise ValueError(f"{scenario}: {name}={getattr(p, name)} must be in [{lo}, {hi}]")
     if p.residual > 0 and p.state_space != "plan":
@@ -85,6 +86,16 @@ def check_plan(p, scenario: str) -> None:
         raise ValueError(
             f"{scenario}: residual_near={p.residual_near} raises the weight of a correction "
             f"to 1: it needs 0 < residual <= 1, not {p.residual}"
+        )
+    if p.residual_max > 0 and not 0 < p.residual < p.residual_max:
+        raise ValueError(
+            f"{scenario}: residual_max={p.residual_max} raises the weight of a correction "
+            f"with its size: it needs 0 < residual < residual_max, not {p.residual}"
+        )
+    if p.residual_max > 0 and p.residual_near > 0:
+        raise ValueError(
+            f"{scenario}: residual_max={p.residual_max} and residual_near="
+            f"{p.residual_near} both set the correction's weight: choose one"
         )
     need = window_needed(float(p.field_half_size), float(p.range_max), p.plan_cells)
     if p.state_space == "plan" and min(p.plan_window, p.plan_cells) < need:

@@ -156,6 +156,12 @@ def pytest_pyfunc_call(pyfuncitem):
 
 
 def pytest_collection_modifyitems(config, items):
+    # A `bits` test runs in a pytest process of its own: the quick selection skips it.
+    unmarked = [
+        i.nodeid for i in items if i.get_closest_marker("bits") and not i.get_closest_marker("slow")
+    ]
+    if unmarked:
+        raise pytest.UsageError(f"a bits test must be marked slow too: {', '.join(unmarked)}")
     rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
     items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
 

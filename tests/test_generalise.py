@@ -50,6 +50,7 @@ def test_every_heldout_family_is_one_no_training_mix_draws(gen):
         assert suite.name == f"heldout/{name}" and len(suite) == 200
 
 
+@pytest.mark.slow
 @pytest.mark.bits
 def test_the_stored_episodes_are_the_recorded_draw(gen):
     for name in ("shelves-dense", "movers-any"):

@@ -144,6 +144,7 @@ def drawn(tmp_path_factory):
     return suite, path
 
 
+@pytest.mark.slow
 @pytest.mark.bits
 def test_a_suite_evaluates_as_the_drawn_episodes_of_its_seed(drawn, policy, tmp_path):
     suite, path = drawn
@@ -222,6 +223,7 @@ def test_torn_and_foreign_suite_files_get_one_line(drawn, tmp_path, capsys):
         suite_lib.from_arrays(arrays, json.loads(str(meta)))
 
 
+@pytest.mark.slow
 @pytest.mark.bits
 def test_the_committed_suites_are_the_paper_scenes():
     suites = {s: suite_lib.load(ROOT / "suites" / f"{s}.npz") for s in PAPER_SCENES}

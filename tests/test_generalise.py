@@ -403,6 +403,7 @@ def test_the_near_weight_table_is_the_runs_and_their_record(folder, record, labe
 
 
 MAX = "`residual_max=0` (`generalist-residual`, as shipped)"
+H4 = "`residual_max=2.0 agent.target_entropy=-4`"
 
 
 @pytest.mark.parametrize(
@@ -412,6 +413,8 @@ MAX = "`residual_max=0` (`generalist-residual`, as shipped)"
         ("policies/generalist-residual-seed1", "generalise-residual.json", MAX, 0.0),
         ("max/max-seed0", "generalise-max.json", "`residual_max=2.0`", 2.0),
         ("max/max-seed1", "generalise-max.json", "`residual_max=2.0`", 2.0),
+        ("max/maxh4-seed0", "generalise-maxh4.json", H4, 2.0),
+        ("max/maxh4-seed1", "generalise-maxh4.json", H4, 2.0),
     ],
 )
 def test_the_grown_weight_table_is_the_runs_and_their_record(folder, record, label, grown):

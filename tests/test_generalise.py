@@ -415,6 +415,8 @@ H4 = "`residual_max=2.0 agent.target_entropy=-4`"
         ("max/max-seed1", "generalise-max.json", "`residual_max=2.0`", 2.0),
         ("max/maxh4-seed0", "generalise-maxh4.json", H4, 2.0),
         ("max/maxh4-seed1", "generalise-maxh4.json", H4, 2.0),
+        ("max/max1-seed0", "generalise-max1.json", "`residual_max=1.0`", 1.0),
+        ("max/max1-seed1", "generalise-max1.json", "`residual_max=1.0`", 1.0),
     ],
 )
 def test_the_grown_weight_table_is_the_runs_and_their_record(folder, record, label, grown):

@@ -353,6 +353,25 @@ def test_the_single_seed_residual_run_is_its_summary():
     assert summary["env_steps"] >= 1_000_000 and summary["seeds_in_program"] == 1
 
 
+def _weight_row(folder: str, record: str, label: str) -> dict:
+    """Assert the row of a run in docs/generalisation.md's tables of a correction's
+    weight (its own evaluation on its mix, its means in ``record``); its env params."""
+    run = ROOT / "results" / folder
+    d = _plan_record(record)[run.name]
+    fam, held, paper = _means(d)
+    cells = [
+        _mix_cells(run).rsplit(" | ", 1)[0],  # Rs [interval] | Rc
+        f"{fam:.1f}",
+        f"{d['corridor-clutter']['Rs']:.1f}",
+        f"{paper:.1f}",
+        f"{d['dynamic-4']['Rs']:.1f} / {d['dynamic-5']['Rs']:.1f}",
+        f"{held:.1f} ({_share(d):.0f})",
+    ]
+    row = f"| {label} | {folder[-1]} | " + " | ".join(cells) + " |"
+    assert row in (ROOT / "docs" / "generalisation.md").read_text(), row
+    return config.load(run / "config.yaml").env.params
+
+
 SPEED = "`residual_near=1.0 residual_near_speed=true`"
 
 
@@ -382,22 +401,7 @@ SPEED = "`residual_near=1.0 residual_near_speed=true`"
 def test_the_near_weight_table_is_the_runs_and_their_record(folder, record, label, near):
     """docs/generalisation.md's table of the weight that grows near obstacles: each run's
     own evaluation on its mix, its means in the record, and the distance it carries."""
-
-    run = ROOT / "results" / folder
-    d = _plan_record(record)[run.name]
-    fam, held, paper = _means(d)
-    share = _share(d)
-    cells = [
-        _mix_cells(run).rsplit(" | ", 1)[0],  # Rs [interval] | Rc
-        f"{fam:.1f}",
-        f"{d['corridor-clutter']['Rs']:.1f}",
-        f"{paper:.1f}",
-        f"{d['dynamic-4']['Rs']:.1f} / {d['dynamic-5']['Rs']:.1f}",
-        f"{held:.1f} ({share:.0f})",
-    ]
-    row = f"| {label} | {folder[-1]} | " + " | ".join(cells) + " |"
-    assert row in (ROOT / "docs" / "generalisation.md").read_text(), row
-    params = config.load(run / "config.yaml").env.params
+    params = _weight_row(folder, record, label)
     assert params.get("residual_near", 0.0) == near and params["residual"] == 0.3
     assert params.get("residual_near_speed", False) == (label == SPEED)
 
@@ -422,19 +426,6 @@ H4 = "`residual_max=2.0 agent.target_entropy=-4`"
 def test_the_grown_weight_table_is_the_runs_and_their_record(folder, record, label, grown):
     """docs/generalisation.md's table of the weight that grows with the correction: each
     run's own evaluation on its mix, its means in the record, and the weight it carries."""
-    run = ROOT / "results" / folder
-    d = _plan_record(record)[run.name]
-    fam, held, paper = _means(d)
-    cells = [
-        _mix_cells(run).rsplit(" | ", 1)[0],
-        f"{fam:.1f}",
-        f"{d['corridor-clutter']['Rs']:.1f}",
-        f"{paper:.1f}",
-        f"{d['dynamic-4']['Rs']:.1f} / {d['dynamic-5']['Rs']:.1f}",
-        f"{held:.1f} ({_share(d):.0f})",
-    ]
-    row = f"| {label} | {folder[-1]} | " + " | ".join(cells) + " |"
-    assert row in (ROOT / "docs" / "generalisation.md").read_text(), row
-    params = config.load(run / "config.yaml").env.params
+    params = _weight_row(folder, record, label)
     assert params.get("residual_max", 0.0) == grown and params["residual"] == 0.3
     assert params.get("residual_near", 0.0) == 0.0

@@ -139,6 +139,10 @@ def test_a_residual_needs_the_plan_and_a_weight_in_range():
         navjax.make_env("train", state_space="plan", residual_max=2.0)
     with pytest.raises(ValueError, match=r"residual_max=2.5 must be in \[0, 2\]"):
         navjax.make_env("train", state_space="plan", residual=0.3, residual_max=2.5)
+    with pytest.raises(ValueError, match="residual_cost=1.0 charges the policy's correction"):
+        navjax.make_env("train", state_space="plan", residual_cost=1.0)
+    with pytest.raises(ValueError, match=r"residual_cost=-1.0 must be in \[0, 100\]"):
+        navjax.make_env("train", state_space="plan", residual=0.3, residual_cost=-1.0)
     with pytest.raises(ValueError, match="both set the correction's weight: choose one"):
         navjax.make_env(
             "train", state_space="plan", residual=0.3, residual_max=2.0, residual_near=1.0
@@ -160,6 +164,16 @@ def test_the_weight_of_a_correction_rises_as_the_nearest_hit_nears():
     for nearest, weight in ((4.0, 0.3), (0.5, 1.15), (0.0, 2.0)):
         beams[7] = nearest
         np.testing.assert_allclose(residual_weight(beams, speed), [weight, 0.3], atol=1e-6)
+
+
+def test_a_correction_costs_its_squared_size_each_step():
+    env, p = navjax.make_env("train", state_space="plan", residual=0.3)
+    _, state = env.reset(jax.random.key(5), p)
+    action = np.array([0.5, -1.0], np.float32)
+    free = env.step(jax.random.key(0), state, action, p)
+    charged = env.step(jax.random.key(0), state, action, p.replace(residual_cost=2.0))
+    np.testing.assert_allclose(charged[2], free[2] - 2.0 * 1.25, rtol=1e-6)
+    np.testing.assert_array_equal(charged[0], free[0])  # the flight is the same
 
 
 def test_the_weight_of_a_correction_rises_with_its_size_and_a_full_push_takes_over():

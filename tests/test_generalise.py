@@ -408,6 +408,7 @@ def test_the_near_weight_table_is_the_runs_and_their_record(folder, record, labe
 
 MAX = "`residual_max=0` (`generalist-residual`, as shipped)"
 H4 = "`residual_max=2.0 agent.target_entropy=-4`"
+COST = "`residual_max=2.0 residual_cost=2.0`"
 
 
 @pytest.mark.parametrize(
@@ -421,6 +422,8 @@ H4 = "`residual_max=2.0 agent.target_entropy=-4`"
         ("max/maxh4-seed1", "generalise-maxh4.json", H4, 2.0),
         ("max/max1-seed0", "generalise-max1.json", "`residual_max=1.0`", 1.0),
         ("max/max1-seed1", "generalise-max1.json", "`residual_max=1.0`", 1.0),
+        ("max/maxcost-seed0", "generalise-maxcost.json", COST, 2.0),
+        ("max/maxcost-seed1", "generalise-maxcost.json", COST, 2.0),
     ],
 )
 def test_the_grown_weight_table_is_the_runs_and_their_record(folder, record, label, grown):
@@ -429,3 +432,4 @@ def test_the_grown_weight_table_is_the_runs_and_their_record(folder, record, lab
     params = _weight_row(folder, record, label)
     assert params.get("residual_max", 0.0) == grown and params["residual"] == 0.3
     assert params.get("residual_near", 0.0) == 0.0
+    assert params.get("residual_cost", 0.0) == (2.0 if label == COST else 0.0)

@@ -229,6 +229,7 @@ class NavEnv:
         steps, and the LiDAR and clearance are measured at the body's planar pose."""
         del key
         _one_env(state)
+        correction = action
         action = _corrected(state, action, params)
         v_lin, v_yaw = dynamics.action_to_velocity(action, params)
         a_lin, a_yaw = dynamics.accelerations(
@@ -279,7 +280,11 @@ class NavEnv:
             **{name: getattr(terms, name) for name in terms.__dataclass_fields__},
         }
         done = collision | success | timeout
-        return observation.observe(new_state, params), new_state, terms.total(), done, info
+        total = terms.total()
+        if params.residual_cost > 0:  # the correction's size, charged each step
+            size = jnp.sum(jnp.square(dynamics.sanitize_action(correction)))
+            total = total - params.residual_cost * size
+        return observation.observe(new_state, params), new_state, total, done, info
 
     def lidar(self, state: EnvState, params: EnvParams) -> jnp.ndarray:
         """Raw beam distances (m), (num_beams,), at the state's pose and obstacles."""

@@ -6,8 +6,7 @@ maxima, speeds, clearances, reward coefficients, the training episode counter) s
 one compiled program. Fields marked static decide array shapes or code paths; changing
 them compiles a new program.
 
-SPEC references are to the sections of docs/method.md (SPEC n is its section n);
-values marked (ours) are choices the paper leaves open.
+SPEC n refers to section n of docs/method.md; (ours) marks a choice the paper leaves open.
 """
 
 from __future__ import annotations
@@ -156,9 +155,9 @@ class EnvParams:
         `navjax.env.memory`) or "plan" (ours: 100, `navjax.env.plan`). memory_cells
         (40: 0.5 m cells); plan_cells (80: 0.25 m), plan_sweeps (1), plan_window (31),
         plan_inflate (1): the plan's grid, sweeps a step, scan window and growth of
-        seen cells. residual, residual_near, residual_near_speed, residual_max (ours):
-        the policy's action as a correction to the plan follower's command, and its
-        weight (`navjax.env.nav_env.residual_weight`; 0 and False: off).
+        seen cells. residual, residual_near(_speed), residual_max, residual_cost (ours):
+        the policy's action as a correction to the plan follower's command, its weight
+        (`navjax.env.nav_env.residual_weight`) and its cost a step; 0 and False: off.
       ablate: parts of the proposed state to zero, comma-separated from "beam_angles",
         "yaw", "deltas" (ablation studies; the observation keeps its size).
       reward_schedule: "dynamic", "model1", "model2" or "fixed".
@@ -249,6 +248,7 @@ class EnvParams:
     residual_near: float = struct.field(pytree_node=False, default=0.0)
     residual_near_speed: bool = struct.field(pytree_node=False, default=False)
     residual_max: float = struct.field(pytree_node=False, default=0.0)
+    residual_cost: float = struct.field(pytree_node=False, default=0.0)
 
     @property
     def may_move(self) -> jnp.ndarray:

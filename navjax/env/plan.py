@@ -65,11 +65,12 @@ def window_needed(field_half_size: float, range_max: float, cells: int) -> int:
 
 def check_plan(p, scenario: str) -> None:
     """The plan's fields and those of the correction (``residual``, ``residual_near``,
-    ``residual_near_speed``, ``residual_max``); ValueError naming the first that is
-    wrong."""
+    ``residual_near_speed``, ``residual_max``, ``residual_cost``); ValueError naming the
+    first that is wrong."""
     for name, lo, hi in (("plan_cells", 2, 400), ("plan_sweeps", 1, 64),
                          ("plan_inflate", 0, 8), ("residual", 0, 2),
-                         ("residual_near", 0, 10), ("residual_max", 0, 2)):  # fmt: skip
+                         ("residual_near", 0, 10), ("residual_max", 0, 2),
+                         ("residual_cost", 0, 100)):  # fmt: skip
         if not lo <= getattr(p, name) <= hi:
             raise ValueError(f"{scenario}: {name}={getattr(p, name)} must be in [{lo}, {hi}]")
     if p.residual > 0 and p.state_space != "plan":
@@ -91,6 +92,11 @@ def check_plan(p, scenario: str) -> None:
         raise ValueError(
             f"{scenario}: residual_max={p.residual_max} raises the weight of a correction "
             f"with its size: it needs 0 < residual < residual_max, not {p.residual}"
+        )
+    if p.residual_cost > 0 and p.residual <= 0:
+        raise ValueError(
+            f"{scenario}: residual_cost={p.residual_cost} charges the policy's correction "
+            f"to the plan follower: it needs residual > 0"
         )
     if p.residual_max > 0 and p.residual_near > 0:
         raise ValueError(

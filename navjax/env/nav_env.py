@@ -103,6 +103,14 @@ def residual_weight(beams, params, action=None):
     return params.residual + (1.0 - params.residual) * near
 
 
+def _charged(total, correction, params):
+    """The step's reward less ``residual_cost`` times the squared size of the policy's
+    correction (static: off at 0)."""
+    if params.residual_cost <= 0:
+        return total
+    return total - params.residual_cost * jnp.sum(jnp.square(dynamics.sanitize_action(correction)))
+
+
 def _moved(obstacles, params):
     """The obstacles one period on; static scenes skip the motion update (a real branch
     unless the params are batched)."""
@@ -280,10 +288,7 @@ class NavEnv:
             **{name: getattr(terms, name) for name in terms.__dataclass_fields__},
         }
         done = collision | success | timeout
-        total = terms.total()
-        if params.residual_cost > 0:  # the correction's size, charged each step
-            size = jnp.sum(jnp.square(dynamics.sanitize_action(correction)))
-            total = total - params.residual_cost * size
+        total = _charged(terms.total(), correction, params)
         return observation.observe(new_state, params), new_state, total, done, info
 
     def lidar(self, state: EnvState, params: EnvParams) -> jnp.ndarray:

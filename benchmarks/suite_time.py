@@ -16,7 +16,8 @@ Prints the totals, the ``--top`` modules by seconds, the ``--top`` slowest tests
 the ``--top`` programs by compile seconds, with their tracing and lowering (by the name
 JAX compiles them under, with the modules that compiled them); writes ``--out``
 (default ``results/speed/suite.json``) with every module, those tests and programs,
-pytest's last line, the machine and its f32 matmul GFLOP/s.
+pytest's last line, the machine and its f32 matmul GFLOP/s. When pytest fails, it writes
+pytest's output beside ``--out`` instead (``.pytest.log``) and says so in its error line.
 """
 
 from __future__ import annotations
@@ -56,6 +57,7 @@ def run_suite(
         "seconds": seconds,
         "last_line": lines[-1],
         "failed": failures(lines),
+        "output": proc.stdout + proc.stderr,
     }
 
 
@@ -163,10 +165,18 @@ def main(argv=None) -> int:
         modules = merge(Path(folder))
         tests = slowest(Path(folder), args.top)
         compiled = programs(Path(folder), args.top)
+    output = result.pop("output")
     if result["returncode"] not in (0, 5) or not modules:
         why = f"pytest exited {result['returncode']}: {result['last_line']}"
         if result["failed"]:
             why += "; failed: " + ", ".join(result["failed"])
+        log = Path(args.out).with_suffix(".pytest.log")
+        try:
+            log.parent.mkdir(parents=True, exist_ok=True)
+            log.write_text(output)
+            why += f"; pytest's output in {log}"
+        except OSError:
+            pass
         print(f"error: {why}", file=sys.stderr)
         return 1
     from navjax.xla import configure_cpu, machine

@@ -91,6 +91,23 @@ def test_the_workers_go_to_pytest_and_a_bad_count_is_one_line(bench, tmp_path, c
     assert not (tmp_path / "x.json").exists()
 
 
+def test_a_failing_run_keeps_pytests_output_and_says_where(bench, tmp_path, capsys, monkeypatch):
+    report = "FAILED tests/a.py::x - AssertionError: no\n1 failed, 2 passed in 1.00s\n"
+
+    def fake_run(cmd, **kw):
+        return bench.subprocess.CompletedProcess(cmd, 1, "E   assert 1 == 2\n" + report, "")
+
+    monkeypatch.setattr(bench.subprocess, "run", fake_run)
+    assert bench.main(["--out", str(tmp_path / "x.json")]) == 1
+    err = capsys.readouterr().err.strip()
+    log = tmp_path / "x.pytest.log"
+    assert err == (
+        "error: pytest exited 1: 1 failed, 2 passed in 1.00s; failed: tests/a.py::x; "
+        f"pytest's output in {log}"
+    )
+    assert "assert 1 == 2" in log.read_text() and not (tmp_path / "x.json").exists()
+
+
 @pytest.mark.slow  # a pytest of its own
 def test_a_failing_selection_is_one_line(bench, tmp_path, capsys):
     assert (

@@ -166,32 +166,42 @@ def test_the_weight_of_a_correction_rises_as_the_nearest_hit_nears():
         np.testing.assert_allclose(residual_weight(beams, speed), [weight, 0.3], atol=1e-6)
 
 
-def test_a_correction_costs_its_squared_size_each_step():
+@pytest.fixture(scope="module")
+def planned():
+    """The training mix on the plan with a correction, and one episode's start (one
+    reset program for the tests below; the correction's settings do not change it)."""
     env, p = navjax.make_env("train", state_space="plan", residual=0.3)
-    _, state = env.reset(jax.random.key(5), p)
+    _, state = jax.jit(env.reset)(jax.random.key(5), p)
+    return env, p, state
+
+
+def test_a_correction_costs_its_squared_size_each_step(planned):
+    env, p, state = planned
     action = np.array([0.5, -1.0], np.float32)
-    free = env.step(jax.random.key(0), state, action, p)
-    charged = env.step(jax.random.key(0), state, action, p.replace(residual_cost=2.0))
+    charged_p = p.replace(residual_cost=2.0)
+    both = jax.jit(lambda s, a: [env.step(jax.random.key(0), s, a, q) for q in (p, charged_p)])
+    free, charged = both(state, action)
     np.testing.assert_allclose(charged[2], free[2] - 2.0 * 1.25, rtol=1e-6)
     np.testing.assert_array_equal(charged[0], free[0])  # the flight is the same
 
 
-def test_the_weight_of_a_correction_rises_with_its_size_and_a_full_push_takes_over():
+def test_the_weight_of_a_correction_rises_with_its_size_and_a_full_push_takes_over(planned):
     from navjax.env.nav_env import _corrected, residual_weight
 
-    env, p = navjax.make_env("train", state_space="plan", residual=0.3, residual_max=2.0)
+    _, p, state = planned
+    p = p.replace(residual_max=2.0)
     beams = np.full(p.num_beams, 4.0, np.float32)
     for size, weight in ((0.0, 0.3), (0.5, 1.15), (1.0, 2.0)):
         action = np.array([size, -size], np.float32)
         np.testing.assert_allclose(residual_weight(beams, p, action), [weight] * 2, atol=1e-6)
-    _, state = env.reset(jax.random.key(3), p)
-    follow = _corrected(state, np.zeros(2, np.float32), p)  # no correction: the follower's
+    corrected = jax.jit(lambda a: _corrected(state, a, p))  # one program for the four
+    follow = corrected(np.zeros(2, np.float32))  # no correction: the follower's
     assert np.all(np.abs(follow) <= 1)
     np.testing.assert_allclose(
-        _corrected(state, np.full(2, 0.1, np.float32), p),
+        corrected(np.full(2, 0.1, np.float32)),
         np.clip(follow + 0.1 * (0.3 + 1.7 * 0.1), -1, 1),
         atol=1e-6,
     )
     # Pushed fully, either component reaches either end whatever the follower commands.
-    np.testing.assert_array_equal(_corrected(state, np.array([-1, 1], np.float32), p), [-1, 1])
-    np.testing.assert_array_equal(_corrected(state, np.array([1, -1], np.float32), p), [1, -1])
+    np.testing.assert_array_equal(corrected(np.array([-1, 1], np.float32)), [-1, 1])
+    np.testing.assert_array_equal(corrected(np.array([1, -1], np.float32)), [1, -1])

@@ -147,14 +147,17 @@ def advance(obstacles: Obstacles, dt, field_half_size) -> Obstacles:
     """Move every obstacle by velocity * dt, reflecting off the field edges.
 
     A centre that crosses an edge is mirrored back inside and that velocity component
-    reverses (SPEC 1: obstacles reverse when their centre reaches the edge).
+    reverses (SPEC 1: obstacles reverse when their centre reaches the edge). A component
+    at rest stays where it is, inside the field or not: a layout's wall that runs past
+    the edge has its centre outside, and must not be mirrored onto its own opening.
     """
+    moves = obstacles.velocity != 0
     center = obstacles.center + obstacles.velocity * dt
-    over = center > field_half_size
-    under = center < -field_half_size
+    over = moves & (center > field_half_size)
+    under = moves & (center < -field_half_size)
     center = jnp.where(over, 2 * field_half_size - center, center)
     center = jnp.where(under, -2 * field_half_size - center, center)
     velocity = jnp.where(over | under, -obstacles.velocity, obstacles.velocity)
     # A step longer than the field (never with sane speeds) must still stay inside.
-    center = jnp.clip(center, -field_half_size, field_half_size)
-    return obstacles.replace(center=center, velocity=velocity)
+    inside = jnp.clip(center, -field_half_size, field_half_size)
+    return obstacles.replace(center=jnp.where(moves, inside, center), velocity=velocity)

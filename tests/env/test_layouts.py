@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from numpy_twin import NumpyNavEnv, NumpyState
 
-from navjax.env import layouts, make_mixed_env, make_params
+from navjax.env import layouts, make_mixed_env, make_params, scene
 from navjax.env.geometry import Obstacles
 from navjax.env.lidar import sense
 from navjax.evaluation import feasibility as F
@@ -94,6 +94,17 @@ def test_movers_never_move_the_layout(drawn):
     ob = drawn["wall-movers"].scenes.obstacles
     lay = np.asarray(ob.velocity[:, -layouts.LAYOUT_SLOTS :])
     assert np.all(lay == 0) and np.any(np.asarray(ob.velocity[:, :30]) != 0)
+    # Nor does their motion: the wall's pieces run past the field's edge, so their
+    # centres lie outside it, and a piece at rest must not be mirrored into the field
+    # (onto the opening) as a mover that crossed the edge is.
+    assert np.any(np.abs(np.asarray(ob.center[:, -layouts.LAYOUT_SLOTS :])) > 10.0)
+    later = jax.jit(
+        lambda o: jax.lax.fori_loop(0, 100, lambda _, o: scene.advance(o, 0.1, 10.0), o)
+    )(ob)
+    slots = slice(-layouts.LAYOUT_SLOTS, None)
+    np.testing.assert_array_equal(later.center[:, slots], ob.center[:, slots])
+    moved = np.asarray(later.center[:, :30]) - np.asarray(ob.center[:, :30])
+    assert np.all(np.linalg.norm(moved, axis=-1) > 0)  # every mover has moved
 
 
 @pytest.mark.slow

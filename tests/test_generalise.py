@@ -433,3 +433,45 @@ def test_the_grown_weight_table_is_the_runs_and_their_record(folder, record, lab
     assert params.get("residual_max", 0.0) == grown and params["residual"] == 0.3
     assert params.get("residual_near", 0.0) == 0.0
     assert params.get("residual_cost", 0.0) == (2.0 if label == COST else 0.0)
+
+
+FIXED = (
+    ("generalist-residual-seed0", "(trained before the fix)"),
+    ("generalist-residual-seed1", "(trained before the fix)"),
+    ("residual-seed0", "(trained after it)"),
+    ("residual-seed1", "(trained after it)"),
+    ("plan follower", None),
+)
+
+
+def test_the_table_after_the_motion_fix_is_its_records():
+    """docs/generalisation.md's table after the motion fix: each policy's row of
+    results/generalise-fixed-mix.md and its means in results/generalise-fixed.json; the
+    runs trained after the fix read the same on the mix in their own evaluation."""
+    import re
+
+    got = _plan_record("generalise-fixed.json")
+    mix = {}
+    for line in (ROOT / "results" / "generalise-fixed-mix.md").read_text().splitlines():
+        cell = r"([\d.]+) \[.*?"
+        m = re.match(r"\| (.+?) \| ([\d.]+ \[[\d.]+, [\d.]+\]) \| " + cell + r"\| " + cell, line)
+        if m:
+            mix[m.group(1)] = " | ".join(m.groups()[1:])
+    text = (ROOT / "docs" / "generalisation.md").read_text()
+    for name, note in FIXED:
+        d = got[name]
+        fam, held, paper = _means(d)
+        label = f"{name} {note}" if note else "the plan follower"
+        cells = [
+            mix[name],
+            f"{fam:.1f}",
+            f"{held:.1f} ({_share(d):.0f})",
+            f"{paper:.1f}",
+            f"{d['dynamic-4']['Rs']:.1f} / {d['dynamic-5']['Rs']:.1f}",
+        ]
+        assert f"| {label} | " + " | ".join(cells) + " |" in text, name
+        if name.startswith("residual-"):
+            assert (
+                mix[name].rsplit(" | ", 2)[0]
+                == _mix_cells(ROOT / "results" / "fixed" / name).split(" | ")[0]
+            )

@@ -5,7 +5,8 @@
 # reads held-out episodes drawn from this same mix (train.eval_scenario: mix), never
 # the held-out suite of suites/heldout/. The distance reward reads the geodesic
 # distance (the way around the static obstacles, navjax.env.geodesic; ours): on the
-# mix it beat the straight line, 39.2% against 34.2% Rs after 2 M steps.
+# mix it beat the straight line, 39.2% against 34.2% Rs after 2 M steps (measured before
+# the obstacles' fix that opened the walls of this mix: docs/generalisation.md).
 base: fast.yaml
 name: generalist
 env:

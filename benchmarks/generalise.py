@@ -211,7 +211,7 @@ def main(argv=None) -> int:
         if args.figure_layouts:
             return figure_layouts()
         args.numbers = follower_numbers(args)
-        policies = {Path(r).name: navjax.load_policy(r) for r in args.run}
+        policies = {name: navjax.load_policy(r) for name, r in run_names(args.run).items()}
         if args.mix:
             follower = args.numbers if args.follower else None
             return on_mix(args.mix, policies, follower, args.mix_set)
@@ -271,6 +271,19 @@ def follower_numbers(args) -> dict:
     if numbers and not args.follower:
         raise ValueError("--follower-set sets the plan follower's numbers: add --follower")
     return numbers
+
+
+def run_names(runs: list[str]) -> dict:
+    """Each ``--run`` folder by the name its rows carry: the folder's name, or, where two
+    folders share it, its parent's name and its own (``fixed/generalist-seed0``).
+    ValueError for a folder given twice."""
+    paths = [Path(r) for r in runs]
+    short = [p.name for p in paths]
+    names = [f"{p.parent.name}/{p.name}" if short.count(p.name) > 1 else p.name for p in paths]
+    for name in names:
+        if names.count(name) > 1:
+            raise ValueError(f"--run: two folders are both named {name!r}")
+    return dict(zip(names, runs, strict=True))
 
 
 def on_mix(path: str, policies: dict, follower: dict | None = None, overrides=()) -> int:

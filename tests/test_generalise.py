@@ -475,3 +475,11 @@ def test_the_table_after_the_motion_fix_is_its_records():
                 mix[name].rsplit(" | ", 2)[0]
                 == _mix_cells(ROOT / "results" / "fixed" / name).split(" | ")[0]
             )
+
+
+def test_runs_that_share_a_name_keep_their_rows_apart(gen):
+    names = gen.run_names(["results/fixed/generalist-seed0", "results/policies/generalist-seed0"])
+    assert list(names) == ["fixed/generalist-seed0", "policies/generalist-seed0"]
+    assert list(gen.run_names(["a/x", "b/y"])) == ["x", "y"]
+    with pytest.raises(ValueError, match="two folders are both named 'a/x'"):
+        gen.run_names(["a/x", "a/x"])

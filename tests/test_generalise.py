@@ -435,30 +435,40 @@ def test_the_grown_weight_table_is_the_runs_and_their_record(folder, record, lab
     assert params.get("residual_cost", 0.0) == (2.0 if label == COST else 0.0)
 
 
-FIXED = (
-    ("generalist-residual-seed0", "(trained before the fix)"),
-    ("generalist-residual-seed1", "(trained before the fix)"),
-    ("residual-seed0", "(trained after it)"),
-    ("residual-seed1", "(trained after it)"),
-    ("plan follower", None),
-)
+BEFORE, AFTER = "(trained before the fix)", "(trained after it)"
+FIXED = {
+    "generalise-fixed": (
+        ("generalist-residual-seed0", BEFORE, None),
+        ("generalist-residual-seed1", BEFORE, None),
+        ("residual-seed0", AFTER, "residual-seed0"),
+        ("residual-seed1", AFTER, "residual-seed1"),
+        ("plan follower", None, None),
+    ),
+    "generalise-fixed-generalist": (
+        ("policies/generalist-seed0", BEFORE, None),
+        ("policies/generalist-seed1", BEFORE, None),
+        ("fixed/generalist-seed0", AFTER, "generalist-seed0"),
+        ("fixed/generalist-seed1", AFTER, "generalist-seed1"),
+    ),
+}
 
 
-def test_the_table_after_the_motion_fix_is_its_records():
-    """docs/generalisation.md's table after the motion fix: each policy's row of
-    results/generalise-fixed-mix.md and its means in results/generalise-fixed.json; the
+@pytest.mark.parametrize("record", sorted(FIXED))
+def test_the_tables_after_the_motion_fix_are_their_records(record):
+    """docs/generalisation.md's tables after the motion fix: each policy's row of the
+    record's mix table (``<record>-mix.md``) and its means in ``<record>.json``; the
     runs trained after the fix read the same on the mix in their own evaluation."""
     import re
 
-    got = _plan_record("generalise-fixed.json")
+    got = _plan_record(f"{record}.json")
     mix = {}
-    for line in (ROOT / "results" / "generalise-fixed-mix.md").read_text().splitlines():
+    for line in (ROOT / "results" / f"{record}-mix.md").read_text().splitlines():
         cell = r"([\d.]+) \[.*?"
         m = re.match(r"\| (.+?) \| ([\d.]+ \[[\d.]+, [\d.]+\]) \| " + cell + r"\| " + cell, line)
         if m:
             mix[m.group(1)] = " | ".join(m.groups()[1:])
     text = (ROOT / "docs" / "generalisation.md").read_text()
-    for name, note in FIXED:
+    for name, note, folder in FIXED[record]:
         d = got[name]
         fam, held, paper = _means(d)
         label = f"{name} {note}" if note else "the plan follower"
@@ -470,11 +480,9 @@ def test_the_table_after_the_motion_fix_is_its_records():
             f"{d['dynamic-4']['Rs']:.1f} / {d['dynamic-5']['Rs']:.1f}",
         ]
         assert f"| {label} | " + " | ".join(cells) + " |" in text, name
-        if name.startswith("residual-"):
-            assert (
-                mix[name].rsplit(" | ", 2)[0]
-                == _mix_cells(ROOT / "results" / "fixed" / name).split(" | ")[0]
-            )
+        if folder:
+            own = _mix_cells(ROOT / "results" / "fixed" / folder).split(" | ")[0]
+            assert mix[name].rsplit(" | ", 2)[0] == own
 
 
 def test_runs_that_share_a_name_keep_their_rows_apart(gen):

@@ -104,6 +104,44 @@ def normal(key, shape, dtype=None):
     return jax.random.normal(key, (int(np.prod(shape)),), dtype).reshape(shape)
 
 
+def _all_reduce(reduce, tree):
+    """``reduce`` (``jax.lax.psum`` or ``pmean`` over an axis) of every leaf of ``tree``,
+    as one all-reduce of the leaves raveled and joined, per dtype. XLA on the CPU sends
+    each operand of a tuple all-reduce between processes on its own: an update's
+    gradients took 7-17 ms that way over two processes, against under 1 ms joined. The
+    sums are the same numbers, element by element."""
+    import jax
+    import jax.numpy as jnp
+
+    leaves, treedef = jax.tree.flatten(tree)
+    groups: dict = {}
+    for i, leaf in enumerate(leaves):
+        groups.setdefault(jnp.result_type(leaf), []).append(i)
+    out = list(leaves)
+    for members in groups.values():
+        joined = reduce(jnp.concatenate([jnp.ravel(leaves[i]) for i in members]))
+        at = 0
+        for i in members:
+            size = int(np.prod(jnp.shape(leaves[i])))
+            out[i] = joined[at : at + size].reshape(jnp.shape(leaves[i]))
+            at += size
+    return jax.tree.unflatten(treedef, out)
+
+
+def pmean(tree, axis_name: str):
+    """``jax.lax.pmean(tree, axis_name)`` in one all-reduce per dtype (`_all_reduce`)."""
+    import jax
+
+    return _all_reduce(lambda x: jax.lax.pmean(x, axis_name), tree)
+
+
+def psum(tree, axis_name: str):
+    """``jax.lax.psum(tree, axis_name)`` in one all-reduce per dtype (`_all_reduce`)."""
+    import jax
+
+    return _all_reduce(lambda x: jax.lax.psum(x, axis_name), tree)
+
+
 def cpu_flags() -> tuple[str, ...]:
     return (
         f"--xla_force_host_platform_device_count={os.cpu_count() or 1}",

@@ -1,6 +1,7 @@
 """navjax.xla: flat random draws (cheaper to compile) are jax.random's own numbers; a
 recent matmul measurement is reused only when asked, this process's own or another's
-of the same machine."""
+of the same machine; a tree's all-reduce joins its leaves into one per dtype and sums
+the same numbers."""
 
 import json
 import time
@@ -26,6 +27,34 @@ def test_flat_draws_are_jax_randoms_numbers(shape):
         jax.vmap(lambda k: xla.normal(k, shape))(keys),
         jax.vmap(lambda k: jax.random.normal(k, shape))(keys),
     )
+
+
+def test_a_trees_all_reduce_is_one_per_dtype_with_the_same_numbers():
+    from jax.sharding import Mesh
+    from jax.sharding import PartitionSpec as P
+
+    mesh = Mesh(jax.devices()[:2], ("d",))
+    key = jax.random.key(5)
+    tree = {
+        "w": jax.random.normal(key, (2, 3, 4)),
+        "b": (jax.random.uniform(key, (2, 5)), jax.random.normal(key, (2,))),
+        "count": np.arange(2 * 3, dtype=np.int32).reshape(2, 3),
+    }
+
+    def both(reduce):
+        def f(t):
+            return reduce(jax.tree.map(lambda x: x[0], t), "d")
+
+        return jax.jit(jax.shard_map(f, mesh=mesh, in_specs=P("d"), out_specs=P()))
+
+    for ours, theirs in ((xla.pmean, jax.lax.pmean), (xla.psum, jax.lax.psum)):
+        got, want = both(ours)(tree), both(theirs)(tree)
+        assert jax.tree.structure(got) == jax.tree.structure(want)
+        for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(want), strict=True):
+            assert a.dtype == b.dtype and a.shape == b.shape
+            np.testing.assert_array_equal(a, b)
+        text = both(ours).lower(tree).as_text()
+        assert text.count("all_reduce") == 2, text  # float32 and int32
 
 
 def test_a_recent_matmul_measurement_is_reused_only_when_asked(monkeypatch):

@@ -8,6 +8,8 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from navjax import xla
+
 
 class Transition(NamedTuple):
     """One environment step as stored in the replay buffer.
@@ -50,7 +52,7 @@ def adam(lr: float, axis_name: str | None = None) -> optax.GradientTransformatio
 
     def average(grads, state, params=None):
         del params
-        return jax.lax.pmean(grads, axis_name), state
+        return xla.pmean(grads, axis_name), state
 
     mean = optax.GradientTransformation(lambda _: optax.EmptyState(), average)
     return optax.chain(mean, optax.adam(lr))

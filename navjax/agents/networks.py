@@ -50,7 +50,7 @@ class BatchRenorm(nn.Module):
         axes = tuple(range(x.ndim - 1))
         mean, mean2 = x.mean(axes), (x * x).mean(axes)
         if self.axis_name is not None:
-            mean, mean2 = jax.lax.pmean((mean, mean2), self.axis_name)
+            mean, mean2 = xla.pmean((mean, mean2), self.axis_name)
         var = jnp.maximum(mean2 - mean * mean, 0.0)
         std = jnp.sqrt(var + self.epsilon)
         ra_std = jnp.sqrt(ra_var.value + self.epsilon)

@@ -174,16 +174,16 @@ class Trainer:
 
         keys = jax.random.split(key, self.cfg.train.updates_per_iter)
         agent, metrics = jax.lax.scan(one, agent, keys)
-        metrics = jax.tree.map(lambda m: self._mean(jnp.mean(m)), metrics)
+        metrics = self._mean(jax.tree.map(jnp.mean, metrics))
         self._shapes = jax.tree.map(lambda m: jax.ShapeDtypeStruct(m.shape, m.dtype), metrics)
         return agent, metrics
 
     def _sum(self, x):
         """``x`` summed over the devices (itself on one)."""
-        return x if self.axis is None else jax.lax.psum(x, self.axis)
+        return x if self.axis is None else xla.psum(x, self.axis)
 
     def _mean(self, x):
-        return x if self.axis is None else jax.lax.pmean(x, self.axis)
+        return x if self.axis is None else xla.pmean(x, self.axis)
 
     def _no_updates(self, agent, buffer, key):
         # `lax.cond` traces the updates first and they leave their metrics' shapes.
@@ -214,7 +214,7 @@ class Trainer:
             "return_sum": jnp.where(done, ep_return, 0.0).sum(),
             "length_sum": jnp.where(done, ep_length, 0).sum(),
         }
-        stats = jax.tree.map(self._sum, stats)  # over all environments of all devices
+        stats = self._sum(stats)  # over all environments of all devices
         env_steps = rs.env_steps + self.cfg.env.num_envs
         ready = (env_steps >= t.learning_starts) & self.buffer.can_sample(buffer)
         if t.updates_per_iter:

@@ -343,3 +343,21 @@ def test_the_processes_of_one_host_compile_a_program_once(tmp_path):
     apart = shared_programs([tmp_path / "a", tmp_path / "b"])
     assert [p["shared"] for p in apart] == [False, False]
     assert all(program in p["compiled"] for p in apart)
+
+
+@pytest.mark.slow
+def test_the_all_reduce_benchmark_times_both_ways(tmp_path, load_benchmark):
+    out = tmp_path / "ar.json"
+    cmd = [sys.executable, str(ROOT / "benchmarks" / "all_reduce.py"), "--config", SMOKE]
+    cmd += ["--iters", "2", "--rounds", "1", "--out", str(out)]
+    done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    record = json.loads(out.read_text())
+    assert record["leaves"] == 12 and record["processes"] == 2
+    for way in ("jax.lax.pmean", "navjax.xla.pmean"):
+        assert len(record["ms"][way]) == 1 and record["ms"][way][0] > 0
+        assert f"| `{way}` |" in done.stdout
+    assert record["machine"]["matmul_gflops"] > 0
+    bench = load_benchmark("all_reduce")
+    with pytest.raises(SystemExit):
+        bench.main(["--processes", "1"])

@@ -45,6 +45,8 @@ __all__ = ["check_coordinator", "initialize", "local_value", "main", "train"]
 WORKER = "NAVJAX_DISTRIBUTED_WORKER"
 # A line of the C++ runtime's log (glog): level, date, time, thread, file:line.
 _RUNTIME_LOG = re.compile(rb"^([IWEF])\d{4} \d\d:\d\d:\d\d\.\d+\s+\d+ \S+:\d+\]")
+# Lines of the work's own that end a runtime log message: navjax's, and a traceback.
+_OWN = (b"error: ", b"warning: ", b"Traceback ")
 
 
 def __getattr__(name: str):  # the library's names, imported only when asked for
@@ -118,18 +120,22 @@ def _problem(args) -> str | None:
 
 class _Relay:
     """What of the child's stderr reaches the user: its lines, less JAX's runtime log
-    and everything after a runtime error; the child's own ``error: ...`` line is held
-    and printed once, at the end, so that a runtime report seen after it adds nothing."""
+    (a message's later lines too) and everything after a runtime error; the child's own
+    ``error: ...`` line is held and printed once, at the end, so that a runtime report
+    seen after it adds nothing."""
 
     def __init__(self, out):
         self.out, self.runtime_failed, self.held = out, False, None
+        self.in_log = False  # in a runtime log message, whose later lines have no prefix
 
     def line(self, line: bytes) -> None:
         level = _RUNTIME_LOG.match(line)
         self.runtime_failed |= bool(level and level.group(1) in b"EF")
+        own = line.startswith(_OWN) or line.endswith(b"\r")  # a line or a progress bar's
+        self.in_log = bool(level) or (self.in_log and not own)
         if line.startswith(b"error: "):
             self.held = line.rstrip(b"\r\n") + b"\n"
-        elif not (self.runtime_failed or level):
+        elif not (self.runtime_failed or self.in_log):
             self.out.write(line)
             self.out.flush()
 

@@ -124,6 +124,26 @@ def test_the_childs_own_error_is_the_one_line_whatever_the_runtime_reports_after
     assert _relayed([b"done\n"], 0) == (["done"], 0)
 
 
+def test_a_runtime_messages_later_lines_are_not_passed_on():
+    # A warning of JAX's runtime whose message runs over three lines, as process 1 prints
+    # it when its coordinator dies, then the child's own lines.
+    warned = [
+        b"W1224 08:11:02.982512   11927 preemption_sync_manager.cc:147] Failed to retrieve"
+        b" preemption notice from coordination service: UNAVAILABLE: Socket closed\n",
+        b"Additional GRPC error information from remote target coordination_service while"
+        b" calling /xla.coordination.CoordinationService/GetKeyValue:\n",
+        b':UNKNOWN:Error received from peer  {grpc_status:14, grpc_message:"Socket closed"}\n',
+    ]
+    printed, code = _relayed([*warned, LOST], 5)
+    assert printed == [LOST.decode().strip()] and code == 5
+    took = b"warning: took over the lock of process 7 on 'r/process1'\n"
+    printed, _ = _relayed([*warned, took, b"a line of its own\n", LOST], 5)
+    assert printed == [took.decode().strip(), "a line of its own", LOST.decode().strip()]
+    # A progress bar's update ends the message too; a traceback is never hidden.
+    printed, _ = _relayed([*warned, b" 40%|####  | 2/5\r", b"Traceback (most recent\n"], 1)
+    assert printed == [" 40%|####  | 2/5", "Traceback (most recent"]
+
+
 @pytest.mark.parametrize(
     "args,match",
     [
@@ -168,17 +188,18 @@ def start(process_id, port, *args):
 
 def both(*args, kill=None, run=None):
     """The two processes of one run; with ``kill`` (a process id), its worker is killed
-    once both have a checkpoint after the run's first one. (returncode, stdout, stderr)
+    once both have a checkpoint newer than the newest the run had when they started
+    (mid-run: the run's last chunks are still to come). (returncode, stdout, stderr)
     of each."""
     port = free_port()
     procs = [start(i, port, *args) for i in (0, 1)]
     if kill is not None:
-        first = min(_steps(run), default=0)
+        first = max(_steps(run), default=0)
         deadline = time.monotonic() + 300
         while time.monotonic() < deadline:
             if (
-                min(_steps(run), default=0) > first
-                and min(_steps(run / "process1"), default=0) > first
+                max(_steps(run), default=0) > first
+                and max(_steps(run / "process1"), default=0) > first
             ):
                 lock = run / (".lock" if kill == 0 else "process1/.lock")
                 os.kill(json.loads(lock.read_text())["pid"], 9)

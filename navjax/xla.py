@@ -106,10 +106,11 @@ def normal(key, shape, dtype=None):
 
 def _all_reduce(reduce, tree):
     """``reduce`` (``jax.lax.psum`` or ``pmean`` over an axis) of every leaf of ``tree``,
-    as one all-reduce of the leaves raveled and joined, per dtype. XLA on the CPU sends
-    each operand of a tuple all-reduce between processes on its own: an update's
-    gradients took 7-17 ms that way over two processes, against under 1 ms joined. The
-    sums are the same numbers, element by element."""
+    as one all-reduce of the leaves raveled and joined, per dtype. XLA's CPU backend
+    reduces each operand of a tuple all-reduce on its own, between devices and between
+    processes: the default learner's 12 arrays took 11.3 ms over two processes that way,
+    1.9 ms joined (`benchmarks/all_reduce.py`, docs/cluster.md). The sums are the same
+    numbers, element by element."""
     import jax
     import jax.numpy as jnp
 

@@ -45,6 +45,7 @@ def trees(config_path: str):
 def child(args) -> None:
     import jax
     import numpy as np
+    from jax.experimental import multihost_utils
     from jax.sharding import Mesh
     from jax.sharding import PartitionSpec as P
 
@@ -54,7 +55,6 @@ def child(args) -> None:
     mesh = Mesh(jax.devices(), ("d",))
     params = trees(args.config)
     leaves = len(jax.tree.leaves(params))
-    from jax.experimental import multihost_utils
 
     def spread(x):
         local = np.asarray(x)[None]

@@ -10,6 +10,7 @@ direction. It never feeds training, a stop rule or a choice of design.
     python benchmarks/generalise.py --build              # draw suites/heldout/ (once)
     python benchmarks/generalise.py --run results/default-run --bug --bug-steps 2000
     python benchmarks/generalise.py --run results/default-run --follower  # the plan follower
+    python benchmarks/generalise.py --run results/default-run --carrot  # flown to a carrot
     python benchmarks/generalise.py --figure-layouts     # one episode of each family
     python benchmarks/generalise.py --mix configs/generalist.yaml --follower \
         --mix-set env.params.plan_sweeps=2 --follower-set slow_turn=4.0  # on a mix
@@ -170,6 +171,12 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--follower", action="store_true", help="fly the plan follower (state_space=plan) too"
     )
+    ap.add_argument(
+        "--carrot",
+        action="store_true",
+        help="fly each proposed-state policy again with its goal on the planned way "
+        "(state_space=carrot)",
+    )
     ap.add_argument("--no-paper", action="store_true", help="the held-out suite alone")
     ap.add_argument(
         "--scenarios", nargs="*", default=[], help="also episodes drawn here of these scenarios"
@@ -212,6 +219,8 @@ def main(argv=None) -> int:
             return figure_layouts()
         args.numbers = follower_numbers(args)
         policies = {name: navjax.load_policy(r) for name, r in run_names(args.run).items()}
+        if args.carrot:
+            policies = with_carrot(policies)
         if args.mix:
             follower = args.numbers if args.follower else None
             return on_mix(args.mix, policies, follower, args.mix_set)
@@ -260,6 +269,21 @@ def main(argv=None) -> int:
     print(f"\n{m['cpu']}, {m['cores']} cores, f32 matmul {m['matmul_gflops']} GFLOP/s; "
           f"wrote {out} and {args.figure}")  # fmt: skip
     return 0
+
+
+def with_carrot(policies: dict) -> dict:
+    """``policies`` and, after each of the proposed state, the same network flown to a
+    carrot on the planned way (``state_space="carrot"``: the same 83 entries, d_goal
+    and beta read to a point down the way), as a row "NAME, to the carrot".
+    ValueError where none reads the proposed state."""
+    out = {}
+    for name, policy in policies.items():
+        out[name] = policy
+        if policy.state_space == "proposed":
+            out[f"{name}, to the carrot"] = policy.replace(state_space="carrot")
+    if len(out) == len(policies):
+        raise ValueError("--carrot flies proposed-state policies to a carrot: no --run has one")
+    return out
 
 
 def follower_numbers(args) -> dict:

@@ -56,7 +56,14 @@ class ObservationBuilder:
     call too, since the first command has none before it to change from.
     """
 
+    BUILDS = ("baseline", "proposed", "memory")
+
     def __init__(self, meta):
+        if meta["state_space"] not in self.BUILDS:
+            raise ValueError(
+                f"state_space={meta['state_space']!r}: this example builds the "
+                f"{', '.join(self.BUILDS)} states; the plan's map (plan, carrot) is navjax's"
+            )
         self.meta = meta
         self.theta = beam_angles(meta)
         # "memory": the read points around the UAV, 12 directions x (1.5, 3, 5) m.
@@ -186,5 +193,8 @@ if __name__ == "__main__":
     if len(sys.argv) < 2:
         sys.exit("usage: python examples/fly_numpy.py POLICY.onnx [FLIGHTS]")
     flights = int(sys.argv[2]) if len(sys.argv) > 2 else 10
-    outcomes = [fly(sys.argv[1], seed)["outcome"] for seed in range(flights)]
+    try:
+        outcomes = [fly(sys.argv[1], seed)["outcome"] for seed in range(flights)]
+    except ValueError as err:
+        sys.exit(f"error: {err}")
     print(f"{outcomes.count('success')} of {flights} flights reached the goal")

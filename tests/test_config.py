@@ -56,6 +56,24 @@ def test_the_plan_generalist_is_the_generalist_with_the_plan():
     assert {**plan, "name": "generalist"} == base
 
 
+def test_the_carrot_generalist_is_the_generalist_with_the_carrot_and_1m_steps():
+    carrot = config.to_dict(config.load(CONFIGS / "generalist-carrot.yaml"))
+    base = config.to_dict(config.load(CONFIGS / "generalist.yaml"))
+    assert carrot["env"].pop("state_space") == "carrot"
+    assert base["env"].pop("state_space") == "proposed"
+    assert carrot["train"].pop("total_env_steps") == 1_000_000
+    base["train"].pop("total_env_steps")
+    assert {**carrot, "name": "generalist"} == base
+    # The runs of docs/generalisation.md's carrot table trained this config.
+    carrot = config.to_dict(config.load(CONFIGS / "generalist-carrot.yaml"))
+    for run, name in (("generalist-carrot", "generalist-carrot"),
+                      ("generalist-carrot-ft", "generalist-carrot-ft")):  # fmt: skip
+        ran = config.to_dict(
+            config.load(CONFIGS.parent / "results" / "carrot" / run / "config.yaml")
+        )
+        assert {**ran, "run_dir": "runs"} == {**carrot, "name": name}
+
+
 def test_fast_yaml_is_the_default():
     assert config.to_dict(config.load(CONFIGS / "fast.yaml")) == config.to_dict(config.load())
 

@@ -491,3 +491,19 @@ def test_runs_that_share_a_name_keep_their_rows_apart(gen):
     assert list(gen.run_names(["a/x", "b/y"])) == ["x", "y"]
     with pytest.raises(ValueError, match="two folders are both named 'a/x'"):
         gen.run_names(["a/x", "a/x"])
+
+
+def test_carrot_rows_fly_the_same_network_to_the_carrot(gen, capsys):
+    import navjax
+
+    ours = navjax.load_policy("results/policies/ours-seed0")
+    plan = navjax.load_policy("results/policies/generalist-plan-seed0")
+    rows = gen.with_carrot({"ours": ours, "plan": plan})
+    assert list(rows) == ["ours", "ours, to the carrot", "plan"]
+    carrot = rows["ours, to the carrot"]
+    assert carrot.state_space == "carrot" and carrot.params is ours.params
+    with pytest.raises(ValueError, match="no --run has one"):
+        gen.with_carrot({"plan": plan})
+    assert gen.main(["--carrot", "--run", "results/policies/generalist-plan-seed0"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: --carrot") and len(err.splitlines()) == 1

@@ -51,17 +51,17 @@ def episode_params(key: jax.Array, params: EnvParams) -> tuple[EnvParams, jnp.nd
 
 def _memory_start(pos, yaw, goal, beams, params):
     """The state's memory field at an episode's start: the map-like memory's grid, the
-    plan's, or None."""
+    plan's (``plan``, ``carrot``), or None."""
     if params.state_space == "memory":
         return memory.initial(pos, yaw, beams, params)
-    if params.state_space == "plan":
+    if params.state_space in ("plan", "carrot"):
         return plan.initial(pos, yaw, goal, beams, params)
     return None
 
 
 def _memory_next(state, pos, yaw, beams, params):
     """The state's memory field after a step to ``pos``, ``yaw`` with ``beams``."""
-    if params.state_space == "plan":
+    if params.state_space in ("plan", "carrot"):
         return plan.update(state.memory, pos, yaw, state.goal, beams, params)
     return memory.update(state.memory, pos, yaw, beams, params)
 

@@ -7,6 +7,8 @@ v_lin, v_yaw, a_lin, a_yaw, d_goal, beta.
 (`navjax.env.memory`), already in [0, 1] (scale 1).
 ``plan`` (100, ours): the proposed 83, then the planned way's 17 entries
 (`navjax.env.plan`), already in [0, 1] (scale 1).
+``carrot`` (83, ours): the proposed 83, d_goal and beta read to a point down the
+planned way (`navjax.env.plan.carrot`) instead of the goal.
 
 Normalisation divides each entry by its scale: distances and their changes by
 range_max, angles by pi, velocities by their limits, accelerations by the largest
@@ -61,21 +63,17 @@ def observation_scales(params: EnvParams) -> jnp.ndarray:
 
 
 def observe(state: EnvState, params: EnvParams, normalize: bool = True) -> jnp.ndarray:
-    """The observation vector, (31,), (83,), (155,) or (100,); raw values when
-    ``normalize`` is False."""
+    """The observation vector, (31,), (83,) (proposed, carrot), (155,) or (100,); raw
+    values when ``normalize`` is False."""
+    aim = state
+    if params.state_space == "carrot":
+        aim = state.replace(goal=plan.carrot(state.memory, state.pos, state.goal, params))
     tail = jnp.stack(
-        [
-            state.v_lin,
-            state.v_yaw,
-            state.a_lin,
-            state.a_yaw,
-            goal_distance(state),
-            goal_bearing(state),
-        ]
+        [state.v_lin, state.v_yaw, state.a_lin, state.a_yaw, goal_distance(aim), goal_bearing(aim)]
     )
     if params.state_space == "baseline":
         values = jnp.concatenate([state.beam_distances, tail])
-    elif params.state_space in ("proposed", "memory", "plan"):
+    elif params.state_space in ("proposed", "memory", "plan", "carrot"):
         off = set(filter(None, params.ablate.split(",")))
         theta = beam_angles(params) * (0.0 if "beam_angles" in off else 1.0)
         yaw = state.yaw * (0.0 if "yaw" in off else 1.0)

@@ -26,7 +26,7 @@ from navjax.env.plan import PLAN_SIZE, check_plan
 if TYPE_CHECKING:
     from navjax.env.geometry import Scene
 
-STATE_SPACES = ("baseline", "proposed", "memory", "plan")
+STATE_SPACES = ("baseline", "proposed", "memory", "plan", "carrot")
 REWARD_SCHEDULES = ("dynamic", "model1", "model2", "fixed")
 OBSTACLE_DIRECTIONS = ("x", "any")
 ABLATIONS = ("beam_angles", "yaw", "deltas")
@@ -152,11 +152,12 @@ class EnvParams:
       max_cylinders, max_boxes: obstacle slots; slots [0, max_cylinders) hold
         cylinders and the rest boxes. num_beams: LiDAR beams (25).
       state_space: "baseline" (31), "proposed" (83), "memory" (ours: 155,
-        `navjax.env.memory`) or "plan" (ours: 100, `navjax.env.plan`). memory_cells
-        (40: 0.5 m cells); plan_cells (80: 0.25 m), plan_sweeps (1), plan_window (31),
-        plan_inflate (1): the plan's grid, sweeps a step, scan window and growth of
-        seen cells. residual, residual_near(_speed), residual_max, residual_cost (ours):
-        the policy's action as a correction to the plan follower's command, its weight
+        `navjax.env.memory`), "plan" (ours: 100, `navjax.env.plan`) or "carrot" (ours: 83,
+        the goal moved onto the plan, `plan.carrot`). memory_cells (40: 0.5 m cells);
+        plan_cells (80: 0.25 m), plan_sweeps (1), plan_window (31), plan_inflate (1): the
+        plan's grid, sweeps a step, scan window and growth of seen cells. residual,
+        residual_near(_speed), residual_max, residual_cost (ours): the policy's action as
+        a correction to the plan follower's command, its weight
         (`navjax.env.nav_env.residual_weight`) and its cost a step; 0 and False: off.
       ablate: parts of the proposed state to zero, comma-separated from "beam_angles",
         "yaw", "deltas" (ablation studies; the observation keeps its size).
@@ -273,11 +274,10 @@ class EnvParams:
 
 
 def observation_size(state_space: str, num_beams: int = 25) -> int:
-    """Length of the observation vector: 31 (baseline), 83 (proposed), 155 (memory) or
-    100 (plan) for 25 beams."""
+    """Length of the observation: 31, 83 (and carrot), 155 or 100 for 25 beams."""
     if state_space == "baseline":
         return num_beams + 6
-    if state_space == "proposed":
+    if state_space in ("proposed", "carrot"):
         return 2 * num_beams + 1 + num_beams + 1 + 6
     if state_space == "memory":
         return observation_size("proposed", num_beams) + MEMORY_SIZE

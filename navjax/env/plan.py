@@ -20,14 +20,19 @@ around what has been seen, or lowers it where a cell was seen free again (a move
 that passed on), so that a sweep a step keeps the way in step with the map while the
 UAV moves a fifth of a cell.
 
-The policy reads how the way falls around it: in `PLAN_DIRECTIONS` directions over the
-full circle from its heading, at `PLAN_RADIUS` m, the way there less the least of
-them, over twice the radius and clipped to [0, 1] (0: the way down; 1: a way at least
-twice the radius longer, or a seen cell on the segment out to the point); then how
-far the way exceeds the straight line, over `DETOUR_SCALE` m, in [0, 1]. It adds
-`PLAN_SIZE` (17) entries after the proposed state's 83. Nothing privileged enters it:
-the grid is built from the LiDAR alone, the field's size and the goal, which the
-proposed state already holds.
+With ``state_space="carrot"`` (ours) the policy reads the proposed state, its goal
+moved onto the way: `carrot` walks `CARROT_STEPS` steps of `PLAN_RADIUS` down the way
+from the UAV, so that a policy that flies to a goal among obstacles follows the plan
+round walls and out of dead ends.
+
+With ``state_space="plan"`` the policy reads how the way falls around it: in
+`PLAN_DIRECTIONS` directions over the full circle from its heading, at `PLAN_RADIUS` m,
+the way there less the least of them, over twice the radius and clipped to [0, 1] (0:
+the way down; 1: a way at least twice the radius longer, or a seen cell on the segment
+out to the point); then how far the way exceeds the straight line, over `DETOUR_SCALE`
+m, in [0, 1]. It adds `PLAN_SIZE` (17) entries after the proposed state's 83. Nothing
+privileged enters either: the grid is built from the LiDAR alone, the field's size and
+the goal, which the proposed state already holds.
 """
 
 from __future__ import annotations
@@ -42,6 +47,7 @@ PLAN_RADIUS = 0.75  # m
 DETOUR_SCALE = 10.0  # m
 FREE_MARGIN = 1.0  # m: a cell this close before a beam's hit is not seen free
 PLAN_SIZE = PLAN_DIRECTIONS + 1
+CARROT_STEPS = 4  # steps of PLAN_RADIUS down the way to the carrot (3 m, inside the range)
 _FAR = 1e4  # m: no way
 _SIGHT_POINTS = 6  # along each read direction, out to PLAN_RADIUS
 
@@ -104,7 +110,7 @@ def check_plan(p, scenario: str) -> None:
             f"{p.residual_near} both set the correction's weight: choose one"
         )
     need = window_needed(float(p.field_half_size), float(p.range_max), p.plan_cells)
-    if p.state_space == "plan" and min(p.plan_window, p.plan_cells) < need:
+    if p.state_space in ("plan", "carrot") and min(p.plan_window, p.plan_cells) < need:
         raise ValueError(
             f"{scenario}: plan_window={p.plan_window} must be at least {need} cells: the "
             f"LiDAR's {float(p.range_max)} m at plan_cells={p.plan_cells}"
@@ -269,3 +275,28 @@ def read(grid, pos, yaw, goal, params) -> jnp.ndarray:
     straight = jnp.linalg.norm(goal - pos)
     detour = jnp.clip((least + PLAN_RADIUS - straight) / DETOUR_SCALE, 0.0, 1.0)
     return jnp.concatenate([rise, detour[None]])
+
+
+def _directions(phi):
+    return jnp.stack([jnp.cos(phi), jnp.sin(phi)], axis=-1)
+
+
+def carrot(grid, pos, goal, params) -> jnp.ndarray:
+    """The point (2,) that ``state_space="carrot"`` reads as its goal: from ``pos``,
+    `CARROT_STEPS` steps of `PLAN_RADIUS`, each to the read point of least way whose
+    segment crosses no seen cell. The walk ends at the goal once within a step of it,
+    and stays where the way no longer falls (the plan not yet settled, or every read
+    point seen); the goal itself where the walk cannot leave ``pos``."""
+    phi = jnp.arange(PLAN_DIRECTIONS) * (2 * math.pi / PLAN_DIRECTIONS)
+    offsets = PLAN_RADIUS * _directions(phi)
+    p, last, stopped = pos, jnp.asarray(_FAR, pos.dtype), jnp.zeros((), bool)
+    for _ in range(CARROT_STEPS):
+        ways = _at(grid[..., 1], p + offsets, params)
+        ways = jnp.where(_crosses_seen(grid[..., 0], p, phi, params), _FAR, ways)
+        k = jnp.argmin(ways)
+        near = jnp.linalg.norm(goal - p) <= PLAN_RADIUS
+        stuck = (ways[k] >= jnp.minimum(last, _FAR / 2)) & ~near
+        p = jnp.where(stopped | stuck, p, jnp.where(near, goal, p + offsets[k]))
+        stopped = stopped | near | stuck
+        last = ways[k]
+    return jnp.where(jnp.all(p == pos), goal, p)

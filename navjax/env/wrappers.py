@@ -66,7 +66,7 @@ class VecEnv:
             layout,
             params.dynamics != "kinematic",
             params.reward_distance == "geodesic",
-            params.state_space in ("memory", "plan"),
+            params.state_space in ("memory", "plan", "carrot"),
         )
         return jax.vmap(self.env.reset, in_axes=(0, None), out_axes=(0, axes))(keys, params)
 

@@ -1,5 +1,6 @@
 """The way planned on the seen map, ``state_space="plan"`` (`navjax.env.plan`): built
-from the LiDAR alone, it leads round what has been seen and out of a cup."""
+from the LiDAR alone, it leads round what has been seen and out of a cup; the carrot
+of ``state_space="carrot"`` walks down it."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ import numpy as np
 import pytest
 
 import navjax
-from navjax.env import geodesic, plan
+from navjax.env import geodesic, observation, plan
 from navjax.env.geometry import Obstacles, Scene
 from navjax.env.observation import observation_bounds
 
@@ -100,15 +101,22 @@ def test_the_first_83_entries_are_the_proposed_state(setup):
     np.testing.assert_allclose(np.asarray(obs[:P0]), np.asarray(obs_p), rtol=0, atol=1e-6)
 
 
-def test_in_a_cup_the_way_leads_out_of_its_mouth_once_seen(setup):
+@pytest.fixture(scope="module")
+def turned_in_a_cup(setup):
+    """Inside the cup, facing its back wall, the goal beyond it, after a turn on the
+    spot (v_lin = 0 at action -1) through a full circle and a little: obs, state."""
     env, p, reset_to, step = setup
-    # Inside the cup, facing its back wall, the goal beyond it.
     scene = _scene(p, CUP, (0.0, 0.5), (0.0, 6.0), heading=math.pi / 2)
     obs, state = reset_to(scene, p)
-    # Turn on the spot (v_lin = 0 at action -1) through a full circle, and a little.
     for _ in range(int(2.2 * math.pi / (p.max_yaw_rate * p.dt))):
         obs, state, _, done, _ = step(jax.random.key(0), state, jnp.array([-1.0, 1.0]), p)
         assert not bool(done)
+    return obs, state
+
+
+def test_in_a_cup_the_way_leads_out_of_its_mouth_once_seen(setup, turned_in_a_cup):
+    _, p, _, _ = setup
+    obs, state = turned_in_a_cup
     seen = np.asarray(state.memory[..., 0]) > 0.5
     assert seen.sum() >= 30  # the three walls
     # The true way round the walls (privileged: all obstacles known), for comparison.
@@ -121,6 +129,49 @@ def test_in_a_cup_the_way_leads_out_of_its_mouth_once_seen(setup):
     # The way down points out of the mouth (-y), not at the goal (+y).
     assert _angle_between(_descent(obs, state.yaw), -math.pi / 2) <= math.pi / 4
     assert float(obs[-1]) == pytest.approx((way - straight) / plan.DETOUR_SCALE, abs=0.1)
+
+
+@pytest.fixture(scope="module")
+def carrot():
+    return jax.jit(plan.carrot)
+
+
+def test_in_the_open_the_carrot_is_3_m_down_the_line_and_the_goal_when_near(setup, carrot):
+    _, p, reset_to, _ = setup
+    _, state = reset_to(_scene(p, [], (0.0, -5.0), (4.0, 5.0), heading=1.0), p)
+    c = np.asarray(carrot(state.memory, state.pos, state.goal, p))
+    reach = plan.CARROT_STEPS * plan.PLAN_RADIUS
+    assert np.linalg.norm(c - np.asarray(state.pos)) == pytest.approx(reach, rel=0.05)
+    bearing = math.atan2(c[1] + 5.0, c[0])
+    assert _angle_between(bearing, math.atan2(10.0, 4.0)) <= 2 * math.pi / plan.PLAN_DIRECTIONS
+    _, near = reset_to(_scene(p, [], (3.0, 3.5), (4.0, 5.0)), p)
+    c = np.asarray(carrot(near.memory, near.pos, near.goal, p))
+    np.testing.assert_array_equal(c, np.asarray(near.goal))  # within the walk: the goal
+
+
+def test_in_a_cup_the_carrot_leads_out_of_its_mouth(setup, carrot, turned_in_a_cup):
+    _, p, _, _ = setup
+    _, state = turned_in_a_cup
+    c = np.asarray(carrot(state.memory, state.pos, state.goal, p))
+    # Out past the mouth (y = -1, the goal beyond the back wall at y = 2), on the way
+    # round a side wall.
+    assert c[1] < -1.0 and abs(c[0]) > 1.0
+
+
+def test_the_carrot_state_is_the_proposed_state_aimed_at_the_carrot(setup, carrot, turned_in_a_cup):
+    _, p, _, _ = setup
+    _, state = turned_in_a_cup
+    observe = jax.jit(observation.observe)
+    aimed = observe(state, p.replace(state_space="carrot"))
+    assert aimed.shape == (P0,) == (p.replace(state_space="carrot").observation_size,)
+    c = carrot(state.memory, state.pos, state.goal, p)
+    proposed = p.replace(state_space="proposed")
+    np.testing.assert_array_equal(
+        np.asarray(aimed), np.asarray(observe(state.replace(goal=c), proposed))
+    )
+    at_goal = np.asarray(observe(state, proposed))
+    np.testing.assert_array_equal(np.asarray(aimed)[:-2], at_goal[:-2])
+    assert not np.allclose(np.asarray(aimed)[-2:], at_goal[-2:])  # the goal's two entries move
 
 
 def test_a_seen_cell_is_freed_when_a_beam_passes_through_it(setup):

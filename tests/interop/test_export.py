@@ -101,6 +101,14 @@ def test_the_numpy_observation_is_navjaxs(exported, space):
             break
 
 
+@pytest.mark.parametrize("space", ["plan", "carrot"])
+def test_the_numpy_builder_refuses_the_states_of_the_plan(exported, space):
+    fly = _example()
+    _, meta = fly.load_policy(str(exported[1]))
+    with pytest.raises(ValueError, match=f"state_space='{space}': this example builds"):
+        fly.ObservationBuilder({**meta, "state_space": space})
+
+
 def test_the_numpy_scan_is_navjaxs_lidar():
     fly = _example()
     rng = np.random.default_rng(0)

@@ -277,10 +277,6 @@ def read(grid, pos, yaw, goal, params) -> jnp.ndarray:
     return jnp.concatenate([rise, detour[None]])
 
 
-def _directions(phi):
-    return jnp.stack([jnp.cos(phi), jnp.sin(phi)], axis=-1)
-
-
 def carrot(grid, pos, goal, params) -> jnp.ndarray:
     """The point (2,) that ``state_space="carrot"`` reads as its goal: from ``pos``,
     `CARROT_STEPS` steps of `PLAN_RADIUS`, each to the read point of least way whose
@@ -288,7 +284,7 @@ def carrot(grid, pos, goal, params) -> jnp.ndarray:
     and stays where the way no longer falls (the plan not yet settled, or every read
     point seen); the goal itself where the walk cannot leave ``pos``."""
     phi = jnp.arange(PLAN_DIRECTIONS) * (2 * math.pi / PLAN_DIRECTIONS)
-    offsets = PLAN_RADIUS * _directions(phi)
+    offsets = PLAN_RADIUS * jnp.stack([jnp.cos(phi), jnp.sin(phi)], axis=-1)
     p, last, stopped = pos, jnp.asarray(_FAR, pos.dtype), jnp.zeros((), bool)
     for _ in range(CARROT_STEPS):
         ways = _at(grid[..., 1], p + offsets, params)

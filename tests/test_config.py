@@ -182,6 +182,10 @@ def test_overrides_apply_and_round_trip():
         ("agent.critic_layer_norm=true", r"agent.crossq=true batch-renormalises the critics"),
         ("train.eval_scenario=mix", r"train.eval_scenario='mix' needs env.mix"),
         ("env.params.layout=maze", r"env.params: train: layout='maze' must be one of \('none'"),
+        ("train.guide=1.5", r"train.guide=1.5 must be a share in \[0, 1\]"),
+        ("train.guide=0.5", r"train.guide=0.5 flies the plan follower.*not 'proposed'"),
+        ("train.guide=0.25", r"train.guide=0.25: with env.params.residual"),
+        ("train.guide_steps=-1", r"train.guide_steps=-1 must be >= 0"),
     ],
 )
 def test_bad_values_give_one_line_errors(override, match):
@@ -189,6 +193,7 @@ def test_bad_values_give_one_line_errors(override, match):
         "agent.batch_size=4096": ["agent.buffer_size=1000"],
         "agent.crossq=true": ["agent.algo=td3"],
         "agent.critic_layer_norm=true": ["agent.crossq=true"],
+        "train.guide=0.25": ["env.state_space=plan", "env.params.residual=0.3"],
     }.get(override, [])
     with pytest.raises(config.ConfigError, match=match) as info:
         config.load(CONFIGS / "ours.yaml", [*overrides, override])

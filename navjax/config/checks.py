@@ -127,6 +127,7 @@ def _check_train(cfg: Config) -> None:
     for name in (
         "max_episodes",
         "learning_starts",
+        "guide_steps",
         "updates_per_iter",
         "checkpoint_every",
         "eval_episodes",
@@ -145,8 +146,26 @@ def _check_train(cfg: Config) -> None:
         "(it is judged on the held-out evaluation)",
     )
     _require(t.devices >= 0, f"train.devices={t.devices} must be >= 0 (0: all devices)")
+    _check_guide(cfg)
     if t.devices > 1:
         _check_split(cfg, t.devices)
+
+
+def _check_guide(cfg: Config) -> None:
+    t = cfg.train
+    _require(0 <= t.guide <= 1, f"train.guide={t.guide} must be a share in [0, 1]")
+    if not t.guide:
+        return
+    _require(
+        cfg.env.state_space in ("plan", "carrot"),
+        f"train.guide={t.guide} flies the plan follower, which reads the plan: set "
+        f"env.state_space to plan or carrot, not {cfg.env.state_space!r}",
+    )
+    _require(
+        not env_overrides(cfg).get("residual"),
+        f"train.guide={t.guide}: with env.params.residual the policy's zero action already "
+        "flies the plan follower: set train.guide=0",
+    )
 
 
 def _check_scenes(cfg: Config) -> None:

@@ -82,6 +82,13 @@ class TrainConfig:
     max_episodes: int = 0
     # Environment steps of uniformly random actions before the first update.
     learning_starts: int = 5000
+    # Guided flights (ours): this share of the environments fly the plan follower
+    # (navjax.env.nav_env.follow) instead of the policy, their transitions stored in the
+    # replay like any other; the share falls linearly to none over the run's first
+    # guide_steps env steps (0: it stays). Needs env.state_space "plan" or "carrot" and
+    # no env.params.residual.
+    guide: float = 0.0
+    guide_steps: int = 0
     updates_per_iter: int = 2
     iters_per_chunk: int = 500
     # Checkpoint every this many chunks (and always at the end); 0: only at the end.

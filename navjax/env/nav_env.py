@@ -76,12 +76,17 @@ def _corrected(state, action, params):
     if params.residual <= 0:
         return action
     action = dynamics.sanitize_action(action)
+    weight = residual_weight(state.beam_distances, params, action)
+    return jnp.clip(follow(state, params) + weight * action, -1.0, 1.0)
+
+
+def follow(state, params):
+    """The plan follower's command (2,) at one environment's ``state``, read from the
+    plan that ``state_space`` "plan" or "carrot" keeps in ``state.memory``."""
     rise = plan.read(state.memory, state.pos, state.yaw, state.goal, params)
     rise = rise[: plan.PLAN_DIRECTIONS]
     numbers = follower.FOLLOWER_NUMBERS
-    base = follower.follow(beam_angles(params), state.beam_distances, rise, **numbers)
-    weight = residual_weight(state.beam_distances, params, action)
-    return jnp.clip(base + weight * action, -1.0, 1.0)
+    return follower.follow(beam_angles(params), state.beam_distances, rise, **numbers)
 
 
 def residual_weight(beams, params, action=None):

@@ -26,7 +26,7 @@ import jax
 import jax.numpy as jnp
 
 from navjax.env.geometry import Obstacles
-from navjax.env.nav_env import NavEnv
+from navjax.env.nav_env import NavEnv, follow
 from navjax.env.params import EnvParams
 from navjax.env.state import (
     EnvState,
@@ -87,6 +87,12 @@ class VecEnv:
         info = dict(info, next_obs=obs)
         obs, state = self.reset_done(k_reset, done, obs, as_vec_env_state(batched), params)
         return obs, state, reward, done, info
+
+    def follow(self, state: VecEnvState, params: EnvParams) -> jnp.ndarray:
+        """The plan follower's command (num_envs, 2) in every environment
+        (`navjax.env.nav_env.follow`: ``state_space`` "plan" or "carrot")."""
+        axes = state_axes(state)
+        return jax.vmap(follow, in_axes=(axes, None))(as_env_state(state), params)
 
     def reset_done(self, key, done, obs, state: VecEnvState, params):
         """Replace the environments where ``done`` (num_envs,) with fresh episodes."""

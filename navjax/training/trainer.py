@@ -31,6 +31,7 @@ from navjax.agents.recurrent import Step
 from navjax.env import COLLISION, SUCCESS, TIMEOUT, VecEnv, VecEnvState
 from navjax.env.reward import reward_coefficients
 from navjax.spec import Spec, resolve
+from navjax.training import n_step
 
 DATA_AXIS = "data"
 
@@ -198,6 +199,8 @@ class Trainer:
         explore, carry = self._act(rs, k_act)
         random = xla.uniform(k_random, explore.shape, minval=-1.0, maxval=1.0)
         action = jnp.where(rs.env_steps < t.learning_starts, random, explore)
+        if t.guide > 0:
+            action = self._guided(rs, action)
         params = self.params.replace(episode=rs.episode)
         obs, env_state, reward, done, info = self.venv.step(k_step, rs.env_state, action, params)
         terminal = (done & ~info["truncated"]).astype(jnp.float32)
@@ -239,6 +242,18 @@ class Trainer:
         )
         return rs, {**stats, **upd, "updated": ready}
 
+    def _guided(self, rs: RunnerState, action):
+        """``action`` with the plan follower's command in the guided environments: the
+        first ``train.guide`` share of them, falling linearly to none over the run's
+        first ``train.guide_steps`` env steps (0: it stays)."""
+        t = self.cfg.train
+        share = jnp.float32(t.guide)
+        if t.guide_steps:
+            share = share * jnp.clip(1.0 - rs.env_steps / t.guide_steps, 0.0, 1.0)
+        guided = jnp.arange(self.local_envs) < share * self.local_envs
+        follow = self.venv.follow(rs.env_state, self.params)
+        return jnp.where(guided[:, None], follow.astype(action.dtype), action)
+
     def _act(self, rs: RunnerState, key):
         """Exploration actions, and a recurrent learner's hidden states after them
         (None for the others)."""
@@ -261,7 +276,8 @@ class Trainer:
             buffer = self.buffer.add(rs.buffer, jax.tree.map(lambda x: x[:, None], step))
             memory = {"carry": carry, "first": done.astype(jnp.float32)}
         elif self.cfg.agent.n_step > 1:
-            window, transition = self._n_step(window, transition, done)
+            a = self.cfg.agent
+            window, transition = n_step.push(window, transition, done, a.n_step, a.gamma)
             # The window is full from the n-th iteration on. Before, the write does not
             # count: the buffer's index stays, and the next write overwrites it (a
             # lax.cond around the add would copy the whole buffer every iteration).
@@ -274,33 +290,6 @@ class Trainer:
         else:
             buffer = self.buffer.add(rs.buffer, transition)
         return buffer, window, memory
-
-    def _n_step(self, window: dict, step: Transition, done: jnp.ndarray):
-        """Push this iteration's transitions into the window and return the n-step
-        transition of its oldest entry: the discounted rewards up to n steps or to the
-        end of its episode (a success, collision or timeout), whichever comes first,
-        bootstrapping from the observation after the last of them."""
-        n, gamma = self.cfg.agent.n_step, self.cfg.agent.gamma
-        new = {**step._asdict(), "done": done.astype(jnp.float32)}
-        del new["discount"]
-        window = jax.tree.map(lambda w, x: jnp.concatenate([w[1:], x[None]]), window, new)
-        ended = window["done"]  # (n, num_envs)
-        # Entry k counts while no earlier entry ended its episode.
-        counts = jnp.concatenate([jnp.ones_like(ended[:1]), jnp.cumprod(1.0 - ended, 0)[:-1]])
-        powers = gamma ** jnp.arange(n, dtype=jnp.float32)
-        reward = (counts * powers[:, None] * window["reward"]).sum(0)
-        m = counts.sum(0)
-        last = (m - 1).astype(jnp.int32)
-        envs = jnp.arange(ended.shape[1])
-        out = Transition(
-            obs=window["obs"][0],
-            action=window["action"][0],
-            reward=reward,
-            next_obs=window["next_obs"][last, envs],
-            terminal=window["terminal"][last, envs],
-            discount=jnp.power(jnp.float32(gamma), m),
-        )
-        return window, out
 
     # A chunk and the whole run -------------------------------------------------------
     def chunk(self, rs: RunnerState) -> tuple[RunnerState, dict]:

@@ -1,6 +1,7 @@
 """The fused training program: schedule, terminals, learning, seeds, and the chunk's
 report of non-finite values. (Resume and checkpoints: test_runner, test_faults.)"""
 
+import functools
 from pathlib import Path
 
 import jax
@@ -8,8 +9,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from navjax import config, training
+from navjax import classical, config, training
 from navjax import train as train_lib
+from navjax.training import n_step
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
@@ -158,7 +160,7 @@ def test_n_step_transitions_stop_at_episode_ends():
     obs = rng.normal(size=(iters, envs, t.obs_size)).astype(np.float32)
     next_obs = rng.normal(size=(iters, envs, t.obs_size)).astype(np.float32)
     window = t.init(jax.random.key(0)).window
-    step = jax.jit(t._n_step)
+    step = jax.jit(functools.partial(n_step.push, n=n, gamma=gamma))
     for i in range(iters):
         tr = train_lib.Transition(
             obs[i], np.zeros((envs, 2), np.float32), rewards[i], next_obs[i], terminal[i] * 1.0
@@ -198,3 +200,30 @@ def test_n_step_writes_count_once_the_window_is_full():
     assert int(rs.buffer.current_index) == count
     discount = np.asarray(rs.buffer.experience.discount[0, :count])
     assert discount.min() > 0  # every counted write is a real n-step transition
+
+
+def test_guided_environments_fly_the_plan_follower():
+    """With train.guide the first share of the environments fly the plan follower: their
+    stored actions are its command at the stored observation, the others' are not, and
+    the share falls linearly to none over the run's first guide_steps env steps."""
+    over = {"env.state_space": "plan", "train.guide": 0.5, "train.guide_steps": 3200}
+    t = train_lib.make_train(smoke(**over, **{"train.updates_per_iter": 0}))
+    n = t.local_envs
+    chunk, rs = jax.jit(t.chunk), jax.jit(t.init)(jax.random.key(0))
+    for _ in range(2):
+        rs, _ = chunk(rs)
+    added = int(rs.buffer.current_index)
+    assert added == 2 * t.cfg.train.iters_per_chunk * n == int(rs.env_steps)
+    obs = np.asarray(rs.buffer.experience.obs.reshape(-1, t.obs_size)[:added])
+    action = np.asarray(rs.buffer.experience.action.reshape(-1, 2)[:added])
+    obs, action = obs.reshape(-1, n, t.obs_size), action.reshape(-1, n, 2)
+    follower = np.asarray(jax.jit(lambda f, o: f(o))(classical.plan_follower(t.params), obs))
+    # Env 3 is guided only at the first iteration (3 < 4 (1 - steps / 3200)).
+    np.testing.assert_allclose(action[:, :3], follower[:, :3], atol=1e-4)
+    same = np.isclose(action[:, 4:], follower[:, 4:], atol=1e-4).all(axis=-1)
+    assert same.mean() < 0.01
+    guided = jax.jit(t._guided)
+    marker = jnp.full((n, 2), 7.0)  # not a command: the follower's lie in [-1, 1]
+    for steps, count in ((0, 4), (1600, 2), (3200, 0), (9600, 0)):
+        out = np.asarray(guided(rs.replace(env_steps=jnp.int32(steps)), marker))
+        assert (out != 7.0).all(axis=1).tolist() == [True] * count + [False] * (n - count)

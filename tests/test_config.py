@@ -74,6 +74,22 @@ def test_the_carrot_generalist_is_the_generalist_with_the_carrot_and_1m_steps():
         assert {**ran, "run_dir": "runs"} == {**carrot, "name": name}
 
 
+def test_the_guided_generalist_is_the_carrot_one_guided_with_soft_penalties():
+    guided = config.to_dict(config.load(CONFIGS / "generalist-guided.yaml"))
+    base = config.to_dict(config.load(CONFIGS / "generalist-carrot.yaml"))
+    assert guided["env"]["params"].pop("near_penalty") == 2.5
+    assert guided["env"]["params"].pop("warn_penalty") == 1.0
+    assert (guided["train"].pop("guide"), guided["train"].pop("guide_steps")) == (0.5, 500_000)
+    assert (base["train"].pop("guide"), base["train"].pop("guide_steps")) == (0.0, 0)
+    assert {**guided, "name": "generalist-carrot"} == base
+    # The runs of docs/generalisation.md's guided table trained this config.
+    guided = config.to_dict(config.load(CONFIGS / "generalist-guided.yaml"))
+    ran = config.to_dict(
+        config.load(RESULTS.parent / "guide" / "generalist-carrot-guided" / "config.yaml")
+    )
+    assert {**ran, "run_dir": "runs"} == {**guided, "name": "generalist-carrot-guided"}
+
+
 def test_fast_yaml_is_the_default():
     assert config.to_dict(config.load(CONFIGS / "fast.yaml")) == config.to_dict(config.load())
 

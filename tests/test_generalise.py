@@ -507,3 +507,35 @@ def test_carrot_rows_fly_the_same_network_to_the_carrot(gen, capsys):
     assert gen.main(["--carrot", "--run", "results/policies/generalist-plan-seed0"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("error: --carrot") and len(err.splitlines()) == 1
+
+
+@pytest.mark.parametrize(
+    ("label", "run", "record", "guide"),
+    [
+        ("none", "carrot/generalist-carrot-soft", "generalise-carrot-soft.json", (0.0, 0, True)),
+        ("half, to none over 500k steps", "guide/generalist-carrot-guided",
+         "generalise-guided.json", (0.5, 500_000, True)),
+        ("half, to none over 1 M steps", "guide/generalist-carrot-guided-long", None,
+         (0.5, 1_000_000, True)),
+        ("half over 500k steps, static scenes only", "guide/generalist-guided-static", None,
+         (0.5, 500_000, False)),
+    ],
+)  # fmt: skip
+def test_the_guided_tables_are_the_runs_and_their_evaluation(label, run, record, guide):
+    """docs/generalisation.md's guided tables: each run's own evaluation on its mix
+    (summary.json) and its means in its record; each run's guide as labelled."""
+    text = (ROOT / "docs" / "generalisation.md").read_text()
+    for seed in (0, 1):
+        folder = ROOT / "results" / run / f"seed{seed}"
+        assert f"| {label} | {seed} | {_mix_cells(folder)} |" in text
+        t = config.load(folder / "config.yaml").train
+        assert (t.guide, t.guide_steps, t.guide_movers) == guide
+        if record:
+            d = _plan_record(record)[f"seed{seed}"]
+            fam, held, paper = _means(d)
+            rs = {n: f"{d[n]['Rs']:.1f}" for n in ("corridor-clutter", "dead-end", "dynamic-5")}
+            row = (
+                f"| {label} | {seed} | {fam:.1f} | {held:.1f} | {paper:.1f} | "
+                f"{rs['corridor-clutter']} / {rs['dead-end']} | {rs['dynamic-5']} |"
+            )
+            assert row in text, row

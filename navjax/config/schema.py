@@ -89,6 +89,7 @@ class TrainConfig:
     # no env.params.residual.
     guide: float = 0.0
     guide_steps: int = 0
+    guide_movers: bool = True  # False: only episodes whose obstacles stand still
     updates_per_iter: int = 2
     iters_per_chunk: int = 500
     # Checkpoint every this many chunks (and always at the end); 0: only at the end.

@@ -88,11 +88,15 @@ class VecEnv:
         obs, state = self.reset_done(k_reset, done, obs, as_vec_env_state(batched), params)
         return obs, state, reward, done, info
 
-    def follow(self, state: VecEnvState, params: EnvParams) -> jnp.ndarray:
-        """The plan follower's command (num_envs, 2) in every environment
-        (`navjax.env.nav_env.follow`: ``state_space`` "plan" or "carrot")."""
+    def follow(self, state: VecEnvState, params: EnvParams, first: int | None = None):
+        """The plan follower's command (num_envs, 2) in every environment, or (first, 2)
+        in the first ``first`` (`navjax.env.nav_env.follow`: ``state_space`` "plan" or
+        "carrot")."""
         axes = state_axes(state)
-        return jax.vmap(follow, in_axes=(axes, None))(as_env_state(state), params)
+        one = as_env_state(state)
+        if first is not None:
+            one = jax.tree.map(lambda x, ax: jax.lax.slice_in_dim(x, 0, first, axis=ax), one, axes)
+        return jax.vmap(follow, in_axes=(axes, None))(one, params)
 
     def reset_done(self, key, done, obs, state: VecEnvState, params):
         """Replace the environments where ``done`` (num_envs,) with fresh episodes."""

@@ -245,14 +245,22 @@ class Trainer:
     def _guided(self, rs: RunnerState, action):
         """``action`` with the plan follower's command in the guided environments: the
         first ``train.guide`` share of them, falling linearly to none over the run's
-        first ``train.guide_steps`` env steps (0: it stays)."""
+        first ``train.guide_steps`` env steps (0: it stays); with ``train.guide_movers``
+        off, only those whose obstacles stand still."""
         t = self.cfg.train
         share = jnp.float32(t.guide)
         if t.guide_steps:
             share = share * jnp.clip(1.0 - rs.env_steps / t.guide_steps, 0.0, 1.0)
         guided = jnp.arange(self.local_envs) < share * self.local_envs
-        follow = self.venv.follow(rs.env_state, self.params)
-        return jnp.where(guided[:, None], follow.astype(action.dtype), action)
+        if not t.guide_movers:  # velocity: slot-major (N, num_envs, 2)
+            guided &= ~jnp.any(rs.env_state.obstacles.velocity != 0, axis=(0, 2))
+        # Only the first m environments are ever guided: the follower reads their plans.
+        # (A lax.cond to skip it once the share is none would not: the runner vmaps the
+        # chunk over seeds, and a cond under vmap computes both branches.)
+        m = math.ceil(t.guide * self.local_envs)
+        head = self.venv.follow(rs.env_state, self.params, first=m).astype(action.dtype)
+        follow = jnp.concatenate([head, action[m:]])
+        return jnp.where(guided[:, None], follow, action)
 
     def _act(self, rs: RunnerState, key):
         """Exploration actions, and a recurrent learner's hidden states after them

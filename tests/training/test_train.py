@@ -202,6 +202,7 @@ def test_n_step_writes_count_once_the_window_is_full():
     assert discount.min() > 0  # every counted write is a real n-step transition
 
 
+@pytest.mark.slow
 def test_guided_environments_fly_the_plan_follower():
     """With train.guide the first share of the environments fly the plan follower: their
     stored actions are its command at the stored observation, the others' are not, and
@@ -227,3 +228,17 @@ def test_guided_environments_fly_the_plan_follower():
     for steps, count in ((0, 4), (1600, 2), (3200, 0), (9600, 0)):
         out = np.asarray(guided(rs.replace(env_steps=jnp.int32(steps)), marker))
         assert (out != 7.0).all(axis=1).tolist() == [True] * count + [False] * (n - count)
+
+
+def test_with_guide_movers_off_the_policy_flies_the_moving_scenes():
+    over = {"env.state_space": "plan", "train.guide": 1.0, "train.guide_movers": False}
+    t = train_lib.make_train(smoke(**over))
+    rs = jax.jit(t.init)(jax.random.key(0))
+    obstacles = rs.env_state.obstacles
+    assert not np.any(obstacles.velocity)  # the smoke scene stands still
+    moving = np.arange(t.local_envs) % 2 == 1
+    velocity = obstacles.velocity.at[0, moving].set(0.1)  # slot-major: slot 0 moves
+    env_state = rs.env_state.replace(obstacles=obstacles.replace(velocity=velocity))
+    marker = jnp.full((t.local_envs, 2), 7.0)
+    out = np.asarray(jax.jit(t._guided)(rs.replace(env_state=env_state), marker))
+    assert (out != 7.0).all(axis=1).tolist() == (~moving).tolist()

@@ -539,3 +539,33 @@ def test_the_guided_tables_are_the_runs_and_their_evaluation(label, run, record,
                 f"{rs['corridor-clutter']} / {rs['dead-end']} | {rs['dynamic-5']} |"
             )
             assert row in text, row
+
+
+@pytest.mark.parametrize(
+    ("label", "run", "record", "penalties"),
+    [
+        ("the paper's, 25 / 10", "generalist-guided-paper-penalties", "paper-penalties", (25, 10)),
+        ("a third, 8.3 / 3.3", "generalist-guided-third-penalties", "third-penalties", (8.3, 3.3)),
+        ("a tenth, 2.5 / 1.0 (`generalist-guided`)", "generalist-carrot-guided",
+         "tenth-penalties", (2.5, 1.0)),
+    ],
+)  # fmt: skip
+def test_the_penalties_table_is_the_runs_and_their_flights(label, run, record, penalties):
+    """docs/generalisation.md's guided penalties table: each run's own evaluation on its
+    mix, its 200 flights of two families (benchmarks/reward_terms.py) and its penalties."""
+    import json
+
+    text = (ROOT / "docs" / "generalisation.md").read_text()
+    for seed in (0, 1):
+        folder = ROOT / "results" / "guide" / run / f"seed{seed}"
+        path = ROOT / "results" / "guide" / f"reward-terms-{record}-seed{seed}.json"
+        flights = json.loads(path.read_text())["scenarios"]
+        share = {n: f"{flights[n]['success']['share']:.1f}" for n in flights}
+        row = (
+            f"| {label} | {seed} | {_mix_cells(folder)} | {share['corridor-clutter']} | "
+            f"{share['dynamic-5']} |"
+        )
+        assert row in text, row
+        p = config.load(folder / "config.yaml").env.params
+        assert (p["near_penalty"], p["warn_penalty"]) == penalties
+        assert config.load(folder / "config.yaml").train.guide == 0.5

@@ -548,6 +548,8 @@ def test_the_guided_tables_are_the_runs_and_their_evaluation(label, run, record,
         ("a third, 8.3 / 3.3", "generalist-guided-third-penalties", "third-penalties", (8.3, 3.3)),
         ("a tenth, 2.5 / 1.0 (`generalist-guided`)", "generalist-carrot-guided",
          "tenth-penalties", (2.5, 1.0)),
+        ("a tenth, the paper's near movers (`mover_penalty=10`)",
+         "generalist-guided-mover-penalty", "mover-penalty", (2.5, 1.0)),
     ],
 )  # fmt: skip
 def test_the_penalties_table_is_the_runs_and_their_flights(label, run, record, penalties):
@@ -568,4 +570,5 @@ def test_the_penalties_table_is_the_runs_and_their_flights(label, run, record, p
         assert row in text, row
         p = config.load(folder / "config.yaml").env.params
         assert (p["near_penalty"], p["warn_penalty"]) == penalties
+        assert p.get("mover_penalty", 0) == (10 if "mover" in run else 0)
         assert config.load(folder / "config.yaml").train.guide == 0.5

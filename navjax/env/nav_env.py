@@ -116,6 +116,15 @@ def _charged(total, correction, params):
     return total - params.residual_cost * jnp.sum(jnp.square(dynamics.sanitize_action(correction)))
 
 
+def _mover_clearance(pos, obstacles, params):
+    """The distance (m) from ``pos`` to the nearest moving obstacle's surface (1e3 for
+    none), for ``params.mover_penalty`` (static; None when it is off)."""
+    if params.mover_penalty <= 0:
+        return None
+    moving = obstacles.active & jnp.any(obstacles.velocity != 0, axis=-1)
+    return geometry.clearance(pos, obstacles.replace(active=moving))
+
+
 def _moved(obstacles, params):
     """The obstacles one period on; static scenes skip the motion update (a real branch
     unless the params are batched)."""
@@ -267,6 +276,7 @@ class NavEnv:
             a_lin=a_lin,
             a_yaw=a_yaw,
             params=params,
+            mover_clearance=_mover_clearance(pos, obstacles, params),
         )
         new_state = state.replace(
             pos=pos,

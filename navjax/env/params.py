@@ -35,7 +35,6 @@ REWARD_DISTANCES = ("euclidean", "geodesic")
 
 _TRAIN_GOALS = ((0.0, 7.0), (0.0, -7.0), (7.0, 0.0), (-7.0, 0.0))
 
-
 # What a scene family sets for its episodes; everything else is shared by the mix.
 MIX_FIELDS = (
     "start",
@@ -133,8 +132,9 @@ class EnvParams:
 
     Reward (SPEC 5)
       r1, r2, episode_budget: the distance-reward range and E_max of the schedules.
-      arrival_reward, collision_penalty, near_penalty, warn_penalty: 100, 100, 25, 10.
-      near_distance, warn_distance: 0.5 and 0.7 m.
+      arrival_reward, collision_penalty, near_penalty, warn_penalty: 100, 100, 25, 10;
+      near_distance, warn_distance: 0.5 and 0.7 m. mover_penalty (static; ours, 0: off):
+        within them of a moving obstacle's surface, the penalties are this many times.
       lin_accel_weight, yaw_accel_weight: eps4, eps5 (ours: 0.02, 0.01).
       reward_distance (static): the distance r_dis reads, "euclidean" (SPEC 5) or
         "geodesic", the shortest collision-free way around the static obstacles on a
@@ -250,6 +250,7 @@ class EnvParams:
     residual_near_speed: bool = struct.field(pytree_node=False, default=False)
     residual_max: float = struct.field(pytree_node=False, default=0.0)
     residual_cost: float = struct.field(pytree_node=False, default=0.0)
+    mover_penalty: float = struct.field(pytree_node=False, default=0.0)
 
     @property
     def may_move(self) -> jnp.ndarray:
@@ -319,9 +320,8 @@ def required_placement_rounds(params: EnvParams) -> int:
 
 
 def _keep_out_area(params: EnvParams, extent: float) -> float:
-    """The area (m^2) where a centre fails the layout's keep-outs (its openings, doors
-    and gaps), wherever they fall: counted on top of the start's and goal's (an upper
-    bound)."""
+    """The area (m^2) where a centre fails the layout's keep-outs (openings, doors, gaps)
+    wherever they fall, on top of the start's and goal's (an upper bound)."""
     holes = keep_outs(params)
     return holes * math.pi * (float(params.layout_opening) / 2 + extent) ** 2
 
@@ -372,7 +372,7 @@ def check_relations(p: EnvParams, scenario: str) -> None:
             " and plan, which extend it) only"
         )
     for name, lo, hi in (("min_active_fraction", 0, 1), ("memory_decay", 0, 1),
-                         ("memory_cells", 2, 400)):  # fmt: skip
+                         ("memory_cells", 2, 400), ("mover_penalty", 0, 100)):  # fmt: skip
         if not lo <= getattr(p, name) <= hi:
             raise ValueError(f"{scenario}: {name}={getattr(p, name)} must be in [{lo}, {hi}]")
     if not 0 < p.placement_failure_rate < 1:

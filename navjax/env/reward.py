@@ -77,6 +77,7 @@ def reward_terms(
     a_lin,
     a_yaw,
     params: EnvParams,
+    mover_clearance=None,
 ) -> RewardTerms:
     """The reward terms of one step (SPEC 5).
 
@@ -86,14 +87,22 @@ def reward_terms(
     by no beam (from behind, or leaving the field) still pays the collision penalty;
     r_laser = -sum_i (1 - d_i / range_max)^4; r_step = -eps3;
     r_lin = -eps4 |a_lin|; r_yaw = -eps5 |a_yaw|.
+    With ``params.mover_penalty`` > 0 (static; ours) the proximity penalty is at least
+    mover_penalty times the one that ``mover_clearance`` (m, to the nearest moving
+    obstacle's surface) earns against the same distances.
     """
     eps1, eps2, eps3 = reward_coefficients(params.episode, params)
-    m = jnp.min(beam_distances)
-    proximity = jnp.where(
-        m < params.near_distance,
-        params.near_penalty,
-        jnp.where(m < params.warn_distance, params.warn_penalty, 0.0),
-    )
+
+    def penalty(m):
+        return jnp.where(
+            m < params.near_distance,
+            params.near_penalty,
+            jnp.where(m < params.warn_distance, params.warn_penalty, 0.0),
+        )
+
+    proximity = penalty(jnp.min(beam_distances))
+    if params.mover_penalty > 0:
+        proximity = jnp.maximum(proximity, params.mover_penalty * penalty(mover_clearance))
     crash = jnp.where(collision, params.collision_penalty, proximity)
     zero = jnp.zeros_like(goal_distance)
     return RewardTerms(

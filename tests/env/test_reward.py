@@ -77,6 +77,35 @@ def test_collision_tiers():
     assert crash(3.5, collision=True) == pytest.approx(-100.0)
 
 
+def test_mover_penalty_raises_the_proximity_penalty_near_movers_only():
+    """With mover_penalty the proximity penalty near a moving obstacle is that many
+    times the one near a standing one; the nearest moving surface is the exact
+    clearance to the moving obstacles alone."""
+    from navjax.env.geometry import Obstacles
+    from navjax.env.nav_env import _mover_clearance
+
+    params = navjax.make_env(
+        "train", reward_schedule="model1", near_penalty=2.5, warn_penalty=1.0, mover_penalty=10.0
+    )[1]
+
+    def crash(wall, mover):
+        beams = jnp.full(25, 3.5).at[0].set(min(wall, mover))
+        return float(terms(params=params, beam_distances=beams, mover_clearance=mover).r_cra)
+
+    assert crash(3.5, 3.5) == 0.0
+    assert crash(0.3, 3.5) == pytest.approx(-2.5) and crash(0.6, 3.5) == pytest.approx(-1.0)
+    assert crash(3.5, 0.3) == pytest.approx(-25.0) and crash(3.5, 0.6) == pytest.approx(-10.0)
+    assert crash(0.3, 0.6) == pytest.approx(-10.0)  # the larger of the two
+    # A standing cylinder 0.5 m away (its surface 0.3 m) and a moving one 2 m away.
+    o = Obstacles.create(
+        jnp.array([[0.5, 0.0], [0.0, 2.0]]), 2, jnp.full(2, 0.2), jnp.zeros(2),
+        velocity=jnp.array([[0.0, 0.0], [0.1, 0.0]]),
+    )  # fmt: skip
+    got = jax.jit(_mover_clearance)(jnp.zeros(2), o, params)
+    assert float(got) == pytest.approx(1.8, abs=1e-5)
+    assert _mover_clearance(jnp.zeros(2), o, navjax.make_env("train")[1]) is None
+
+
 def test_arrival_and_accelerations():
     assert float(terms(success=True).r_arr) == 100.0
     t = terms(a_lin=-5.0, a_yaw=20.0)

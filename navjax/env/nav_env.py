@@ -262,7 +262,6 @@ class NavEnv:
         )
         obstacles = _moved(state.obstacles, params)
         beams, clearance = sense(pos, yaw, obstacles, params)
-
         d_goal = jnp.linalg.norm(state.goal - pos)
         t = state.t + 1
         collision, success, timeout, outcome = _ending(t, pos, clearance, d_goal, params)

@@ -519,6 +519,8 @@ def test_carrot_rows_fly_the_same_network_to_the_carrot(gen, capsys):
          (0.5, 1_000_000, True)),
         ("half over 500k steps, static scenes only", "guide/generalist-guided-static", None,
          (0.5, 500_000, False)),
+        ("half, to none over 500k steps, from scratch", "guide/generalist-guided-scratch", None,
+         (0.5, 500_000, True)),
     ],
 )  # fmt: skip
 def test_the_guided_tables_are_the_runs_and_their_evaluation(label, run, record, guide):

@@ -95,6 +95,11 @@ class Obstacles:
             [jnp.zeros(self.cylinder_slots, jnp.int32), jnp.ones(self.box_slots, jnp.int32)]
         )
 
+    @property
+    def moving(self) -> jnp.ndarray:
+        """Which slots hold an active obstacle that moves, the shape of ``active``."""
+        return self.active & jnp.any(self.velocity != 0, axis=-1)
+
 
 def _axis(angle):
     return jnp.stack([jnp.cos(angle), jnp.sin(angle)], axis=-1)

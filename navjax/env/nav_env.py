@@ -121,8 +121,7 @@ def _mover_clearance(pos, obstacles, params):
     none), for ``params.mover_penalty`` (static; None when it is off)."""
     if params.mover_penalty <= 0:
         return None
-    moving = obstacles.active & jnp.any(obstacles.velocity != 0, axis=-1)
-    return geometry.clearance(pos, obstacles.replace(active=moving))
+    return geometry.clearance(pos, obstacles.replace(active=obstacles.moving))
 
 
 def _moved(obstacles, params):

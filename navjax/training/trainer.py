@@ -252,8 +252,8 @@ class Trainer:
         if t.guide_steps:
             share = share * jnp.clip(1.0 - rs.env_steps / t.guide_steps, 0.0, 1.0)
         guided = jnp.arange(self.local_envs) < share * self.local_envs
-        if not t.guide_movers:  # velocity: slot-major (N, num_envs, 2)
-            guided &= ~jnp.any(rs.env_state.obstacles.velocity != 0, axis=(0, 2))
+        if not t.guide_movers:  # slot-major: (N, num_envs)
+            guided &= ~jnp.any(rs.env_state.obstacles.moving, axis=0)
         # Only the first m environments are ever guided: the follower reads their plans.
         # (A lax.cond to skip it once the share is none would not: the runner vmaps the
         # chunk over seeds, and a cond under vmap computes both branches.)

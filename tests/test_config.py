@@ -202,6 +202,9 @@ def test_overrides_apply_and_round_trip():
         ("train.guide=0.5", r"train.guide=0.5 flies the plan follower.*not 'proposed'"),
         ("train.guide=0.25", r"train.guide=0.25: with env.params.residual"),
         ("train.guide_steps=-1", r"train.guide_steps=-1 must be >= 0"),
+        ("agent.imitation=-1", r"agent.imitation=-1.0 must be >= 0"),
+        ("agent.imitation=0.5", r"agent.imitation=0.5 imitates the guided flights: set train"),
+        ("agent.imitation=0.4", r"agent.imitation=0.4 is for the feed-forward SAC"),
     ],
 )
 def test_bad_values_give_one_line_errors(override, match):
@@ -210,6 +213,7 @@ def test_bad_values_give_one_line_errors(override, match):
         "agent.crossq=true": ["agent.algo=td3"],
         "agent.critic_layer_norm=true": ["agent.crossq=true"],
         "train.guide=0.25": ["env.state_space=plan", "env.params.residual=0.3"],
+        "agent.imitation=0.4": ["env.state_space=carrot", "train.guide=0.5", "agent.algo=td3"],
     }.get(override, [])
     with pytest.raises(config.ConfigError, match=match) as info:
         config.load(CONFIGS / "ours.yaml", [*overrides, override])

@@ -44,6 +44,8 @@ def make_agent(cfg, axis_name: str | None = None) -> Agent:
             critic_bins=cfg.critic_bins,
             value_min=cfg.value_min,
             value_max=cfg.value_max,
+            imitation=cfg.imitation,
+            imitation_filter=cfg.imitation_filter,
             **common,
         )
     if cfg.algo == "td3":

@@ -22,6 +22,10 @@ class Transition(NamedTuple):
     n rewards, ``next_obs`` the observation after the last of them, and ``discount``
     gamma to the power of their number; it is None (no array) for one-step transitions,
     whose discount is the learner's gamma.
+
+    ``demo`` is 1.0 where the action was a guide's (the plan follower's, ``train.guide``)
+    and 0.0 where the policy's; it is None unless the learner imitates the guide
+    (``agent.imitation``).
     """
 
     obs: jnp.ndarray
@@ -30,6 +34,7 @@ class Transition(NamedTuple):
     next_obs: jnp.ndarray
     terminal: jnp.ndarray
     discount: jnp.ndarray | None = None
+    demo: jnp.ndarray | None = None
 
 
 def td_target(reward, terminal, gamma, next_value, discount=None):

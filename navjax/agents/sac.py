@@ -11,6 +11,13 @@ Two critic variants of ours, both off by default:
   equal bins of [value_min, value_max] (in reward-scaled units), trained by cross-entropy
   to a Gaussian smear of the scalar target (HL-Gauss, Farebrother et al. 2024); Q is the
   histogram's mean.
+
+And, off by default, ``imitation`` > 0: a behaviour-cloning term on the transitions a
+guide flew (``Transition.demo``), the squared distance of the actor's mean action to the
+guide's, weighted in units of the batch's mean |Q| so that the weight does not depend on
+the reward's scale; with ``imitation_filter`` only where the critics value the guide's
+action above the actor's mean action (the Q-filter of Nair et al. 2018), so that the
+actor keeps what it does better than the guide.
 """
 
 from __future__ import annotations
@@ -70,6 +77,8 @@ class SAC:
     critic_bins: int = 0
     value_min: float = -500.0
     value_max: float = 1500.0
+    imitation: float = 0.0
+    imitation_filter: bool = True
     # Data-parallel training: the mapped axis the gradients are averaged over.
     axis_name: str | None = None
     action_size: int = 2
@@ -157,9 +166,13 @@ class SAC:
             mean, log_std = self.actor_net.apply(params, batch.obs)
             action, logp = sample_tanh_gaussian(mean, log_std, k_new)
             q_new = self._q(critic, batch.obs, action)[0].min(0)
-            return (alpha * logp - q_new).mean(), logp
+            loss, kept = (alpha * logp - q_new).mean(), None
+            if self.imitation:
+                bc, kept = self._imitation(critic, batch, jnp.tanh(mean), q_new)
+                loss += bc
+            return loss, (logp, kept)
 
-        (a_loss, logp), grads = jax.value_and_grad(actor_loss, has_aux=True)(state.actor)
+        (a_loss, (logp, kept)), grads = jax.value_and_grad(actor_loss, has_aux=True)(state.actor)
         updates, actor_opt = a_opt.update(grads, state.actor_opt, state.actor)
         actor = optax.apply_updates(state.actor, updates)
 
@@ -178,7 +191,25 @@ class SAC:
             alpha_opt=alpha_opt,
             steps=state.steps + 1,
         )
-        return new, sac_metrics(c_loss, a_loss, t_loss, alpha, q, logp)
+        metrics = sac_metrics(c_loss, a_loss, t_loss, alpha, q, logp)
+        return new, metrics if kept is None else {**metrics, "imitated": kept}
+
+    def _imitation(self, critic, batch: Transition, mean_action, q_new):
+        """The behaviour-cloning term: ``imitation`` times the batch's mean |Q| times the
+        mean over the batch of the squared distance of the actor's mean action to the
+        guide's, counted where the guide flew (and, with the filter, where the critics
+        value its action above the actor's); and the share of the guide's transitions in
+        the batch that it counts."""
+        keep = batch.demo
+        if self.imitation_filter:
+            own = jax.lax.stop_gradient(mean_action)
+            q_guide = self._q(critic, batch.obs, batch.action)[0].min(0)
+            q_own = self._q(critic, batch.obs, own)[0].min(0)
+            keep = keep * (q_guide > q_own)
+        scale = jax.lax.stop_gradient(jnp.abs(q_new).mean())
+        error = ((mean_action - batch.action) ** 2).sum(-1)
+        kept = keep.sum() / jnp.maximum(batch.demo.sum(), 1.0)
+        return self.imitation * scale * (keep * error).mean(), jax.lax.stop_gradient(kept)
 
     def _critic_step(self, state: SACState, batch: Transition, alpha, key: jax.Array, c_opt):
         """One gradient step of the critics on ``batch`` with the optimiser ``c_opt``,

@@ -152,8 +152,18 @@ def _check_train(cfg: Config) -> None:
 
 
 def _check_guide(cfg: Config) -> None:
-    t = cfg.train
+    t, a = cfg.train, cfg.agent
     _require(0 <= t.guide <= 1, f"train.guide={t.guide} must be a share in [0, 1]")
+    _require(a.imitation >= 0, f"agent.imitation={a.imitation} must be >= 0")
+    if a.imitation:
+        _require(
+            t.guide > 0,
+            f"agent.imitation={a.imitation} imitates the guided flights: set train.guide > 0",
+        )
+        _require(
+            a.algo == "sac" and not a.gru,
+            f"agent.imitation={a.imitation} is for the feed-forward SAC: set agent.imitation=0",
+        )
     if not t.guide:
         return
     _require(

@@ -73,6 +73,12 @@ class AgentConfig:
     # without gradient from the hidden state stored in the replay.
     seq_len: int = 16
     burn_in: int = 8
+    # ours, feed-forward SAC with train.guide only: the actor also imitates the guided
+    # flights' actions, a behaviour-cloning term of this weight (in units of the batch's
+    # mean |Q|; 0: off). With imitation_filter, only where the critics value the
+    # guide's action above the actor's own (Nair et al. 2018's Q-filter).
+    imitation: float = 0.0
+    imitation_filter: bool = True
 
 
 @dataclass

@@ -32,5 +32,6 @@ def push(window: dict, step: Transition, done: jnp.ndarray, n: int, gamma: float
         next_obs=window["next_obs"][last, envs],
         terminal=window["terminal"][last, envs],
         discount=jnp.power(jnp.float32(gamma), m),
+        demo=None if window["demo"] is None else window["demo"][0],
     )
     return window, out

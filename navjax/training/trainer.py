@@ -31,7 +31,7 @@ from navjax.agents.recurrent import Step
 from navjax.env import COLLISION, SUCCESS, TIMEOUT, VecEnv, VecEnvState
 from navjax.env.reward import reward_coefficients
 from navjax.spec import Spec, resolve
-from navjax.training import n_step
+from navjax.training import guide, n_step
 
 DATA_AXIS = "data"
 
@@ -85,6 +85,8 @@ class Trainer:
         self.venv = VecEnv(self.env, self.local_envs)
         self.agent = make_agent(a, axis_name=self.axis)
         self.obs_size = self.params.observation_size
+        # The learner imitates the guided flights (agent.imitation): the replay marks them.
+        self.imitation = bool(a.imitation)
         # A recurrent learner samples sequences of each environment's steps in order.
         self.recurrent = getattr(self.agent, "recurrent", False)
         if self.recurrent:
@@ -130,6 +132,7 @@ class Trainer:
             next_obs=jnp.zeros(self.obs_size),
             terminal=jnp.zeros(()),
             discount=jnp.zeros(()) if n_step > 1 else None,
+            demo=jnp.zeros(()) if self.imitation else None,
         )
         window = memory = None
         if self.recurrent:
@@ -199,12 +202,14 @@ class Trainer:
         explore, carry = self._act(rs, k_act)
         random = xla.uniform(k_random, explore.shape, minval=-1.0, maxval=1.0)
         action = jnp.where(rs.env_steps < t.learning_starts, random, explore)
+        demo = None
         if t.guide > 0:
-            action = self._guided(rs, action)
+            action, demo = self._guided(rs, action)
+            demo = demo.astype(jnp.float32) if self.imitation else None
         params = self.params.replace(episode=rs.episode)
         obs, env_state, reward, done, info = self.venv.step(k_step, rs.env_state, action, params)
         terminal = (done & ~info["truncated"]).astype(jnp.float32)
-        transition = Transition(rs.obs, action, reward, info["next_obs"], terminal)
+        transition = Transition(rs.obs, action, reward, info["next_obs"], terminal, demo=demo)
         buffer, window, memory = self._store(rs, transition, done, carry)
         ep_return = rs.ep_return + reward
         ep_length = rs.ep_length + 1
@@ -243,24 +248,11 @@ class Trainer:
         return rs, {**stats, **upd, "updated": ready}
 
     def _guided(self, rs: RunnerState, action):
-        """``action`` with the plan follower's command in the guided environments: the
-        first ``train.guide`` share of them, falling linearly to none over the run's
-        first ``train.guide_steps`` env steps (0: it stays); with ``train.guide_movers``
-        off, only those whose obstacles stand still."""
-        t = self.cfg.train
-        share = jnp.float32(t.guide)
-        if t.guide_steps:
-            share = share * jnp.clip(1.0 - rs.env_steps / t.guide_steps, 0.0, 1.0)
-        guided = jnp.arange(self.local_envs) < share * self.local_envs
-        if not t.guide_movers:  # slot-major: (N, num_envs)
-            guided &= ~jnp.any(rs.env_state.obstacles.moving, axis=0)
-        # Only the first m environments are ever guided: the follower reads their plans.
-        # (A lax.cond to skip it once the share is none would not: the runner vmaps the
-        # chunk over seeds, and a cond under vmap computes both branches.)
-        m = math.ceil(t.guide * self.local_envs)
-        head = self.venv.follow(rs.env_state, self.params, first=m).astype(action.dtype)
-        follow = jnp.concatenate([head, action[m:]])
-        return jnp.where(guided[:, None], follow, action)
+        """``action`` with the plan follower's command in the guided environments, and
+        which those are (`navjax.training.guide.guided`)."""
+        return guide.guided(
+            self.cfg.train, self.venv, self.params, rs.env_state, rs.env_steps, action
+        )
 
     def _act(self, rs: RunnerState, key):
         """Exploration actions, and a recurrent learner's hidden states after them

@@ -53,15 +53,25 @@ AGENTS = {
 }
 
 
+# Every other transition of the batch flown by a guide (`Transition.demo`).
+DEMO = (np.arange(64) % 2 == 0).astype(np.float32)
+# SAC imitating the guide's transitions, unfiltered (the batch's Q are small, so the
+# weight, in units of their mean |Q|, is large).
+IMITATING = SAC(hidden=(32, 32), imitation=10.0, imitation_filter=False)
+
+
 @pytest.fixture(scope="module")
 def trained():
-    """Each learner after 300 updates on one fixed batch, with its metric history."""
-    batch = fixed_batch()
+    """Each learner after 300 updates on one fixed batch, with its metric history; and
+    `IMITATING` as "imitating", on the batch with `DEMO`."""
     out = {}
-    for name, agent in AGENTS.items():
+    for name, agent in {**AGENTS, "imitating": IMITATING}.items():
+        batch = fixed_batch()
+        if name == "imitating":
+            batch = batch._replace(demo=jnp.asarray(DEMO))
         state0 = init(agent, 1)
 
-        def run(state, agent=agent):
+        def run(state, agent=agent, batch=batch):
             def body(s, k):
                 return agent.update(s, batch, k)
 
@@ -89,6 +99,44 @@ def test_actions_in_range(trained, name):
     ):
         assert a.shape == (64, 2)
         assert float(np.abs(np.asarray(a)).max()) <= 1.0
+
+
+def test_imitation_pulls_the_actors_mean_to_the_guides_actions_where_it_flew(trained):
+    batch = fixed_batch()
+
+    def distance(name):
+        agent, _, state, _ = trained[name]
+        mean = agent.policy(state.actor, batch.obs)
+        return ((np.asarray(mean) - np.asarray(batch.action)) ** 2).sum(-1)
+
+    plain, imitating = distance("sac"), distance("imitating")
+    guided = DEMO == 1
+    assert imitating[guided].mean() < 0.25 * plain[guided].mean()
+    assert imitating[guided].mean() < 0.25 * imitating[~guided].mean()
+    history = trained["imitating"][3]
+    assert np.all(np.asarray(history["imitated"]) == 1.0)  # unfiltered: every one counts
+    assert "imitated" not in trained["sac"][3]
+
+
+def test_the_filter_counts_a_guides_action_where_the_critics_value_it_above_the_actors():
+    agent = SAC(hidden=(32, 32), imitation=0.5)
+    state = init(agent, 3)
+    batch = fixed_batch()._replace(demo=jnp.asarray(DEMO))
+
+    @jax.jit
+    def parts(state):
+        own = agent.policy(state.actor, batch.obs)
+        q_guide = agent._q(state.critic, batch.obs, batch.action)[0].min(0)
+        q_own = agent._q(state.critic, batch.obs, own)[0].min(0)
+        return own, q_guide, q_own, agent._imitation(state.critic, batch, own, q_own)
+
+    own, q_guide, q_own, (loss, kept) = jax.tree.map(np.asarray, parts(state))
+    counted = (DEMO == 1) & (q_guide > q_own)
+    assert 0 < counted.sum() < DEMO.sum()  # at its start the filter splits the guide's
+    assert kept == pytest.approx(counted.sum() / DEMO.sum())
+    error = ((own - np.asarray(batch.action)) ** 2).sum(-1)
+    want = 0.5 * np.abs(q_own).mean() * (counted * error).mean()
+    assert loss == pytest.approx(want, rel=1e-5)
 
 
 def test_sac_target_moves_by_tau():

@@ -206,8 +206,10 @@ def test_n_step_writes_count_once_the_window_is_full():
 def test_guided_environments_fly_the_plan_follower():
     """With train.guide the first share of the environments fly the plan follower: their
     stored actions are its command at the stored observation, the others' are not, and
-    the share falls linearly to none over the run's first guide_steps env steps."""
+    the share falls linearly to none over the run's first guide_steps env steps. With
+    agent.imitation the replay marks their transitions."""
     over = {"env.state_space": "plan", "train.guide": 0.5, "train.guide_steps": 3200}
+    over["agent.imitation"] = 0.4
     t = train_lib.make_train(smoke(**over, **{"train.updates_per_iter": 0}))
     n = t.local_envs
     chunk, rs = jax.jit(t.chunk), jax.jit(t.init)(jax.random.key(0))
@@ -223,11 +225,15 @@ def test_guided_environments_fly_the_plan_follower():
     np.testing.assert_allclose(action[:, :3], follower[:, :3], atol=1e-4)
     same = np.isclose(action[:, 4:], follower[:, 4:], atol=1e-4).all(axis=-1)
     assert same.mean() < 0.01
+    demo = np.asarray(rs.buffer.experience.demo.reshape(-1)[:added]).reshape(-1, n)
+    share = 0.5 * n * np.clip(1 - np.arange(len(demo)) * n / 3200, 0, 1)
+    np.testing.assert_array_equal(demo, np.arange(n)[None] < share[:, None])
     guided = jax.jit(t._guided)
     marker = jnp.full((n, 2), 7.0)  # not a command: the follower's lie in [-1, 1]
     for steps, count in ((0, 4), (1600, 2), (3200, 0), (9600, 0)):
-        out = np.asarray(guided(rs.replace(env_steps=jnp.int32(steps)), marker))
-        assert (out != 7.0).all(axis=1).tolist() == [True] * count + [False] * (n - count)
+        out, mask = guided(rs.replace(env_steps=jnp.int32(steps)), marker)
+        first = [True] * count + [False] * (n - count)
+        assert (np.asarray(out) != 7.0).all(axis=1).tolist() == first == mask.tolist()
 
 
 def test_with_guide_movers_off_the_policy_flies_the_moving_scenes():
@@ -240,5 +246,5 @@ def test_with_guide_movers_off_the_policy_flies_the_moving_scenes():
     velocity = obstacles.velocity.at[0, moving].set(0.1)  # slot-major: slot 0 moves
     env_state = rs.env_state.replace(obstacles=obstacles.replace(velocity=velocity))
     marker = jnp.full((t.local_envs, 2), 7.0)
-    out = np.asarray(jax.jit(t._guided)(rs.replace(env_state=env_state), marker))
+    out = np.asarray(jax.jit(t._guided)(rs.replace(env_state=env_state), marker)[0])
     assert (out != 7.0).all(axis=1).tolist() == (~moving).tolist()

@@ -90,6 +90,29 @@ def test_the_guided_generalist_is_the_carrot_one_guided_with_soft_penalties():
     assert {**ran, "run_dir": "runs"} == {**guided, "name": "generalist-carrot-guided"}
 
 
+def test_the_imitating_generalist_is_the_guided_one_with_the_papers_penalties():
+    imitating = config.to_dict(config.load(CONFIGS / "generalist-imitation.yaml"))
+    guided = config.to_dict(config.load(CONFIGS / "generalist-guided.yaml"))
+    params = imitating["env"]["params"]
+    assert (params.pop("near_penalty"), params.pop("warn_penalty")) == (25.0, 10.0)
+    for key in ("near_penalty", "warn_penalty"):
+        guided["env"]["params"].pop(key)
+    agent = imitating["agent"]
+    assert (agent.pop("imitation"), agent.pop("imitation_filter")) == (0.4, False)
+    assert (guided["agent"].pop("imitation"), guided["agent"].pop("imitation_filter")) == (
+        0.0,
+        True,
+    )
+    assert imitating["train"].pop("guide_movers") is False
+    assert guided["train"].pop("guide_movers") is True
+    assert {**imitating, "name": "generalist-guided"} == guided
+    # The runs of docs/generalisation.md's imitation table trained this config.
+    imitating = config.to_dict(config.load(CONFIGS / "generalist-imitation.yaml"))
+    folder = RESULTS.parent / "guide" / "generalist-guided-imitation-paper"
+    ran = config.to_dict(config.load(folder / "config.yaml"))
+    assert {**ran, "run_dir": "runs"} == {**imitating, "name": "generalist-guided-imitation-paper"}
+
+
 def test_fast_yaml_is_the_default():
     assert config.to_dict(config.load(CONFIGS / "fast.yaml")) == config.to_dict(config.load())
 

@@ -574,3 +574,84 @@ def test_the_penalties_table_is_the_runs_and_their_flights(label, run, record, p
         assert (p["near_penalty"], p["warn_penalty"]) == penalties
         assert p.get("mover_penalty", 0) == (10 if "mover" in run else 0)
         assert config.load(folder / "config.yaml").train.guide == 0.5
+
+
+_STATIC_PAPER = (0.0, True, False, 25)
+_IMITATING = (0.4, False, False, 25)
+
+
+@pytest.mark.parametrize(
+    ("label", "run", "record", "imitation", "seeds"),
+    [
+        ("none, a tenth, everywhere (`generalist-guided`)", "generalist-carrot-guided",
+         "tenth-penalties", (0.0, True, True, 2.5), (0, 1)),
+        ("none, the paper's, everywhere", "generalist-guided-paper-penalties",
+         "paper-penalties", (0.0, True, True, 25), (0, 1)),
+        ("0.4, filtered, a tenth, everywhere", "generalist-guided-imitation",
+         "imitation", (0.4, True, True, 2.5), (0, 1)),
+        ("none, the paper's, static scenes", "generalist-guided-static-paper",
+         "static-paper", _STATIC_PAPER, (0, 1)),
+        ("none, the paper's, static scenes", "generalist-guided-static-paper-s23",
+         "static-paper", _STATIC_PAPER, (2, 3)),
+        ("0.2, unfiltered, the paper's, static scenes", "generalist-guided-imitation-paper-02",
+         "imitation-paper-02", (0.2, False, False, 25), (0, 1)),
+        ("0.4, unfiltered, the paper's, static scenes (`generalist-imitation`)",
+         "generalist-guided-imitation-paper", "imitation-paper", _IMITATING, (0, 1)),
+        ("0.4, unfiltered, the paper's, static scenes (`generalist-imitation`)",
+         "generalist-guided-imitation-paper-s23", "imitation-paper", _IMITATING, (2, 3)),
+        ("1.0, unfiltered, the paper's, static scenes", "generalist-guided-imitation-paper-1",
+         "imitation-paper-1", (1.0, False, False, 25), (0, 1)),
+        ("0.4, filtered, the paper's, static scenes", "generalist-guided-imitation-paper-filtered",
+         "imitation-paper-filtered", (0.4, True, False, 25), (0, 1)),
+    ],
+)  # fmt: skip
+def test_the_imitation_table_is_the_runs_and_their_flights(label, run, record, imitation, seeds):
+    """docs/generalisation.md's imitation table: each run's own evaluation on its mix,
+    its 200 flights of two families (benchmarks/reward_terms.py), and its imitation
+    weight, filter, guided scenes and near penalty as labelled."""
+    import json
+
+    text = (ROOT / "docs" / "generalisation.md").read_text()
+    for seed in seeds:
+        folder = ROOT / "results" / "guide" / run / f"seed{seed}"
+        path = ROOT / "results" / "guide" / f"reward-terms-{record}-seed{seed}.json"
+        flights = json.loads(path.read_text())["scenarios"]
+        share = {n: f"{flights[n]['success']['share']:.1f}" for n in flights}
+        row = (
+            f"| {label} | {seed} | {_mix_cells(folder)} | {share['corridor-clutter']} | "
+            f"{share['dynamic-5']} |"
+        )
+        assert row in text, row
+        cfg = config.load(folder / "config.yaml")
+        a, t = cfg.agent, cfg.train
+        got = (a.imitation, a.imitation_filter, t.guide_movers, cfg.env.params["near_penalty"])
+        assert got == imitation
+        assert (t.guide, t.guide_steps, cfg.seed) == (0.5, 500_000, seed)
+
+
+@pytest.mark.parametrize(
+    ("label", "run", "record"),
+    [
+        ("`generalist-guided`", "generalist-carrot-guided", "generalise-guided.json"),
+        ("`generalist-imitation`", "generalist-guided-imitation-paper",
+         "generalise-imitation.json"),
+    ],
+)  # fmt: skip
+def test_the_imitation_suites_table_is_its_records(label, run, record):
+    """docs/generalisation.md's imitation table on the suites: each seed's means in the
+    record of benchmarks/generalise.py, for the runs the record flew."""
+    import json
+
+    text = (ROOT / "docs" / "generalisation.md").read_text()
+    got = _plan_record(record)
+    flown = json.loads((ROOT / "results" / record).read_text())
+    for seed in (0, 1):
+        d = got[f"seed{seed}"]
+        fam, held, paper = _means(d)
+        rs = {n: f"{d[n]['Rs']:.1f}" for n in ("corridor-clutter", "dead-end", "dynamic-5")}
+        row = (
+            f"| {label} | {seed} | {fam:.1f} | {held:.1f} | {paper:.1f} | "
+            f"{rs['corridor-clutter']} / {rs['dead-end']} | {rs['dynamic-5']} |"
+        )
+        assert row in text, row
+        assert f"results/guide/{run}/seed{seed}" in json.dumps(flown)

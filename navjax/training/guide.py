@@ -21,10 +21,15 @@ def guided(
     to none over the run's first ``t.guide_steps`` env steps (0: it stays); with
     ``t.guide_movers`` off, only those whose obstacles stand still."""
     n = action.shape[0]
-    share = jnp.float32(t.guide)
+    # Environment i is guided while i < guide * n * (1 - env_steps / guide_steps), in
+    # products only: a quotient may round one way in the mask and another where XLA
+    # fuses the mask into the choice of action, and both must agree at the boundary.
+    index = jnp.arange(n, dtype=jnp.float32)
     if t.guide_steps:
-        share = share * jnp.clip(1.0 - env_steps / t.guide_steps, 0.0, 1.0)
-    mask = jnp.arange(n) < share * n
+        left = jnp.clip(t.guide_steps - env_steps, 0, t.guide_steps).astype(jnp.float32)
+        mask = index * t.guide_steps < (t.guide * n) * left
+    else:
+        mask = index < t.guide * n
     if not t.guide_movers:  # slot-major: (N, num_envs)
         mask &= ~jnp.any(env_state.obstacles.moving, axis=0)
     # Only the first m environments are ever guided: the follower reads their plans.

@@ -509,6 +509,31 @@ def test_carrot_rows_fly_the_same_network_to_the_carrot(gen, capsys):
     assert err.startswith("error: --carrot") and len(err.splitlines()) == 1
 
 
+def _flights_row(label, seed, folder, record) -> str:
+    """A table row: a run's own evaluation on its mix, then its share of successes in
+    its 200 flights of corridor-clutter and of dynamic-5 (benchmarks/reward_terms.py)."""
+    import json
+
+    path = ROOT / "results" / "guide" / f"reward-terms-{record}-seed{seed}.json"
+    flights = json.loads(path.read_text())["scenarios"]
+    share = {n: f"{flights[n]['success']['share']:.1f}" for n in flights}
+    return (
+        f"| {label} | {seed} | {_mix_cells(folder)} | {share['corridor-clutter']} | "
+        f"{share['dynamic-5']} |"
+    )
+
+
+def _suites_row(label, seed, d) -> str:
+    """A table row: a policy's means on the training families, held out and on the
+    paper's suites, and its Rs on corridor-clutter / dead-end and on dynamic-5."""
+    fam, held, paper = _means(d)
+    rs = {n: f"{d[n]['Rs']:.1f}" for n in ("corridor-clutter", "dead-end", "dynamic-5")}
+    return (
+        f"| {label} | {seed} | {fam:.1f} | {held:.1f} | {paper:.1f} | "
+        f"{rs['corridor-clutter']} / {rs['dead-end']} | {rs['dynamic-5']} |"
+    )
+
+
 @pytest.mark.parametrize(
     ("label", "run", "record", "guide"),
     [
@@ -533,13 +558,7 @@ def test_the_guided_tables_are_the_runs_and_their_evaluation(label, run, record,
         t = config.load(folder / "config.yaml").train
         assert (t.guide, t.guide_steps, t.guide_movers) == guide
         if record:
-            d = _plan_record(record)[f"seed{seed}"]
-            fam, held, paper = _means(d)
-            rs = {n: f"{d[n]['Rs']:.1f}" for n in ("corridor-clutter", "dead-end", "dynamic-5")}
-            row = (
-                f"| {label} | {seed} | {fam:.1f} | {held:.1f} | {paper:.1f} | "
-                f"{rs['corridor-clutter']} / {rs['dead-end']} | {rs['dynamic-5']} |"
-            )
+            row = _suites_row(label, seed, _plan_record(record)[f"seed{seed}"])
             assert row in text, row
 
 
@@ -557,19 +576,11 @@ def test_the_guided_tables_are_the_runs_and_their_evaluation(label, run, record,
 def test_the_penalties_table_is_the_runs_and_their_flights(label, run, record, penalties):
     """docs/generalisation.md's guided penalties table: each run's own evaluation on its
     mix, its 200 flights of two families (benchmarks/reward_terms.py) and its penalties."""
-    import json
 
     text = (ROOT / "docs" / "generalisation.md").read_text()
     for seed in (0, 1):
         folder = ROOT / "results" / "guide" / run / f"seed{seed}"
-        path = ROOT / "results" / "guide" / f"reward-terms-{record}-seed{seed}.json"
-        flights = json.loads(path.read_text())["scenarios"]
-        share = {n: f"{flights[n]['success']['share']:.1f}" for n in flights}
-        row = (
-            f"| {label} | {seed} | {_mix_cells(folder)} | {share['corridor-clutter']} | "
-            f"{share['dynamic-5']} |"
-        )
-        assert row in text, row
+        assert (row := _flights_row(label, seed, folder, record)) in text, row
         p = config.load(folder / "config.yaml").env.params
         assert (p["near_penalty"], p["warn_penalty"]) == penalties
         assert p.get("mover_penalty", 0) == (10 if "mover" in run else 0)
@@ -609,19 +620,11 @@ def test_the_imitation_table_is_the_runs_and_their_flights(label, run, record, i
     """docs/generalisation.md's imitation table: each run's own evaluation on its mix,
     its 200 flights of two families (benchmarks/reward_terms.py), and its imitation
     weight, filter, guided scenes and near penalty as labelled."""
-    import json
 
     text = (ROOT / "docs" / "generalisation.md").read_text()
     for seed in seeds:
         folder = ROOT / "results" / "guide" / run / f"seed{seed}"
-        path = ROOT / "results" / "guide" / f"reward-terms-{record}-seed{seed}.json"
-        flights = json.loads(path.read_text())["scenarios"]
-        share = {n: f"{flights[n]['success']['share']:.1f}" for n in flights}
-        row = (
-            f"| {label} | {seed} | {_mix_cells(folder)} | {share['corridor-clutter']} | "
-            f"{share['dynamic-5']} |"
-        )
-        assert row in text, row
+        assert (row := _flights_row(label, seed, folder, record)) in text, row
         cfg = config.load(folder / "config.yaml")
         a, t = cfg.agent, cfg.train
         got = (a.imitation, a.imitation_filter, t.guide_movers, cfg.env.params["near_penalty"])
@@ -646,12 +649,5 @@ def test_the_imitation_suites_table_is_its_records(label, run, record):
     got = _plan_record(record)
     flown = json.loads((ROOT / "results" / record).read_text())
     for seed in (0, 1):
-        d = got[f"seed{seed}"]
-        fam, held, paper = _means(d)
-        rs = {n: f"{d[n]['Rs']:.1f}" for n in ("corridor-clutter", "dead-end", "dynamic-5")}
-        row = (
-            f"| {label} | {seed} | {fam:.1f} | {held:.1f} | {paper:.1f} | "
-            f"{rs['corridor-clutter']} / {rs['dead-end']} | {rs['dynamic-5']} |"
-        )
-        assert row in text, row
+        assert (row := _suites_row(label, seed, got[f"seed{seed}"])) in text, row
         assert f"results/guide/{run}/seed{seed}" in json.dumps(flown)

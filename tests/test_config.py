@@ -228,6 +228,9 @@ def test_overrides_apply_and_round_trip():
         ("agent.imitation=-1", r"agent.imitation=-1.0 must be >= 0"),
         ("agent.imitation=0.5", r"agent.imitation=0.5 imitates the guided flights: set train"),
         ("agent.imitation=0.4", r"agent.imitation=0.4 is for the feed-forward SAC"),
+        ("train.penalty_from=-0.5", r"train.penalty_from=-0.5 must be >= 0"),
+        ("train.penalty_steps=-1", r"train.penalty_steps=-1 must be >= 0"),
+        ("train.penalty_from=0.1", r"train.penalty_from=0.1 starts a curriculum: set train"),
     ],
 )
 def test_bad_values_give_one_line_errors(override, match):

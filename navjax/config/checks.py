@@ -128,6 +128,8 @@ def _check_train(cfg: Config) -> None:
         "max_episodes",
         "learning_starts",
         "guide_steps",
+        "penalty_from",
+        "penalty_steps",
         "updates_per_iter",
         "checkpoint_every",
         "eval_episodes",
@@ -146,6 +148,10 @@ def _check_train(cfg: Config) -> None:
         "(it is judged on the held-out evaluation)",
     )
     _require(t.devices >= 0, f"train.devices={t.devices} must be >= 0 (0: all devices)")
+    _require(
+        t.penalty_from == 1 or t.penalty_steps > 0,
+        f"train.penalty_from={t.penalty_from} starts a curriculum: set train.penalty_steps > 0",
+    )
     _check_guide(cfg)
     if t.devices > 1:
         _check_split(cfg, t.devices)

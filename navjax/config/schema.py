@@ -96,6 +96,11 @@ class TrainConfig:
     guide: float = 0.0
     guide_steps: int = 0
     guide_movers: bool = True  # False: only episodes whose obstacles stand still
+    # A curriculum of the proximity penalties (ours, navjax.training.curriculum): the
+    # env's near_penalty and warn_penalty times penalty_from at the start, rising
+    # linearly to their own values over the first penalty_steps env steps (0: none).
+    penalty_from: float = 1.0
+    penalty_steps: int = 0
     updates_per_iter: int = 2
     iters_per_chunk: int = 500
     # Checkpoint every this many chunks (and always at the end); 0: only at the end.

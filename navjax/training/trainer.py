@@ -31,7 +31,7 @@ from navjax.agents.recurrent import Step
 from navjax.env import COLLISION, SUCCESS, TIMEOUT, VecEnv, VecEnvState
 from navjax.env.reward import reward_coefficients
 from navjax.spec import Spec, resolve
-from navjax.training import guide, n_step
+from navjax.training import curriculum, guide, n_step
 
 DATA_AXIS = "data"
 
@@ -206,7 +206,7 @@ class Trainer:
         if t.guide > 0:
             action, demo = self._guided(rs, action)
             demo = demo.astype(jnp.float32) if self.imitation else None
-        params = self.params.replace(episode=rs.episode)
+        params = curriculum.penalties(t, self.params.replace(episode=rs.episode), rs.env_steps)
         obs, env_state, reward, done, info = self.venv.step(k_step, rs.env_state, action, params)
         terminal = (done & ~info["truncated"]).astype(jnp.float32)
         transition = Transition(rs.obs, action, reward, info["next_obs"], terminal, demo=demo)

@@ -248,3 +248,40 @@ def test_with_guide_movers_off_the_policy_flies_the_moving_scenes():
     marker = jnp.full((t.local_envs, 2), 7.0)
     out = np.asarray(jax.jit(t._guided)(rs.replace(env_state=env_state), marker)[0])
     assert (out != 7.0).all(axis=1).tolist() == (~moving).tolist()
+
+
+def test_the_penalty_curriculum_rises_from_its_share_to_the_penalties():
+    from navjax.training import curriculum
+
+    t = smoke(**{"train.penalty_from": 0.1, "train.penalty_steps": 1000}).train
+    params = train_lib.make_train(smoke()).params
+    for steps, scale in ((0, 0.1), (500, 0.55), (1000, 1.0), (5000, 1.0)):
+        p = curriculum.penalties(t, params, jnp.int32(steps))
+        np.testing.assert_allclose(p.near_penalty, scale * params.near_penalty, rtol=1e-6)
+        np.testing.assert_allclose(p.warn_penalty, scale * params.warn_penalty, rtol=1e-6)
+        assert p.collision_penalty == params.collision_penalty
+    assert curriculum.penalties(smoke().train, params, jnp.int32(0)) is params
+
+
+@pytest.mark.slow
+def test_the_training_reward_pays_the_curriculums_penalties():
+    """A chunk trained at the start of a curriculum from none stores the rewards of the
+    same chunk with no proximity penalties, and not those with them; the trajectories
+    are the same. (The penalties reach out to 3.4 m here, so that they pay often.)"""
+    near = {"env.params.near_distance": 3.0, "env.params.warn_distance": 3.4}
+    stored = {}
+    for name, over in (
+        ("curriculum", {"train.penalty_from": 0.0, "train.penalty_steps": 10**9}),
+        ("none", {"env.params.near_penalty": 0.0, "env.params.warn_penalty": 0.0}),
+        ("full", {}),
+    ):
+        t = train_lib.make_train(smoke(**near, **over, **{"train.updates_per_iter": 0}))
+        rs, _ = jax.jit(t.chunk)(jax.jit(t.init)(jax.random.key(0)))
+        added = int(rs.buffer.current_index)
+        e = rs.buffer.experience
+        stored[name] = [np.asarray(x.reshape(-1, *x.shape[2:])[:added]) for x in (e.obs, e.reward)]
+    (obs_c, reward_c), (obs_n, reward_n), (obs_f, reward_f) = stored.values()
+    np.testing.assert_array_equal(obs_c, obs_n)
+    np.testing.assert_array_equal(obs_c, obs_f)
+    np.testing.assert_allclose(reward_c, reward_n, atol=1e-3)
+    assert (reward_f < reward_n - 0.1).mean() > 0.1

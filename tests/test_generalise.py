@@ -614,6 +614,8 @@ _IMITATING = (0.4, False, False, 25)
          "generalist-imitation-long", "imitation-long", _IMITATING, (0, 1)),
         ("0.4, unfiltered, from a tenth rising to the paper's over 500k steps, static scenes",
          "generalist-imitation-curriculum", "imitation-curriculum", _IMITATING, (0, 1)),
+        ("0.4, unfiltered, the paper's, every static scene guided at first",
+         "generalist-imitation-all", "imitation-all", _IMITATING, (0, 1)),
         ("1.0, unfiltered, the paper's, static scenes", "generalist-guided-imitation-paper-1",
          "imitation-paper-1", (1.0, False, False, 25), (0, 1)),
         ("0.4, filtered, the paper's, static scenes", "generalist-guided-imitation-paper-filtered",
@@ -634,7 +636,8 @@ def test_the_imitation_table_is_the_runs_and_their_flights(label, run, record, i
         got = (a.imitation, a.imitation_filter, t.guide_movers, cfg.env.params["near_penalty"])
         assert got == imitation
         steps = 1_000_000 if run.endswith("-long") else 500_000
-        assert (t.guide, t.guide_steps, cfg.seed) == (0.5, steps, seed)
+        share = 1.0 if run.endswith("-all") else 0.5
+        assert (t.guide, t.guide_steps, cfg.seed) == (share, steps, seed)
         curriculum = (0.1, 500_000) if run.endswith("-curriculum") else (1.0, 0)
         assert (t.penalty_from, t.penalty_steps) == curriculum
 

@@ -107,7 +107,12 @@ def main(argv=None) -> None:
         choices=["runner", "plain"],
         help="runner: the vmapped program the runner trains with; plain: the bare chunk",
     )
-    ap.add_argument("--rounds", type=int, default=1, help="alternate the programs this often")
+    ap.add_argument(
+        "--rounds",
+        type=int,
+        default=1,
+        help="measure every setting and program this often, in turn",
+    )
     ap.add_argument("--out", default="results/train_speed.json")
     args = ap.parse_args(argv)
     info = machine()
@@ -117,8 +122,10 @@ def main(argv=None) -> None:
     )
     print(f"{'env-steps/s':>12} {'updates/s':>10} {'compile s':>10}  program  setting")
     rows = []
-    for setting in args.settings:
-        for _ in range(args.rounds):
+    # Each round measures every setting and program in turn, so that a machine whose
+    # speed drifts during the benchmark moves all of them alike.
+    for _ in range(args.rounds):
+        for setting in args.settings:
             for kind in args.programs:
                 row = measure(setting.split(), args.chunks, args.iters, kind)
                 rows.append(row)

@@ -85,22 +85,28 @@ def measure_here(config: str, chunks: int) -> dict:
     from navjax.training import compiled
 
     cfg = config_lib.load(config)
-    trainer, init, chunk = training.programs(cfg)
+    trainer, init, chunk, pool = training.programs(cfg)
     seeds = jnp.asarray([cfg.seed])
     t0 = time.perf_counter()
     init_program = init.trace(seeds).lower().compile()
     t1 = time.perf_counter()
     rs = jax.device_put(init_program(seeds), compiled.home(trainer))
     shapes = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=x.sharding), rs)
+    tp = time.perf_counter()
+    pool_program = pool.trace(shapes.key).lower().compile()
+    fresh = pool_program(rs.key)
+    fresh_shapes = jax.tree.map(
+        lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=x.sharding), fresh
+    )
     t2 = time.perf_counter()
-    lowered = chunk.trace(shapes).lower()
+    lowered = chunk.trace(shapes, fresh_shapes).lower()
     t3 = time.perf_counter()
     program = lowered.compile()
     t4 = time.perf_counter()
     seconds = []
     for _ in range(chunks):
         t = time.perf_counter()
-        rs, _summary = program(rs)
+        rs, _summary = program(rs, pool_program(rs.key))
         jax.block_until_ready(rs)
         seconds.append(time.perf_counter() - t)
     digest = hashlib.sha256()
@@ -108,6 +114,7 @@ def measure_here(config: str, chunks: int) -> dict:
         digest.update(np.asarray(leaf).tobytes())
     return {
         "init_compile_s": t1 - t0,
+        "pool_compile_s": t2 - tp,
         "chunk_trace_lower_s": t3 - t2,
         "chunk_compile_s": t4 - t3,
         "kernels": (program.as_text() or "").count(" fusion("),

@@ -90,7 +90,7 @@ def train_model(
     cfg = config_lib.load(
         CONFIGS / f"{model}.yaml", [f"train.max_episodes={max(budgets)}", *overrides]
     )
-    trainer, init, chunk = compiled.programs(cfg)
+    trainer, init, _, _ = programs = compiled.programs(cfg)
     here = out / model
     seeds_array = jnp.asarray(seeds)
     identity = {"config": config_lib.to_yaml(cfg), "seeds": list(seeds),
@@ -137,7 +137,7 @@ def train_model(
     start, saved = chunks, time.perf_counter()
     steps_cap = cfg.train.total_env_steps
     while any(left.values()):
-        rs, raw = chunk(rs)
+        rs, raw = programs.next_chunk(rs)
         chunks += 1
         keep = ("episode", "episodes", "return_sum", "env_steps")
         raw = jax.device_get({k: raw[k] for k in keep})

@@ -88,7 +88,7 @@ def phase(run_dir: Path, out: str, total: int, resume: bool, pid: int, start: in
 
 def state_groups(run_dir: Path) -> dict:
     cfg = config.load(run_dir / "config.yaml")
-    _, init, _ = training.programs(cfg)
+    init = training.programs(cfg).init
     state = checkpoint.restore(run_dir, jax.eval_shape(init, np.asarray([cfg.seed]))).state
     agent = {f"agent.{f.name}": getattr(state.agent, f.name) for f in fields(state.agent)}
     rest = {f.name: getattr(state, f.name) for f in fields(state) if f.name != "agent"}

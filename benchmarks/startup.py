@@ -164,13 +164,21 @@ def run_programs(cfg) -> list[tuple]:
         from navjax import evaluate, runner
 
         home_of = runner._home
-    trainer, init, chunk = runner.programs(cfg)
+    found = runner.programs(cfg)
+    trainer, init, chunk = found[:3]
+    # An older checkout, or train.reset_pool=0, draws the resets' episodes in the chunk.
+    pool = found[3] if len(found) > 3 and getattr(trainer, "pool_size", 0) else None
     seeds = jnp.asarray([cfg.seed])
     home = home_of(trainer)
 
-    def state():  # after the init's own trace, which it reuses
-        shapes = jax.eval_shape(init, seeds)
+    def placed(shapes):
         return jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=home), shapes)
+
+    def state():  # after the init's own trace, which it reuses
+        return placed(jax.eval_shape(init, seeds))
+
+    def fresh():  # the chunk's episode pool
+        return placed(jax.eval_shape(pool, state().key))
 
     def policy():
         actor = jax.eval_shape(
@@ -197,24 +205,31 @@ def run_programs(cfg) -> list[tuple]:
     else:
         env, params = navjax.NavEnv(), scenario
     run = evaluate._batch_runner(env, int(params.max_steps), False, False)
-    jobs = [("init", init, lambda: (seeds,)), ("chunk", chunk, lambda: (state(),))]
+    jobs = [("init", init, lambda: (seeds,))]
+    if pool is None:
+        jobs.append(("chunk", chunk, lambda: (state(),)))
+    else:
+        jobs += [
+            ("pool", pool, lambda: (state().key,)),
+            ("chunk", chunk, lambda: (state(), fresh())),
+        ]
     for w in widths:
         keys = jax.random.split(jax.random.key(0), w)
         jobs.append((f"evaluation ({w} episodes)", run, lambda k=keys: (policy(), k, params)))
     if hasattr(trainer, "_iteration") and hasattr(trainer, "venv"):
-        jobs += chunk_parts(trainer, state)
+        jobs += chunk_parts(trainer, state, fresh if pool is not None else None)
     return jobs
 
 
-def chunk_parts(trainer, state) -> list[tuple]:
+def chunk_parts(trainer, state, fresh=None) -> list[tuple]:
     """The chunk's pieces, each a program of its own (one seed): where the chunk's
     compilation goes. The parts overlap (an iteration holds a step and the updates)."""
     import jax
 
     from navjax.env.state import as_env_state, vmap_axes
 
-    def one():  # one seed's state, placed nowhere in particular
-        return jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape[1:], x.dtype), state())
+    def one(make=state):  # one seed's state (or pool), placed nowhere in particular
+        return jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape[1:], x.dtype), make())
 
     key = jax.ShapeDtypeStruct((), jax.random.key(0).dtype)
     params, venv = trainer.params, trainer.venv
@@ -230,7 +245,7 @@ def chunk_parts(trainer, state) -> list[tuple]:
     def update(agent, buffer, k):
         return trainer.agent.update(agent, trainer.buffer.sample(buffer, k).experience, k)
 
-    return [
+    parts = [
         (
             "chunk part: env step, no resets",
             jax.jit(step_only),
@@ -252,10 +267,25 @@ def chunk_parts(trainer, state) -> list[tuple]:
             jax.jit(trainer._updates),
             lambda: (one().agent, one().buffer, key),
         ),
+    ]
+    if fresh is None:
+        return parts + [
+            (
+                "chunk part: one iteration",
+                jax.jit(lambda s: trainer._iteration(s, None)),
+                lambda: (one(),),
+            )
+        ]
+    return parts + [
+        (
+            "chunk part: env step with resets from the pool",
+            jax.jit(lambda p, k, s, a: venv.step_from(p, k, s, a, params)),
+            lambda: (one(fresh), key, one().env_state, action()),
+        ),
         (
             "chunk part: one iteration",
-            jax.jit(lambda s: trainer._iteration(s, None)),
-            lambda: (one(),),
+            jax.jit(lambda s, p: trainer._iteration(s, p)),
+            lambda: (one(), one(fresh)),
         ),
     ]
 

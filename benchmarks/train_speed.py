@@ -48,14 +48,17 @@ SETTINGS = (
 
 
 def programs(cfg, kind: str):
-    """(init state, compiled chunk) of a config: ``runner`` is the program the runner
-    trains with (vmapped over one seed), ``plain`` the chunk on its own."""
+    """(init state, a chunk with its episode pool drawn first) of a config: ``runner``
+    is what the runner trains with (vmapped over one seed), ``plain`` the chunk on its
+    own."""
     if kind == "runner":
-        trainer, init, chunk = training.programs(cfg)
+        programs = training.programs(cfg)
         # Placed as the runner places it: one device, or split over the devices.
-        return jax.device_put(init(jax.numpy.asarray([0])), training.compiled.home(trainer)), chunk
+        home = training.compiled.home(programs.trainer)
+        return jax.device_put(programs.init(jax.numpy.asarray([0])), home), programs.next_chunk
     trainer = make_train(cfg)
-    return jax.jit(trainer.init)(jax.random.key(0)), jax.jit(trainer.chunk, donate_argnums=0)
+    chunk, pool = jax.jit(trainer.chunk, donate_argnums=0), jax.jit(trainer.pool)
+    return jax.jit(trainer.init)(jax.random.key(0)), lambda rs: chunk(rs, pool(rs.key))
 
 
 def measure(overrides: list[str], chunks: int, iters: int, kind: str = "runner") -> dict:

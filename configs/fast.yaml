@@ -48,6 +48,7 @@ train:
   learning_starts: 5000
   updates_per_iter: 2
   iters_per_chunk: 500
+  reset_pool: 512           # ours: the fresh episodes of a chunk's resets, drawn before it
   checkpoint_every: 20
   eval_episodes: 1000
   eval_scenario: train

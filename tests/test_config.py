@@ -230,6 +230,7 @@ def test_overrides_apply_and_round_trip():
         ("agent.imitation=0.4", r"agent.imitation=0.4 is for the feed-forward SAC"),
         ("train.penalty_from=-0.5", r"train.penalty_from=-0.5 must be >= 0"),
         ("train.penalty_steps=-1", r"train.penalty_steps=-1 must be >= 0"),
+        ("train.reset_pool=-1", r"train.reset_pool=-1 must be >= 0"),
         ("train.penalty_from=0.1", r"train.penalty_from=0.1 starts a curriculum: set train"),
     ],
 )

@@ -116,7 +116,7 @@ def test_what_export_cannot_keep_runs_as_the_plain_jit(store):
 @pytest.mark.slow
 def test_a_second_process_loads_the_run_programs(tmp_path):
     # Two runs of one config, each a process of its own, with one compilation cache:
-    # the second traces neither the init nor the chunk, and trains the same bits.
+    # the second traces none of the init, the chunk and the pool, and trains the same bits.
     code = (
         "from navjax.xla import configure_cache; configure_cache()\n"
         "import sys, json, jax, navjax\n"
@@ -125,8 +125,8 @@ def test_a_second_process_loads_the_run_programs(tmp_path):
         "cfg = config.load('configs/smoke.yaml', ['train.total_env_steps=800', "
         "f'run_dir={sys.argv[1]}'])\n"
         "calls = []\n"
-        "trainer, init, chunk = compiled.programs(cfg)\n"
-        "for p in (init, chunk):\n"
+        "programs = compiled.programs(cfg)\n"
+        "for p in programs[1:]:\n"
         "    f = p.fn\n"
         "    p.fn = lambda *a, f=f: (calls.append(1), f(*a))[1]\n"
         "r = training.train(cfg, progress=False, say=lambda *a: None)\n"
@@ -141,5 +141,5 @@ def test_a_second_process_loads_the_run_programs(tmp_path):
         out = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
         assert out.returncode == 0, out.stderr[-3000:]
         outs.append(json.loads(out.stdout.strip().splitlines()[-1]))
-    assert outs[0]["traced"] == 2 and outs[1]["traced"] == 0
+    assert outs[0]["traced"] == 3 and outs[1]["traced"] == 0
     assert outs[0]["sum"] == outs[1]["sum"]

@@ -130,6 +130,7 @@ def _check_train(cfg: Config) -> None:
         "guide_steps",
         "penalty_from",
         "penalty_steps",
+        "reset_pool",
         "updates_per_iter",
         "checkpoint_every",
         "eval_episodes",

@@ -16,7 +16,7 @@ from navjax.env.scenarios import (
 )
 from navjax.env.scene_file import SceneError, read_scene, write_scene
 from navjax.env.state import EnvState, VecEnvState
-from navjax.env.wrappers import VecEnv
+from navjax.env.wrappers import EpisodePool, VecEnv
 
 __all__ = [
     "COLLISION",
@@ -35,6 +35,7 @@ __all__ = [
     "Obstacles",
     "Scene",
     "SceneError",
+    "EpisodePool",
     "VecEnv",
     "VecEnvState",
     "make_env",

@@ -12,6 +12,10 @@ batches of ``reset_batch`` only for the environments that finished, by a
 ``lax.while_loop`` that scatters them into place (usually one round per step, none
 when no episode ended). Every finished environment gets its own fresh episode.
 
+A training chunk takes its fresh episodes from an `EpisodePool` drawn ahead instead
+(`VecEnv.draw_pool`, `VecEnv.step_from`): a gather, so the chunk's program holds no
+scene draw, which took about a fifth of its compilation.
+
 The batched state is a `VecEnvState`: obstacle arrays slot-major, (N, num_envs[, 2]),
 every other field env-major; the LiDAR loops over obstacles, and this layout saves it a
 transpose of the whole scene every step (about 20% of a step). ``state.env(i)`` gives
@@ -24,6 +28,7 @@ import math
 
 import jax
 import jax.numpy as jnp
+from flax import struct
 
 from navjax.env.geometry import Obstacles
 from navjax.env.nav_env import NavEnv, follow
@@ -36,6 +41,22 @@ from navjax.env.state import (
     state_axes,
     vmap_axes,
 )
+
+
+@struct.dataclass
+class EpisodePool:
+    """Fresh episodes drawn ahead (`VecEnv.draw_pool`), taken in order by
+    `VecEnv.step_from`: obs (size, obs_size), state a `VecEnvState` of ``size``
+    environments, next () the index of the next one to take. Past the last, the pool
+    starts again from its first."""
+
+    obs: jnp.ndarray
+    state: VecEnvState
+    next: jnp.ndarray
+
+    @property
+    def size(self) -> int:
+        return int(self.obs.shape[0])
 
 
 class VecEnv:
@@ -76,17 +97,47 @@ class VecEnv:
         Returns (obs, state, reward, done, info), each with a leading (num_envs,);
         ``info["next_obs"]`` is the pre-reset next observation.
         """
+        k_step, k_reset = jax.random.split(key)
+        obs, state, reward, done, info = self._advance(k_step, state, action, params)
+        obs, state = self.reset_done(k_reset, done, obs, state, params)
+        return obs, state, reward, done, info
+
+    def step_from(self, pool: EpisodePool, key, state: VecEnvState, action, params):
+        """`step`, with the finished environments' fresh episodes taken from ``pool`` in
+        order; returns (obs, state, reward, done, info, the pool after)."""
+        obs, state, reward, done, info = self._advance(key, state, action, params)
+        obs, state, pool = self.take(pool, done, obs, state)
+        return obs, state, reward, done, info, pool
+
+    def _advance(self, key, state: VecEnvState, action, params):
         if not isinstance(state, VecEnvState):
             raise TypeError(f"VecEnv.step takes a VecEnvState, got {type(state).__name__}")
-        k_step, k_reset = jax.random.split(key)
-        keys = jax.random.split(k_step, self.num_envs)
+        keys = jax.random.split(key, self.num_envs)
         axes = state_axes(state)
         obs, batched, reward, done, info = jax.vmap(
             self.env.step, in_axes=(0, axes, 0, None), out_axes=(0, axes, 0, 0, 0)
         )(keys, as_env_state(state), action, params)
-        info = dict(info, next_obs=obs)
-        obs, state = self.reset_done(k_reset, done, obs, as_vec_env_state(batched), params)
-        return obs, state, reward, done, info
+        return obs, as_vec_env_state(batched), reward, done, dict(info, next_obs=obs)
+
+    def draw_pool(self, key: jax.Array, size: int, params: EnvParams) -> EpisodePool:
+        """``size`` fresh episodes drawn as `reset` draws them, for `step_from`."""
+        obs, state = self._reset(key, size, params)
+        return EpisodePool(obs, as_vec_env_state(state), jnp.zeros((), jnp.int32))
+
+    def take(self, pool: EpisodePool, done, obs, state: VecEnvState):
+        """Replace the environments where ``done`` with the pool's next episodes, in the
+        environments' order; returns (obs, state, the pool after)."""
+        rank = jnp.cumsum(done) - 1
+        idx = (pool.next + rank) % pool.size
+        axes = state_axes(state)
+
+        def put(old, new, axis=0):
+            mask = done.reshape((1,) * axis + (-1,) + (1,) * (old.ndim - axis - 1))
+            return jnp.where(mask, jnp.take(new, idx, axis=axis, mode="clip"), old)
+
+        fresh = jax.tree.map(put, as_env_state(state), as_env_state(pool.state), axes)
+        after = pool.replace(next=(pool.next + done.sum().astype(jnp.int32)) % pool.size)
+        return put(obs, pool.obs), as_vec_env_state(fresh), after
 
     def follow(self, state: VecEnvState, params: EnvParams, first: int | None = None):
         """The plan follower's command (num_envs, 2) in every environment, or (first, 2)

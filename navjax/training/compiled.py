@@ -7,7 +7,7 @@ import collections
 import json
 import math
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NamedTuple
 
 import jax
 
@@ -38,11 +38,26 @@ _AHEAD: dict[int, dict] = {}
 INIT_COMPILER_OPTIONS = {"xla_backend_optimization_level": 1}
 
 
-def programs(cfg: config_lib.Config | Spec) -> tuple[Trainer, Callable, Callable]:
-    """The trainer and the jitted (vmapped-over-seeds) ``init`` and ``chunk`` of a
-    config. Configs with the same `navjax.config.program_identity` share them, so a
-    process compiles a program once however many runs it makes of it (the trainer is
-    the first such config's: read only what decides the program from it)."""
+class Programs(NamedTuple):
+    """A config's trainer and its jitted programs, each over a leading axis of seeds:
+    ``init(seeds)``, ``pool(state.key)`` (the episodes of the chunk's resets,
+    `Trainer.pool`) and ``chunk(state, pool)``."""
+
+    trainer: Trainer
+    init: Callable
+    chunk: Callable
+    pool: Callable
+
+    def next_chunk(self, rs):
+        """The chunk from state ``rs``, its pool drawn first: (state, summary)."""
+        return self.chunk(rs, self.pool(rs.key))
+
+
+def programs(cfg: config_lib.Config | Spec) -> Programs:
+    """The trainer and the jitted (vmapped-over-seeds) programs of a config. Configs
+    with the same `navjax.config.program_identity` share them, so a process compiles a
+    program once however many runs it makes of it (the trainer is the first such
+    config's: read only what decides the program from it)."""
     identity = cfg.identity if isinstance(cfg, Spec) else config_lib.program_identity(cfg)
     key = json.dumps(identity, sort_keys=True)
     if key in _PROGRAMS:
@@ -60,7 +75,14 @@ def programs(cfg: config_lib.Config | Spec) -> tuple[Trainer, Callable, Callable
     chunk = stored.Program(
         counted("train.chunk")(over_seeds(trainer.chunk)), "train.chunk", identity, (0,)
     )
-    _PROGRAMS[key] = (trainer, init, chunk)
+    # The pool's draw, like the init, at level 1: it runs once a chunk, in milliseconds.
+    pool = stored.Program(
+        counted("train.pool")(over_seeds(trainer.pool)),
+        "train.pool",
+        identity,
+        compiler_options=INIT_COMPILER_OPTIONS,
+    )
+    _PROGRAMS[key] = Programs(trainer, init, chunk, pool)
     while len(_PROGRAMS) > _MAX_PROGRAMS:
         _, (_, *jitted) = _PROGRAMS.popitem(last=False)
         for f in jitted:
@@ -69,15 +91,17 @@ def programs(cfg: config_lib.Config | Spec) -> tuple[Trainer, Callable, Callable
 
 
 def over_seeds(fn: Callable) -> Callable:
-    """``fn`` over a leading axis of seeds: vmapped, or for a single seed called on its
-    slice (the vmap of one seed takes twice as long to trace and compiles a larger
-    program; its floats differ in the last bits, as they do with the number of seeds)."""
+    """``fn`` over a leading axis of seeds of all its arguments: vmapped, or for a
+    single seed called on their slices (the vmap of one seed takes twice as long to
+    trace and compiles a larger program; its floats differ in the last bits, as they do
+    with the number of seeds)."""
     batched = jax.vmap(fn)
 
-    def run(x):
-        if jax.tree.leaves(x)[0].shape[0] > 1:
-            return batched(x)
-        return jax.tree.map(lambda y: y[None], fn(jax.tree.map(lambda y: y[0], x)))
+    def run(*args):
+        if jax.tree.leaves(args)[0].shape[0] > 1:
+            return batched(*args)
+        out = fn(*jax.tree.map(lambda y: y[0], args))
+        return jax.tree.map(lambda y: y[None], out)
 
     return run
 

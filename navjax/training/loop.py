@@ -97,7 +97,7 @@ def train(
     start = None
     if init_from is not None and not resume:
         # Before the run folder is made: a source that does not fit leaves nothing behind.
-        _, init, _ = compiled.programs(spec)
+        init = compiled.programs(spec).init
         n = 1 if seeds is None else len(seeds)
         abstract = init.eval_shape(jnp.asarray(seeds or [cfg.seed]))
         start = learner_from(init_from, abstract, n, say, warn)
@@ -164,7 +164,7 @@ class _Loop:
     def __init__(self, spec: Spec, run_dir: Path, seeds: list[int], say):
         self.spec, self.run_dir, self.seeds, self.say = spec, run_dir, seeds, say
         self.cfg = cfg = spec.cfg
-        self.trainer, self.init, self.chunk = compiled.programs(spec)
+        self.trainer, self.init, self.chunk, self.pool = compiled.programs(spec)
         self.total = compiled.num_chunks(cfg)
         self.iters, self.n_envs = cfg.train.iters_per_chunk, cfg.env.num_envs
         self.per_chunk = self.n_envs * self.iters
@@ -220,7 +220,13 @@ class _Loop:
         first_state = None if stored else compiled.compiled_ahead(self.init, seeds_array)
         goes_on = not stored or records.goes_on(cfg, self.own, self.total)
         abstract = ahead_lib.abstract(shapes, home)
-        self.run_chunk = compiled.compiled_ahead(self.chunk, abstract) if goes_on else self.chunk
+        pool = ahead_lib.abstract(self.pool.eval_shape(abstract.key), home)
+        self.run_chunk = self.chunk
+        self.run_pool = self.pool
+        if goes_on:
+            self.run_chunk = compiled.compiled_ahead(self.chunk, abstract, pool)
+            # Queued behind the init and the chunk: it compiles once the init has.
+            self.run_pool = compiled.compiled_ahead(self.pool, abstract.key)
         if stored:
             self._restore(shapes, home, warn, newest)
         elif resume:
@@ -336,7 +342,7 @@ class _Loop:
         """Train one chunk; its record for each seed (with held-out evaluations where
         due). Diverged where it reports a NaN or an infinity."""
         t0 = time.perf_counter()
-        self.rs, raw = self.run_chunk(self.rs)
+        self.rs, raw = self.run_chunk(self.rs, self.run_pool(self.rs.key))
         if self.actor0 is not None:
             self.ahead = evaluations.compile_ahead(self.spec, self.trainer, self.actor0)
             self.actor0 = None

@@ -34,6 +34,8 @@ from navjax.spec import Spec, resolve
 from navjax.training import curriculum, guide, n_step
 
 DATA_AXIS = "data"
+# The side stream of a chunk's key that draws its episode pool.
+POOL_STREAM = 0x706F6F6C
 
 
 COUNTS = ("episodes", "successes", "collisions", "timeouts", "return_sum", "length_sum")
@@ -106,6 +108,10 @@ class Trainer:
                 sample_batch_size=a.batch_size // self.devices,
                 add_batches=True,
             )
+        # The fresh episodes of a chunk's resets, drawn before it (train.reset_pool): at
+        # most one per environment and iteration, the most a chunk can end, and the
+        # first episodes of the first chunk.
+        self.pool_size = min(t.reset_pool, self.local_envs * (t.iters_per_chunk + 1))
         self.num_iters = math.ceil(t.total_env_steps / cfg.env.num_envs)
         self.num_chunks = math.ceil(self.num_iters / t.iters_per_chunk)
 
@@ -122,7 +128,13 @@ class Trainer:
         if device is not None:
             k_env, key = jax.random.fold_in(k_env, device), jax.random.fold_in(key, device)
         agent = self.agent.init(k_agent, self.obs_size, 2)
-        obs, env_state = self.venv.reset(k_env, self.params)
+        if self.pool_size:
+            # The environments start in the first chunk, from its pool (`start`): the
+            # init holds no scene draw, which took most of its compilation.
+            shapes = jax.eval_shape(self.venv.reset, k_env, self.params)
+            obs, env_state = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
+        else:
+            obs, env_state = self.venv.reset(k_env, self.params)
         n = self.local_envs
         n_step = self.cfg.agent.n_step
         example = Transition(
@@ -194,7 +206,9 @@ class Trainer:
         shapes = getattr(self, "_shapes", 0) or jax.eval_shape(self._updates, agent, buffer, key)[1]
         return agent, jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
 
-    def _iteration(self, rs: RunnerState, _):
+    def _iteration(self, rs: RunnerState, pool=None):
+        """One iteration; returns the state, the episode pool after it (None without
+        one) and the iteration's statistics."""
         t = self.cfg.train
         key, k_act, k_random, k_step, k_update = jax.random.split(
             jax.random.wrap_key_data(rs.key), 5
@@ -207,7 +221,13 @@ class Trainer:
             action, demo = self._guided(rs, action)
             demo = demo.astype(jnp.float32) if self.imitation else None
         params = curriculum.penalties(t, self.params.replace(episode=rs.episode), rs.env_steps)
-        obs, env_state, reward, done, info = self.venv.step(k_step, rs.env_state, action, params)
+        if pool is None:
+            obs, env_state, reward, done, info = self.venv.step(
+                k_step, rs.env_state, action, params
+            )
+        else:
+            step = self.venv.step_from(pool, k_step, rs.env_state, action, params)
+            obs, env_state, reward, done, info, pool = step
         terminal = (done & ~info["truncated"]).astype(jnp.float32)
         transition = Transition(rs.obs, action, reward, info["next_obs"], terminal, demo=demo)
         buffer, window, memory = self._store(rs, transition, done, carry)
@@ -245,7 +265,7 @@ class Trainer:
             window=window,
             memory=memory,
         )
-        return rs, {**stats, **upd, "updated": ready}
+        return rs, pool, {**stats, **upd, "updated": ready}
 
     def _guided(self, rs: RunnerState, action):
         """``action`` with the plan follower's command in the guided environments, and
@@ -292,8 +312,49 @@ class Trainer:
         return buffer, window, memory
 
     # A chunk and the whole run -------------------------------------------------------
-    def chunk(self, rs: RunnerState) -> tuple[RunnerState, dict]:
+    def pool(self, key_data: jnp.ndarray):
+        """The fresh episodes for the chunk that starts from a state with this key
+        (`RunnerState.key`; with several devices, a leading (devices,) axis): an
+        `navjax.env.EpisodePool` of ``pool_size``, or None without one. A side stream
+        of the key, which the chunk goes on splitting as it did."""
+        if not self.pool_size:
+            return None
+
+        def draw(k):
+            key = jax.random.fold_in(jax.random.wrap_key_data(k), POOL_STREAM)
+            return self.venv.draw_pool(key, self.pool_size, self.params)
+
+        return draw(key_data) if self.axis is None else self._local(draw)(key_data)
+
+    def first(self, key: jax.Array) -> RunnerState:
+        """The state the first iteration sees: the init's, with a pool its environments
+        started from the first chunk's pool (one device)."""
+        rs = self._init(key, None)
+        return rs if not self.pool_size else self.start(rs, self.pool(rs.key))[0]
+
+    def start(self, rs: RunnerState, pool):
+        """``rs`` with every environment on the pool's next episode where no iteration
+        has run yet (a fresh run's state, whose environments hold zeros until then), and
+        the pool after; ``rs`` as it is otherwise. One device's share."""
+        fresh = jnp.broadcast_to(rs.iteration == 0, (self.local_envs,))
+        obs, env_state, pool = self.venv.take(pool, fresh, rs.obs, rs.env_state)
+        return rs.replace(obs=obs, env_state=env_state), pool
+
+    def _local(self, fn):
+        """``fn`` of one device's share, over the leading (devices,) axis of its
+        arguments and outputs (`jax.shard_map`)."""
+
+        def local(*args):
+            out = fn(*jax.tree.map(lambda x: x[0], args))
+            return jax.tree.map(lambda x: x[None], out)
+
+        spec = jax.sharding.PartitionSpec(DATA_AXIS)
+        return jax.shard_map(local, mesh=self.mesh, in_specs=spec, out_specs=spec)
+
+    def chunk(self, rs: RunnerState, pool=None) -> tuple[RunnerState, dict]:
         """``iters_per_chunk`` iterations; returns the state and the chunk's summary.
+        ``pool``: the fresh episodes of its resets, `pool` of the state's key (the
+        runner draws it in a program of its own); None draws it here.
 
         The summary's ``first_nonfinite`` maps each update metric (losses, temperature,
         Q) and each part of the agent's state (actor, critics, optimiser states, ...)
@@ -302,11 +363,16 @@ class Trainer:
         Data parallel, each device runs its share (`jax.shard_map` over the leading
         axis) and the summary, the same on all, is over all of them.
         """
+        if pool is not None and not self.pool_size:
+            raise ValueError("train.reset_pool=0 draws each reset in the chunk: pass no pool")
+        if pool is None and self.pool_size:
+            pool = self.pool(rs.key)  # drawn in this program, as the runner draws it apart
         if self.axis is None:
-            return self._chunk(rs)
+            return self._chunk(rs, pool)
 
-        def local(rs):
-            rs, summary = self._chunk(jax.tree.map(lambda x: x[0], rs))
+        def local(rs, pool):
+            one = jax.tree.map(lambda x: x[0], (rs, pool))
+            rs, summary = self._chunk(*one)
             return jax.tree.map(lambda x: x[None], rs), summary
 
         spec = jax.sharding.PartitionSpec(DATA_AXIS)
@@ -317,7 +383,7 @@ class Trainer:
             out_specs=(spec, jax.sharding.PartitionSpec()),
             check_vma=False,  # the summary is reduced over the devices: one value
         )
-        return run(rs)
+        return run(rs, pool)
 
     def sharding(self, batch_axes: int = 1):
         """Where a state of this trainer lives, with ``batch_axes`` leading axes before
@@ -331,9 +397,20 @@ class Trainer:
         """One device's copy of a state's learner (the same on every device)."""
         return tree if self.axis is None else jax.tree.map(lambda x: x[0], tree)
 
-    def _chunk(self, rs: RunnerState) -> tuple[RunnerState, dict]:
+    def _chunk(self, rs: RunnerState, pool=None) -> tuple[RunnerState, dict]:
         iters = self.cfg.train.iters_per_chunk
-        rs, per_iter = jax.lax.scan(self._iteration, rs, None, iters)
+        if pool is not None:
+            rs, pool = self.start(rs, pool)
+
+        # The loop carries the pool's index only; its episodes stay where they are.
+        def body(carry, _):
+            rs, taken = carry
+            here = None if pool is None else pool.replace(next=taken)
+            rs, here, stats = self._iteration(rs, here)
+            return (rs, None if here is None else here.next), stats
+
+        start = None if pool is None else pool.next
+        (rs, _), per_iter = jax.lax.scan(body, (rs, start), None, iters)
         updated = per_iter.pop("updated")
         n_upd = updated.sum()
         summary = {k: per_iter.pop(k).sum() for k in COUNTS}

@@ -139,10 +139,12 @@ def test_the_replay_holds_each_steps_hidden_state(reference):
     still the initial one then), in the run's own compiled program."""
     from navjax.training import compiled
 
-    trainer, init, chunk = compiled.programs(smoke(reference.run_dir.parent))
+    trainer, init, chunk, pool = compiled.programs(smoke(reference.run_dir.parent))
     rs = jax.device_put(init(jnp.asarray([0])), compiled.home(trainer))
     encoder = jax.tree.map(lambda x: np.asarray(x[0]), rs.agent.critic["encoder"])
-    rs = jax.tree.map(lambda x: np.asarray(x[0]), compiled.compiled_ahead(chunk, rs)(rs)[0])
+    fresh = pool(rs.key)
+    rs = compiled.compiled_ahead(chunk, rs, fresh)(rs, fresh)[0]
+    rs = jax.tree.map(lambda x: np.asarray(x[0]), rs)
     exp, agent = rs.buffer.experience, trainer.agent
     n = 200 // 8 + 1  # the steps acted before the first update (learning_starts 200)
     after = agent._read(encoder, exp.carry[:, : n - 1], exp.obs[:, : n - 1], exp.first[:, : n - 1])

@@ -98,6 +98,58 @@ def test_only_finished_environments_reset():
         np.testing.assert_allclose(obs[i], info["next_obs"][i])
 
 
+def test_resets_take_the_pools_episodes_in_order(short):
+    env, params, venv, reset, step = short
+    obs, state = reset(jax.random.key(0), params)
+    pool = jax.jit(venv.draw_pool, static_argnums=1)(jax.random.key(7), 5, params)
+    assert pool.size == 5 and int(pool.next) == 0
+    # Fresh episodes: at the start, each observation its state's own.
+    np.testing.assert_array_equal(pool.state.t, 0)
+    np.testing.assert_allclose(pool.state.pos, 0.0)
+    for i in range(5):
+        one = pool.state.env(i)
+        np.testing.assert_allclose(env.observation(one, params), pool.obs[i], atol=1e-6)
+    centres = np.asarray(pool.state.obstacles.center)  # (150, 5, 2)
+    take = jax.jit(venv.take)
+    done = jnp.array([True, False, True, False, False, False, True, False])
+    new_obs, new, pool = take(pool, done, obs, state)
+    assert int(pool.next) == 3
+    for env_i, entry in ((0, 0), (2, 1), (6, 2)):
+        np.testing.assert_array_equal(new.obstacles.center[:, env_i], centres[:, entry])
+        np.testing.assert_array_equal(new_obs[env_i], np.asarray(pool.obs)[entry])
+    for i in (1, 3, 4, 5, 7):  # untouched
+        np.testing.assert_array_equal(new.obstacles.center[:, i], state.obstacles.center[:, i])
+        np.testing.assert_array_equal(new_obs[i], obs[i])
+    # Past the last entry the pool starts again from its first.
+    done = jnp.array([False, True, False, True, True, False, False, False])
+    _, again, pool = take(pool, done, new_obs, new)
+    assert int(pool.next) == 1
+    for env_i, entry in ((1, 3), (3, 4), (4, 0)):
+        np.testing.assert_array_equal(again.obstacles.center[:, env_i], centres[:, entry])
+
+
+def test_a_step_from_the_pool_is_the_step_with_the_pools_episodes(short):
+    env, params, venv, reset, step = short
+    obs, state = reset(jax.random.key(0), params)
+    pool = jax.jit(venv.draw_pool, static_argnums=1)(jax.random.key(7), 5, params)
+    step_from = jax.jit(venv.step_from)
+    actions = jnp.tile(jnp.array([[-1.0, 0.3]]), (8, 1))
+    a, b = (obs, state), (obs, state, pool)
+    for t in range(3):
+        a_obs, a_state, a_reward, a_done, a_info = step(jax.random.key(t), a[1], actions, params)
+        b_obs, b_state, b_reward, b_done, b_info, b_pool = step_from(
+            b[2], jax.random.key(t), b[1], actions, params
+        )
+        a, b = (a_obs, a_state), (b_obs, b_state, b_pool)
+        np.testing.assert_array_equal(a_reward, b_reward)
+        np.testing.assert_array_equal(a_done, b_done)
+        np.testing.assert_array_equal(a_info["next_obs"], b_info["next_obs"])
+    assert bool(b_done.all()) and int(b[2].next) == 3  # 8 episodes from a pool of 5
+    centres = np.asarray(pool.state.obstacles.center)
+    for i, entry in enumerate([0, 1, 2, 3, 4, 0, 1, 2]):
+        np.testing.assert_array_equal(b[1].obstacles.center[:, i], centres[:, entry])
+
+
 @pytest.mark.slow
 def test_vmap_over_4096_environments():
     env, params = navjax.make_env("train")

@@ -67,7 +67,7 @@ def one_error_line(err):
 
 def final_state(run_dir):
     cfg = config.load(Path(run_dir) / "config.yaml")
-    _, init, _ = training.programs(cfg)
+    init = training.programs(cfg).init
     return checkpoint.restore(run_dir, jax.eval_shape(init, np.asarray([cfg.seed]))).state
 
 

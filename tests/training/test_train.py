@@ -29,8 +29,10 @@ def trainer():
 
 
 def test_schedule_inside_the_compiled_program(trainer):
-    t, init, _ = trainer
-    rs = training.seed_state(init(jnp.asarray([0])), 0)
+    t = trainer.trainer
+    rs = trainer.init(jnp.asarray([0]))  # the runner's programs: its environments start
+    pool = training.seed_state(trainer.pool(rs.key), 0)  # in the first chunk, from its pool
+    rs, _ = t.start(training.seed_state(rs, 0), pool)
     e_max = t.params.episode_budget
 
     @jax.jit
@@ -52,8 +54,8 @@ def test_schedule_inside_the_compiled_program(trainer):
 
 
 def test_chunk_summary_reports_the_schedule_and_counts(trainer):
-    t, init, chunk = trainer
-    rs, m = chunk(init(jnp.asarray([0])))
+    t, init = trainer.trainer, trainer.init
+    rs, m = trainer.next_chunk(init(jnp.asarray([0])))
     m = training.seed_state(jax.device_get(m), 0)
     # Nothing was NaN or infinite: every quantity checked reports -1.
     first = m.pop("first_nonfinite")
@@ -68,6 +70,15 @@ def test_chunk_summary_reports_the_schedule_and_counts(trainer):
     assert int(m["updates"]) == 50 - 200 // 8 + 1  # one per iteration once learning starts
 
 
+def test_without_a_pool_the_chunk_takes_none():
+    t = train_lib.make_train(smoke(**{"train.reset_pool": 0}))
+    assert t.pool_size == 0 and t.pool(jnp.zeros(2, jnp.uint32)) is None
+    with pytest.raises(ValueError, match="train.reset_pool=0 draws each reset in the chunk"):
+        t.chunk(None, object())
+    # The pool is at most the resets a chunk can have: one per environment and iteration.
+    assert train_lib.make_train(smoke()).pool_size == 8 * (50 + 1)
+
+
 def stored(rs):
     """The transitions in the buffer so far (flashbax keeps them on a time axis)."""
     n = int(rs.env_steps)
@@ -79,9 +90,17 @@ def test_terminal_flags_in_the_buffer():
     # Every episode times out after one step: nothing is terminal, all bootstrap.
     # No updates: the buffer is what is tested, and the programs compile in half the time.
     t = train_lib.make_train(smoke(**{"env.params.max_steps": 1, "train.updates_per_iter": 0}))
-    rs, m = jax.jit(t.chunk)(jax.jit(t.init)(jax.random.key(0)))
+    rs0 = jax.jit(t.init)(jax.random.key(0))
+    pool = jax.jit(t.pool)(rs0.key)
+    rs, m = jax.jit(t.chunk)(rs0, pool)
     exp = stored(rs)
     assert int(m["timeouts"]) == 400 and exp.terminal.max() == 0.0
+    # The 8 first episodes and 400 resets (8 environments x 50 iterations) from a pool
+    # of 408, in order: the last iteration's 8 are its last 8 entries.
+    assert t.pool_size == 408
+    np.testing.assert_array_equal(
+        rs.env_state.obstacles.center, pool.state.obstacles.center[:, 400:]
+    )
     # The stored next observation is the true one, not the next episode's first.
     assert np.abs(exp.next_obs - exp.obs).max() > 0
     # A cylinder 0.15 m from the start: every episode collides at once, all terminal.
@@ -239,7 +258,7 @@ def test_guided_environments_fly_the_plan_follower():
 def test_with_guide_movers_off_the_policy_flies_the_moving_scenes():
     over = {"env.state_space": "plan", "train.guide": 1.0, "train.guide_movers": False}
     t = train_lib.make_train(smoke(**over))
-    rs = jax.jit(t.init)(jax.random.key(0))
+    rs = jax.jit(t.first)(jax.random.key(0))
     obstacles = rs.env_state.obstacles
     assert not np.any(obstacles.velocity)  # the smoke scene stands still
     moving = np.arange(t.local_envs) % 2 == 1

@@ -36,6 +36,10 @@ if os.environ.get("NAVJAX_TEST_XLA_OPT", "fast") != "default":
     _flags += [f for f in TEST_XLA_FLAGS if f.split("=")[0] not in _names]
     os.environ["XLA_FLAGS"] = " ".join(_flags)
 
+    # The training chunk at level 1 (`navjax.training.compiled.chunk_compiler_options`):
+    # at level 0 XLA's CPU backend made NaNs in some updates of programs of two seeds.
+    os.environ.setdefault("NAVJAX_CHUNK_XLA_LEVEL", "1")
+
 from navjax.xla import configure_cache  # noqa: E402
 
 configure_cache()

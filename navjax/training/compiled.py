@@ -6,6 +6,7 @@ from __future__ import annotations
 import collections
 import json
 import math
+import os
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
@@ -53,6 +54,15 @@ class Programs(NamedTuple):
         return self.chunk(rs, self.pool(rs.key))
 
 
+def chunk_compiler_options() -> dict | None:
+    """The chunk's own XLA options: none (XLA's default level 3), or the level that
+    ``NAVJAX_CHUNK_XLA_LEVEL`` names. The tests set 1: at level 0, which they compile
+    their other programs at, XLA's CPU backend turned some updates of the two-seed
+    smoke chunk into NaN (at levels 1 and 3 the same updates are finite)."""
+    level = os.environ.get("NAVJAX_CHUNK_XLA_LEVEL")
+    return {"xla_backend_optimization_level": int(level)} if level else None
+
+
 def programs(cfg: config_lib.Config | Spec) -> Programs:
     """The trainer and the jitted (vmapped-over-seeds) programs of a config. Configs
     with the same `navjax.config.program_identity` share them, so a process compiles a
@@ -73,7 +83,11 @@ def programs(cfg: config_lib.Config | Spec) -> Programs:
         compiler_options=INIT_COMPILER_OPTIONS,
     )
     chunk = stored.Program(
-        counted("train.chunk")(over_seeds(trainer.chunk)), "train.chunk", identity, (0,)
+        counted("train.chunk")(over_seeds(trainer.chunk)),
+        "train.chunk",
+        identity,
+        (0,),
+        compiler_options=chunk_compiler_options(),
     )
     # The pool's draw, like the init, at level 1: it runs once a chunk, in milliseconds.
     pool = stored.Program(

@@ -220,9 +220,9 @@ class _Loop:
         first_state = None if stored else compiled.compiled_ahead(self.init, seeds_array)
         goes_on = not stored or records.goes_on(cfg, self.own, self.total)
         abstract = ahead_lib.abstract(shapes, home)
-        pool = ahead_lib.abstract(self.pool.eval_shape(abstract.key), home)
-        self.run_chunk = self.chunk
-        self.run_pool = self.pool
+        # Read off the state's shapes: a trace of the pool here would hold the chunk back.
+        pool = ahead_lib.abstract(self.trainer.pool_shapes(shapes), home)
+        self.run_chunk, self.run_pool = self.chunk, self.pool
         if goes_on:
             self.run_chunk = compiled.compiled_ahead(self.chunk, abstract, pool)
             # Queued behind the init and the chunk: it compiles once the init has.

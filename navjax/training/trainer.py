@@ -16,10 +16,10 @@ progress, logging and checkpoints.
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any
 
-import flashbax as fbx
 import jax
 import jax.numpy as jnp
 from flax import struct
@@ -31,11 +31,10 @@ from navjax.agents.recurrent import Step
 from navjax.env import COLLISION, SUCCESS, TIMEOUT, VecEnv, VecEnvState
 from navjax.env.reward import reward_coefficients
 from navjax.spec import Spec, resolve
-from navjax.training import curriculum, guide, n_step
+from navjax.training import curriculum, finite, guide, replay
+from navjax.training import pool as pool_lib
 
 DATA_AXIS = "data"
-# The side stream of a chunk's key that draws its episode pool.
-POOL_STREAM = 0x706F6F6C
 
 
 COUNTS = ("episodes", "successes", "collisions", "timeouts", "return_sum", "length_sum")
@@ -89,25 +88,8 @@ class Trainer:
         self.obs_size = self.params.observation_size
         # The learner imitates the guided flights (agent.imitation): the replay marks them.
         self.imitation = bool(a.imitation)
-        # A recurrent learner samples sequences of each environment's steps in order.
         self.recurrent = getattr(self.agent, "recurrent", False)
-        if self.recurrent:
-            length = self.agent.sequence_length
-            self.buffer = fbx.make_trajectory_buffer(
-                add_batch_size=self.local_envs,
-                sample_batch_size=a.batch_size // a.seq_len,
-                sample_sequence_length=length,
-                period=1,
-                min_length_time_axis=length,
-                max_length_time_axis=a.buffer_size // self.local_envs,
-            )
-        else:
-            self.buffer = fbx.make_item_buffer(
-                max_length=math.ceil(a.buffer_size / self.devices),
-                min_length=a.batch_size // self.devices,
-                sample_batch_size=a.batch_size // self.devices,
-                add_batches=True,
-            )
+        self.buffer = replay.make_buffer(a, self.agent, self.local_envs, self.devices)
         # The fresh episodes of a chunk's resets, drawn before it (train.reset_pool): at
         # most one per environment and iteration, the most a chunk can end, and the
         # first episodes of the first chunk.
@@ -230,7 +212,7 @@ class Trainer:
             obs, env_state, reward, done, info, pool = step
         terminal = (done & ~info["truncated"]).astype(jnp.float32)
         transition = Transition(rs.obs, action, reward, info["next_obs"], terminal, demo=demo)
-        buffer, window, memory = self._store(rs, transition, done, carry)
+        buffer, window, memory = replay.store(self, rs, transition, done, carry)
         ep_return = rs.ep_return + reward
         ep_length = rs.ep_length + 1
         outcome = info["outcome"]
@@ -282,63 +264,29 @@ class Trainer:
         memory = rs.memory
         return self.agent.act(rs.agent, memory["carry"], rs.obs, memory["first"], key)
 
-    def _store(self, rs: RunnerState, transition: Transition, done, carry):
-        """This iteration's transitions added to the replay: the buffer, the n-step
-        window and the recurrent memory after them."""
-        window, memory = rs.window, rs.memory
-        if self.recurrent:
-            step = Step(
-                *transition[:5],
-                done=done.astype(jnp.float32),
-                first=memory["first"],
-                carry=memory["carry"],
-            )
-            buffer = self.buffer.add(rs.buffer, jax.tree.map(lambda x: x[:, None], step))
-            memory = {"carry": carry, "first": done.astype(jnp.float32)}
-        elif self.cfg.agent.n_step > 1:
-            a = self.cfg.agent
-            window, transition = n_step.push(window, transition, done, a.n_step, a.gamma)
-            # The window is full from the n-th iteration on. Before, the write does not
-            # count: the buffer's index stays, and the next write overwrites it (a
-            # lax.cond around the add would copy the whole buffer every iteration).
-            full = rs.iteration >= self.cfg.agent.n_step - 1
-            added = self.buffer.add(rs.buffer, transition)
-            buffer = added.replace(
-                current_index=jnp.where(full, added.current_index, rs.buffer.current_index),
-                is_full=jnp.where(full, added.is_full, rs.buffer.is_full),
-            )
-        else:
-            buffer = self.buffer.add(rs.buffer, transition)
-        return buffer, window, memory
-
     # A chunk and the whole run -------------------------------------------------------
     def pool(self, key_data: jnp.ndarray):
         """The fresh episodes for the chunk that starts from a state with this key
         (`RunnerState.key`; with several devices, a leading (devices,) axis): an
-        `navjax.env.EpisodePool` of ``pool_size``, or None without one. A side stream
-        of the key, which the chunk goes on splitting as it did."""
+        `navjax.env.EpisodePool` of ``pool_size`` (`navjax.training.pool`), or None."""
         if not self.pool_size:
             return None
-
-        def draw(k):
-            key = jax.random.fold_in(jax.random.wrap_key_data(k), POOL_STREAM)
-            return self.venv.draw_pool(key, self.pool_size, self.params)
-
+        draw = functools.partial(pool_lib.draw, self.venv, self.params, self.pool_size)
         return draw(key_data) if self.axis is None else self._local(draw)(key_data)
 
-    def first(self, key: jax.Array) -> RunnerState:
-        """The state the first iteration sees: the init's, with a pool its environments
-        started from the first chunk's pool (one device)."""
-        rs = self._init(key, None)
-        return rs if not self.pool_size else self.start(rs, self.pool(rs.key))[0]
+    def pool_shapes(self, state):
+        """`pool`'s output's shapes for a state of these shapes, without a trace."""
+        return pool_lib.shapes(self.pool_size, state) if self.pool_size else None
 
     def start(self, rs: RunnerState, pool):
-        """``rs`` with every environment on the pool's next episode where no iteration
-        has run yet (a fresh run's state, whose environments hold zeros until then), and
-        the pool after; ``rs`` as it is otherwise. One device's share."""
-        fresh = jnp.broadcast_to(rs.iteration == 0, (self.local_envs,))
-        obs, env_state, pool = self.venv.take(pool, fresh, rs.obs, rs.env_state)
-        return rs.replace(obs=obs, env_state=env_state), pool
+        """`navjax.training.pool.start`: a fresh run's environments on their episodes."""
+        return pool_lib.start(self.venv, rs, pool)
+
+    def first(self, key: jax.Array) -> RunnerState:
+        """The state the first iteration sees (one device): the init's, its
+        environments started from the first chunk's pool."""
+        rs = self._init(key, None)
+        return rs if not self.pool_size else self.start(rs, self.pool(rs.key))[0]
 
     def _local(self, fn):
         """``fn`` of one device's share, over the leading (devices,) axis of its
@@ -421,16 +369,7 @@ class Trainer:
         eps = reward_coefficients(rs.episode, self.params)
         summary.update(eps1=eps[0], eps2=eps[1], eps3=eps[2])
         summary.update(env_steps=rs.env_steps, episode=rs.episode)
-        # Each check below is one reduction over many arrays stacked together: a
-        # reduction per metric and per leaf of the state cost a compiled kernel each.
-        names = list(per_iter)
-        first = {}
-        if names:
-            bad = updated & ~jnp.isfinite(jnp.stack([per_iter[k] for k in names]))
-            at = jnp.where(bad.any(axis=1), jnp.argmax(bad, axis=1), -1).astype(jnp.int32)
-            first.update({k: at[i] for i, k in enumerate(names)})
-        for name, part in _state_parts(rs.agent).items():
-            first[name] = jnp.where(_all_finite(part), -1, iters - 1).astype(jnp.int32)
+        first = finite.first_nonfinite(per_iter, updated, rs.agent, iters)
         summary["first_nonfinite"] = first
         return rs, summary
 
@@ -439,25 +378,6 @@ class Trainer:
         stacked (num_chunks, ...). ``max_episodes`` is applied by the command only."""
         rs = self.init(key)
         return jax.lax.scan(lambda rs, _: self.chunk(rs), rs, None, self.num_chunks)
-
-
-def _state_parts(agent_state) -> dict[str, Any]:
-    """The fields of a learner's state that hold floating-point arrays, by name."""
-    import dataclasses
-
-    parts = {}
-    for f in dataclasses.fields(agent_state):
-        value = getattr(agent_state, f.name)
-        if any(jnp.issubdtype(x.dtype, jnp.floating) for x in jax.tree.leaves(value)):
-            parts[f.name] = value
-    return parts
-
-
-def _all_finite(tree) -> jnp.ndarray:
-    """Whether every floating-point value in ``tree`` is finite, (): one check over all
-    its leaves laid end to end."""
-    leaves = [x.ravel() for x in jax.tree.leaves(tree) if jnp.issubdtype(x.dtype, jnp.floating)]
-    return jnp.isfinite(jnp.concatenate(leaves)).all()
 
 
 def make_train(cfg: config_lib.Config | Spec) -> Trainer:

@@ -488,11 +488,7 @@ def test_resume_before_the_first_checkpoint_starts_over(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.bits
 def test_several_seeds_in_one_run(reference, tmp_path):
-    # At XLA's level 0 (the other tests'), the two-seed program of the smoke config, whose
-    # resets take their episodes from a pool, makes one seed's first updates NaN, and at
-    # levels 1 and 3 does not: hence level 1, in a process of its own.
     result = training.train(smoke(tmp_path), seeds=[0, 1], **quiet())
     run = result.run_dir
     assert json.loads((run / "run.json").read_text()) == {"seeds": [0, 1]}

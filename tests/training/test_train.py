@@ -70,9 +70,21 @@ def test_chunk_summary_reports_the_schedule_and_counts(trainer):
     assert int(m["updates"]) == 50 - 200 // 8 + 1  # one per iteration once learning starts
 
 
+def test_the_pools_shapes_are_read_off_the_state(trainer):
+    """What the runner compiles the chunk for, before the pool's program has traced."""
+    for seeds in ([0], [0, 1]):
+        state = jax.eval_shape(trainer.init, jnp.asarray(seeds))
+        drawn = jax.eval_shape(trainer.pool, state.key)
+        read = trainer.trainer.pool_shapes(state)
+        assert jax.tree.structure(read) == jax.tree.structure(drawn)
+        for a, b in zip(jax.tree.leaves(read), jax.tree.leaves(drawn), strict=True):
+            assert (a.shape, a.dtype) == (b.shape, b.dtype)
+
+
 def test_without_a_pool_the_chunk_takes_none():
     t = train_lib.make_train(smoke(**{"train.reset_pool": 0}))
     assert t.pool_size == 0 and t.pool(jnp.zeros(2, jnp.uint32)) is None
+    assert t.pool_shapes(jax.eval_shape(t.init, jax.random.key(0))) is None
     with pytest.raises(ValueError, match="train.reset_pool=0 draws each reset in the chunk"):
         t.chunk(None, object())
     # The pool is at most the resets a chunk can have: one per environment and iteration.

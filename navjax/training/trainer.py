@@ -4,14 +4,16 @@
 ``jax.jit`` compiles whole and ``jax.vmap`` runs for several seeds at once. Inside, a
 ``lax.scan`` over iterations of
 
-    act with the current policy in num_envs vmapped environments (auto-reset)
+    act with the current policy in num_envs vmapped environments (auto-reset, the
+    fresh episodes taken from the chunk's pool, `navjax.training.pool`)
     -> add the transitions to the replay buffer (flashbax, in device memory)
     -> updates_per_iter gradient updates on sampled batches,
 
 with the episode counter E carried in the state and passed to the environment, whose
 traced schedule functions turn it into the reward coefficients. The host sees the run
 in chunks (``Trainer.chunk``: a scan of ``iters_per_chunk`` iterations per call) for
-progress, logging and checkpoints.
+progress, logging and checkpoints; the runner draws each chunk's pool with a program of
+its own (``Trainer.pool``) before it.
 """
 
 from __future__ import annotations

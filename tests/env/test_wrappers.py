@@ -98,10 +98,16 @@ def test_only_finished_environments_reset():
         np.testing.assert_allclose(obs[i], info["next_obs"][i])
 
 
-def test_resets_take_the_pools_episodes_in_order(short):
+@pytest.fixture(scope="module")
+def pool(short):
+    """A pool of 5 fresh episodes of the short environments, drawn once."""
+    env, params, venv, reset, step = short
+    return jax.jit(venv.draw_pool, static_argnums=1)(jax.random.key(7), 5, params)
+
+
+def test_resets_take_the_pools_episodes_in_order(short, pool):
     env, params, venv, reset, step = short
     obs, state = reset(jax.random.key(0), params)
-    pool = jax.jit(venv.draw_pool, static_argnums=1)(jax.random.key(7), 5, params)
     assert pool.size == 5 and int(pool.next) == 0
     # Fresh episodes: at the start, each observation its state's own.
     np.testing.assert_array_equal(pool.state.t, 0)
@@ -128,10 +134,9 @@ def test_resets_take_the_pools_episodes_in_order(short):
         np.testing.assert_array_equal(again.obstacles.center[:, env_i], centres[:, entry])
 
 
-def test_a_step_from_the_pool_is_the_step_with_the_pools_episodes(short):
+def test_a_step_from_the_pool_is_the_step_with_the_pools_episodes(short, pool):
     env, params, venv, reset, step = short
     obs, state = reset(jax.random.key(0), params)
-    pool = jax.jit(venv.draw_pool, static_argnums=1)(jax.random.key(7), 5, params)
     step_from = jax.jit(venv.step_from)
     actions = jnp.tile(jnp.array([[-1.0, 0.3]]), (8, 1))
     a, b = (obs, state), (obs, state, pool)

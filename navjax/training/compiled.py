@@ -16,6 +16,7 @@ from navjax import ahead as ahead_lib
 from navjax import config as config_lib
 from navjax import stored
 from navjax.spec import Spec, resolve
+from navjax.training.errors import BadInput
 from navjax.training.trainer import Trainer
 from navjax.xla import counted, watch_lowerings
 
@@ -60,7 +61,11 @@ def chunk_compiler_options() -> dict | None:
     their other programs at, XLA's CPU backend turned some updates of the two-seed
     smoke chunk into NaN (at levels 1 and 3 the same updates are finite)."""
     level = os.environ.get("NAVJAX_CHUNK_XLA_LEVEL")
-    return {"xla_backend_optimization_level": int(level)} if level else None
+    if not level:
+        return None
+    if level not in ("0", "1", "2", "3"):
+        raise BadInput(f"NAVJAX_CHUNK_XLA_LEVEL={level!r}: expected an XLA level, 0 to 3")
+    return {"xla_backend_optimization_level": int(level)}
 
 
 def programs(cfg: config_lib.Config | Spec) -> Programs:

@@ -94,10 +94,9 @@ def train(
         seeds = [int(s) for s in seeds]
         if not seeds or len(set(seeds)) != len(seeds) or min(seeds) < 0:
             raise ValueError(f"seeds={seeds} must be distinct non-negative integers")
-    start = None
+    # Before the run folder is made: bad program settings or a bad source leave nothing.
+    init, start = compiled.programs(spec).init, None
     if init_from is not None and not resume:
-        # Before the run folder is made: a source that does not fit leaves nothing behind.
-        init = compiled.programs(spec).init
         n = 1 if seeds is None else len(seeds)
         abstract = init.eval_shape(jnp.asarray(seeds or [cfg.seed]))
         start = learner_from(init_from, abstract, n, say, warn)

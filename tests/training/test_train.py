@@ -81,6 +81,19 @@ def test_the_pools_shapes_are_read_off_the_state(trainer):
             assert (a.shape, a.dtype) == (b.shape, b.dtype)
 
 
+def test_the_chunks_own_xla_level(monkeypatch):
+    from navjax.training import compiled
+    from navjax.training.errors import BadInput
+
+    monkeypatch.setenv("NAVJAX_CHUNK_XLA_LEVEL", "1")
+    assert compiled.chunk_compiler_options() == {"xla_backend_optimization_level": 1}
+    monkeypatch.delenv("NAVJAX_CHUNK_XLA_LEVEL")
+    assert compiled.chunk_compiler_options() is None
+    monkeypatch.setenv("NAVJAX_CHUNK_XLA_LEVEL", "fast")
+    with pytest.raises(BadInput, match=r"NAVJAX_CHUNK_XLA_LEVEL='fast': expected an XLA level"):
+        compiled.chunk_compiler_options()
+
+
 def test_without_a_pool_the_chunk_takes_none():
     t = train_lib.make_train(smoke(**{"train.reset_pool": 0}))
     assert t.pool_size == 0 and t.pool(jnp.zeros(2, jnp.uint32)) is None

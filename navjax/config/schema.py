@@ -103,10 +103,10 @@ class TrainConfig:
     penalty_steps: int = 0
     updates_per_iter: int = 2
     iters_per_chunk: int = 500
-    # ours: the fresh episodes of a chunk's auto-resets are drawn before it, this many
-    # (at most num_envs x iters_per_chunk), by a program of their own, and taken in
-    # order; a chunk that ends more episodes starts the pool again. 0: each reset draws
-    # its episode inside the chunk.
+    # ours: the fresh episodes of a chunk's auto-resets (and of a fresh run's first
+    # episodes) are drawn before it, this many (at most num_envs x (iters_per_chunk + 1)),
+    # by a program of their own, and taken in order; a chunk that ends more episodes
+    # starts the pool again. 0: each reset draws its episode inside the chunk.
     reset_pool: int = 512
     # Checkpoint every this many chunks (and always at the end); 0: only at the end.
     checkpoint_every: int = 20

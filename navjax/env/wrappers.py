@@ -14,7 +14,7 @@ when no episode ended). Every finished environment gets its own fresh episode.
 
 A training chunk takes its fresh episodes from an `EpisodePool` drawn ahead instead
 (`VecEnv.draw_pool`, `VecEnv.step_from`): a gather, so the chunk's program holds no
-scene draw, which took about a fifth of its compilation.
+scene draw (a quarter of its XLA kernels), and the draw compiles once, in the pool's.
 
 The batched state is a `VecEnvState`: obstacle arrays slot-major, (N, num_envs[, 2]),
 every other field env-major; the LiDAR loops over obstacles, and this layout saves it a

@@ -114,7 +114,7 @@ class Trainer:
         agent = self.agent.init(k_agent, self.obs_size, 2)
         if self.pool_size:
             # The environments start in the first chunk, from its pool (`start`): the
-            # init holds no scene draw, which took most of its compilation.
+            # init holds no scene draw, which took half of its compilation.
             shapes = jax.eval_shape(self.venv.reset, k_env, self.params)
             obs, env_state = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
         else:

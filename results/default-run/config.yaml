@@ -35,12 +35,23 @@ agent:
   critic_bins: 0
   value_min: -500.0
   value_max: 1500.0
+  gru: 0
+  seq_len: 16
+  burn_in: 8
+  imitation: 0.0
+  imitation_filter: true
 train:
   total_env_steps: 2000000
   max_episodes: 0
   learning_starts: 5000
+  guide: 0.0
+  guide_steps: 0
+  guide_movers: true
+  penalty_from: 1.0
+  penalty_steps: 0
   updates_per_iter: 2
   iters_per_chunk: 500
+  reset_pool: 512
   checkpoint_every: 20
   eval_episodes: 1000
   eval_scenario: train

@@ -361,6 +361,11 @@ class Trainer:
 
         start = None if pool is None else pool.next
         (rs, _), per_iter = jax.lax.scan(body, (rs, start), None, iters)
+        return rs, self._summary(rs, per_iter)
+
+    def _summary(self, rs: RunnerState, per_iter: dict) -> dict:
+        """A chunk's summary from its iterations' statistics (iters,) and its final state."""
+        iters = self.cfg.train.iters_per_chunk
         updated = per_iter.pop("updated")
         n_upd = updated.sum()
         summary = {k: per_iter.pop(k).sum() for k in COUNTS}
@@ -371,9 +376,8 @@ class Trainer:
         eps = reward_coefficients(rs.episode, self.params)
         summary.update(eps1=eps[0], eps2=eps[1], eps3=eps[2])
         summary.update(env_steps=rs.env_steps, episode=rs.episode)
-        first = finite.first_nonfinite(per_iter, updated, rs.agent, iters)
-        summary["first_nonfinite"] = first
-        return rs, summary
+        summary["first_nonfinite"] = finite.first_nonfinite(per_iter, updated, rs.agent, iters)
+        return summary
 
     def __call__(self, key: jax.Array) -> tuple[RunnerState, dict]:
         """The whole run as one pure function: the final state and per-chunk summaries

@@ -49,46 +49,34 @@ def each_alone(per_iter, updated, agent, iters):
 
 
 def checks(per_iter, updated, agent, iters):
+    """The chunk's NaN checks as VARIANT has them."""
     if VARIANT in ("nofinite", "nostart-nofinite"):
-        return None
+        return {}
     if VARIANT == "nostatecheck":
         return metric_check(per_iter, updated)
     if VARIANT == "nometriccheck":
-        return finite.first_nonfinite({}, updated, agent, iters)
+        return FIRST_NONFINITE({}, updated, agent, iters)
     if VARIANT == "zerosum-nostack":
         return each_alone(per_iter, updated, agent, iters)
-    return finite.first_nonfinite(per_iter, updated, agent, iters)
+    return FIRST_NONFINITE(per_iter, updated, agent, iters)
+
+
+FIRST_NONFINITE = finite.first_nonfinite
 
 
 class Variant(Trainer):
+    def start(self, rs, pool):
+        if VARIANT in ("nostart", "nostart-nofinite"):
+            return rs, pool
+        return super().start(rs, pool)
+
     def _chunk(self, rs, pool=None):
-        iters = self.cfg.train.iters_per_chunk
-        if VARIANT not in ("nostart", "nostart-nofinite"):
-            rs, pool = self.start(rs, pool)
-
-        def body(carry, _):
-            rs, taken = carry
-            rs, here, stats = self._iteration(rs, pool.replace(next=taken))
-            return (rs, here.next), stats
-
         if VARIANT == "carry":
-            return self._carried(rs, pool, iters)
-        (rs, _), per_iter = jax.lax.scan(body, (rs, pool.next), None, iters)
-        if VARIANT == "bare":
-            return rs, {}
-        updated = per_iter.pop("updated")
-        n_upd = updated.sum()
-        summary = {k: per_iter.pop(k).sum() for k in COUNTS}
-        weight = updated / jnp.maximum(n_upd, 1)
-        summary.update({k: jnp.where(updated, v * weight, 0.0).sum() for k, v in per_iter.items()})
-        summary["updates"] = n_upd * self.cfg.train.updates_per_iter
-        eps = reward_coefficients(rs.episode, self.params)
-        summary.update(eps1=eps[0], eps2=eps[1], eps3=eps[2])
-        summary.update(env_steps=rs.env_steps, episode=rs.episode)
-        first = checks(per_iter, updated, rs.agent, iters)
-        if first is not None:
-            summary["first_nonfinite"] = first
-        return rs, summary
+            return self._carried(*self.start(rs, pool), self.cfg.train.iters_per_chunk)
+        return super()._chunk(rs, pool)
+
+    def _summary(self, rs, per_iter):
+        return {} if VARIANT == "bare" else super()._summary(rs, per_iter)
 
 
 def _carried(self, rs, pool, iters):
@@ -134,6 +122,7 @@ def main():
     configure_cpu()
     if VARIANT in ("zerosum", "zerosum-nostack"):
         finite.all_finite = zero_sums
+    finite.first_nonfinite = checks
     trainer = Variant(resolve(config_lib.load("configs/fast.yaml")))
     rs = jax.eval_shape(lambda: trainer.init(jax.random.key(0)))
     pool = jax.eval_shape(trainer.pool, rs.key)

@@ -661,3 +661,22 @@ def test_the_imitation_suites_table_is_its_records(label, run, record):
     for seed in (0, 1):
         assert (row := _suites_row(label, seed, got[f"seed{seed}"])) in text, row
         assert f"results/guide/{run}/seed{seed}" in json.dumps(flown)
+
+
+def test_the_default_to_the_carrot_table_is_the_record():
+    """docs/generalisation.md's table of the current default flown to the carrot: its
+    held-out and paper means and three families, from the record."""
+    got = _plan_record("generalise-default-carrot.json")
+    text = (ROOT / "docs" / "generalisation.md").read_text()
+    for name in ("default-run", "default-run, to the carrot"):
+        d = got[name]
+        held = sum(d[n]["Rs"] for n in d if n.startswith("heldout/")) / 10
+        paper = sum(d[n]["Rs"] for n in d if n.startswith(("density-", "dynamic-"))) / 10
+        cup, wall, rooms = (d[f"heldout/{n}"] for n in ("cup-wide", "wall-tilted", "rooms-turned"))
+        row = (
+            f"| {name} | {held:.1f} ({_share(d):.0f}) | {paper:.1f} | "
+            f"{cup['Rs']:.1f} / {cup['Rl']:.1f} | {wall['Rs']:.1f} | {rooms['Rs']:.1f} |"
+        )
+        assert row in text, row
+    # The default's own row is the README's.
+    assert "| default-run | 27.9 (28) | 94.2 |" in (ROOT / "README.md").read_text()

@@ -6,7 +6,8 @@ compiles helps the next:
 1. imports: ``python -X importtime -c "import navjax.train"``, the time each heavy
    dependency takes within it, and alone in a fresh process; and the best wall-clock of
    ``--repeats`` plain ``python -c "import navjax.train"`` runs, less the interpreter's
-   own start.
+   own start, once with the process ending as Python ends it and once ended at once
+   (``os._exit``): the interpreter's shutdown after JAX is paid at a command's end.
 2. programs: each program a run compiles (the init, the chunk, the evaluation) traced,
    lowered and compiled one after the other, with the size of its StableHLO and the
    numbers of kernels and of loops XLA made of it; once with an empty compilation cache
@@ -14,8 +15,10 @@ compiles helps the next:
    becomes a load).
 3. the command: ``python -m navjax.train --config C`` for ``--chunks`` chunks (no stop
    at a target), empty and warm cache, ``--repeats`` times: the seconds before the
-   runner starts (imports, config), the first chunk (compilation included) and the
-   median of the last half of the chunks (each less the evaluations after it).
+   runner starts (imports, config; to summary.json's ``started_at``), the first chunk
+   (compilation included), the median of the last half of the chunks (each less the
+   evaluations after it), and the seconds after the runner's clock (the machine's
+   matmul measurement, the exit).
 
     python benchmarks/startup.py                           # configs/fast.yaml
     python benchmarks/startup.py --config configs/ours.yaml --repeats 5 --chunks 6
@@ -129,9 +132,13 @@ def measure_imports(repeats: int) -> dict:
     except SystemExit:  # a navjax whose runner has no such function
         sink = None
     interpreter = wall("pass")
+    # The same, each process ended at once (os._exit): the imports without the
+    # interpreter's shutdown after them, which a command pays at its end, not its start.
+    quick = wall("import os; os._exit(0)")
     return {
         "tensorboardx_in_sink_s": sink,
         "navjax_train_s": wall("import navjax.train") - interpreter,
+        "navjax_train_no_exit_s": wall("import navjax.train, os; os._exit(0)") - quick,
         "navjax_s": wall("import navjax") - interpreter,
         "importtime_navjax_train_s": inside.get("navjax.train"),
         "interpreter_s": interpreter,
@@ -351,11 +358,15 @@ def command_once(config: str, steps: int, work: Path, cache: str, name: str) -> 
         f"train.total_env_steps={steps}",
         "train.target_success=0",
     ]
-    t0 = time.perf_counter()
+    t0, launched = time.perf_counter(), time.time()
     _run(cmd, _env(cache))
     wall = time.perf_counter() - t0
     run = work / name
     summary = json.loads((run / "summary.json").read_text())
+    # From summary.json's started_at; an older navjax: all the seconds outside the clock.
+    before = summary["started_at"] - launched if "started_at" in summary else None
+    if before is None:
+        before = wall - summary["total_seconds"]
     records = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
     # A chunk's own seconds: its clock less the evaluations that followed it.
     ends = [r["time_s"] for r in records]
@@ -366,7 +377,8 @@ def command_once(config: str, steps: int, work: Path, cache: str, name: str) -> 
     later = statistics.median(own[len(own) // 2 :])
     return {
         "wall_s": wall,
-        "before_runner_s": wall - summary["total_seconds"],
+        "before_runner_s": before,
+        "after_runner_s": wall - before - summary["total_seconds"],
         "first_chunk_s": own[0],
         "later_chunks_s": own[1:],
         "later_chunk_median_s": later,
@@ -387,7 +399,8 @@ def measure_command(config: str, chunks: int, repeats: int) -> dict:
             cache = str(Path(work) / "cache")
             for label, got in runs.items():
                 got.append(command_once(config, steps, Path(work), cache, f"{label}-{i}"))
-    fields = ("wall_s", "before_runner_s", "first_chunk_s", "later_chunk_median_s")
+    fields = ("wall_s", "before_runner_s", "after_runner_s", "first_chunk_s")
+    fields += ("later_chunk_median_s",)
     out = {}
     for label, got in runs.items():
         out[label] = {
@@ -416,7 +429,9 @@ def tables(record: dict) -> str:
         lines += [
             f"imports: `import navjax.train` {imp['navjax_train_s']:.2f} s, `import navjax` "
             f"{imp['navjax_s']:.2f} s (best of {record['repeats']}, interpreter start "
-            f"{imp['interpreter_s']:.2f} s taken off)",
+            f"{imp['interpreter_s']:.2f} s taken off; each process ending as Python does)",
+            f"`import navjax.train` with its process ended at once (`os._exit`): "
+            f"{_s(imp.get('navjax_train_no_exit_s'))} s",
             "",
             "| module | in `import navjax.train` (s) | alone (s) |",
             "| --- | ---: | ---: |",
@@ -452,18 +467,19 @@ def tables(record: dict) -> str:
         lines += [
             f"| `python -m navjax.train --config {record['config']}` | cache | before the "
             "runner (s) | first chunk (s) | later chunk, median (s) | first less later (s) | "
-            "wall (s) |",
-            "| --- | --- | ---: | ---: | ---: | ---: | ---: |",
+            "after the runner (s) | wall (s) |",
+            "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |",
         ]
 
         def spread(v):
             return f"{v['median']:.2f} [{v['min']:.2f}, {v['max']:.2f}]"
 
         for label, r in cmd.items():
+            after = spread(r["after_runner_s"]) if "after_runner_s" in r else "-"
             lines.append(
                 f"| {record['chunks']} chunks | {label} | {spread(r['before_runner_s'])} | "
                 f"{spread(r['first_chunk_s'])} | {spread(r['later_chunk_median_s'])} | "
-                f"{spread(r['first_less_later_s'])} | {spread(r['wall_s'])} |"
+                f"{spread(r['first_less_later_s'])} | {after} | {spread(r['wall_s'])} |"
             )
         lines.append(f"\n(median [min, max] of {record['repeats']} runs of the command)")
     return "\n".join(lines)

@@ -41,6 +41,16 @@ ROOT = Path(__file__).resolve().parents[1]
 LEVELS = (90, 95)
 
 
+def start_up(summary: dict, launched: float, wall: float) -> float:
+    """Seconds from the command's launch (Unix time ``launched``) to the runner's clock
+    starting: from ``started_at`` in its summary.json. A navjax without it (an older
+    checkout) gives the command's seconds outside the runner's clock instead, which
+    also hold the process's end (the matmul measurement after the run, the exit)."""
+    if "started_at" in summary:
+        return summary["started_at"] - launched
+    return wall - summary["total_seconds"]
+
+
 def run_one(config: str, seed: int, work: Path, args, label=None, extra=()) -> dict:
     label = label or Path(config).stem
     name = f"{label}-seed{seed}"
@@ -67,7 +77,7 @@ def run_one(config: str, seed: int, work: Path, args, label=None, extra=()) -> d
         for var in list(env):
             if var.startswith(("JAX_COMPILATION_CACHE", "JAX_PERSISTENT_CACHE")):
                 del env[var]
-    t0 = time.perf_counter()
+    t0, launched = time.perf_counter(), time.time()
     proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
     wall = time.perf_counter() - t0
     if proc.returncode != 0:
@@ -79,7 +89,7 @@ def run_one(config: str, seed: int, work: Path, args, label=None, extra=()) -> d
         records = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
     except (OSError, ValueError) as err:
         raise SystemExit(f"error: {name}: cannot read its run folder {str(run)!r}: {err}") from None
-    startup = wall - summary["total_seconds"]
+    startup = start_up(summary, launched, wall)
     curve = [
         (startup + r["heldout_at_s"], r["env_steps"], r["heldout_Rs"])
         for r in records
@@ -96,6 +106,7 @@ def run_one(config: str, seed: int, work: Path, args, label=None, extra=()) -> d
         "overrides": [*args.set, *extra],
         "wall_s": wall,
         "startup_s": startup,
+        "after_runner_s": wall - startup - summary["total_seconds"],
         "first_chunk_s": summary["first_chunk_seconds"],
         "seconds_to": {k: v[0] for k, v in to.items()},
         "env_steps_to": {k: v[1] for k, v in to.items()},

@@ -263,4 +263,6 @@ def _write(args, cfg, result) -> None:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from navjax import shutdown
+
+    shutdown.exit(main())

@@ -129,4 +129,6 @@ _SCENE_PARAMS = (
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from navjax import shutdown
+
+    shutdown.exit(main())

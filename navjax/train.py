@@ -125,4 +125,6 @@ def run(
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from navjax import shutdown
+
+    shutdown.exit(main())

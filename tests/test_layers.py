@@ -16,6 +16,7 @@ LAYERS = {
     "navjax.storage": 0,
     "navjax.cluster": 0,
     "navjax.coordinator": 0,
+    "navjax.shutdown": 0,
     "navjax.env": 1,
     "navjax.mjx": 1,
     "navjax.agents": 2,

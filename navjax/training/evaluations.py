@@ -213,12 +213,15 @@ def finish(spec: Spec, trainer, run_dir, seeds, rs, records, elapsed, say, confi
             _say_result(say, cfg, final["eval"], f"seed {seed}: " if len(seeds) > 1 else "")
         summaries.append(summary)
     total = elapsed()
+    # The Unix time the run's clock read zero at: the runner's start, unless resumed.
+    started_at = time.time() - total
     # About a second, after the clock: figures come with it. Runs that end within a
     # minute of each other on one machine (sweeps, notebooks, the tests) share one
     # measurement; the machine's speed can change within minutes.
     where = machine(max_age_s=MACHINE_MAX_AGE_S)
     for i, summary in enumerate(summaries):
         summary["total_seconds"] = total
+        summary["started_at"] = started_at
         summary["machine"] = where
         write_json(seed_dir(run_dir, seeds, i) / "summary.json", summary)
     return summaries

@@ -111,4 +111,6 @@ if __name__ == "__main__":
     from navjax.xla import configure_cpu
 
     configure_cpu()
-    sys.exit(main())
+    from navjax import shutdown  # as the command ends
+
+    shutdown.exit(main())

@@ -12,6 +12,7 @@ import pickle
 import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import jax
@@ -71,7 +72,9 @@ def final_state(run):
 def reference(tmp_path_factory):
     """An uninterrupted run of CHUNKS chunks."""
     tmp = tmp_path_factory.mktemp("reference")
+    began = time.time()
     result = training.train(smoke(tmp), **quiet())
+    result.timed = (began, time.time())
     return result
 
 
@@ -108,6 +111,10 @@ def test_the_run_folder(reference):
     assert policy(np.zeros(83, np.float32)).shape == (2,)
     summary = json.loads((run / "summary.json").read_text())
     assert summary["chunks"] == CHUNKS and summary["seeds_in_program"] == 1
+    # The clock's start in Unix time: after the call began, its seconds before the end.
+    began, ended = reference.timed
+    assert began < summary["started_at"] < summary["started_at"] + summary["total_seconds"] < ended
+    assert summary["started_at"] + reference.records[0][0]["time_s"] < ended
     assert summary["machine"]["cores"] >= 1 and summary["machine"]["matmul_gflops"] > 0
     ev = summary["eval"]
     assert ev["episodes"] == 10 and ev["eval_seed"] == 1_000_003

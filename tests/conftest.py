@@ -1,6 +1,7 @@
 """Shared test settings: a CPU-friendly hypothesis profile, and a loader for the
 scripts of benchmarks/."""
 
+import gc
 import importlib.util
 import os
 import tempfile
@@ -234,3 +235,11 @@ if _REPORT:
                 json.dump(_by_test, f, indent=1)
             with open(os.path.join(_REPORT, f"programs-{os.getpid()}.json"), "w") as f:
                 json.dump(_by_program, f, indent=1)
+
+
+def pytest_unconfigure(config):
+    # A pytest process ends as navjax's commands do (`navjax.shutdown`): its objects
+    # frozen first, so that the exit does not walk them with the garbage collector.
+    # NAVJAX_TEST_EXIT_FREEZE=0 leaves Python's own exit (docs/tests.md measures both).
+    if os.environ.get("NAVJAX_TEST_EXIT_FREEZE", "1") != "0":
+        gc.freeze()

@@ -363,9 +363,11 @@ def command_once(config: str, steps: int, work: Path, cache: str, name: str) -> 
     wall = time.perf_counter() - t0
     run = work / name
     summary = json.loads((run / "summary.json").read_text())
-    # From summary.json's started_at; an older navjax: all the seconds outside the clock.
-    before = summary["started_at"] - launched if "started_at" in summary else None
-    if before is None:
+    # To summary.json's started_at (as time_to_success.start_up; this file stays whole to
+    # run in older checkouts, whose summaries lack it: all the seconds outside the clock).
+    if "started_at" in summary:
+        before = summary["started_at"] - launched
+    else:
         before = wall - summary["total_seconds"]
     records = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
     # A chunk's own seconds: its clock less the evaluations that followed it.

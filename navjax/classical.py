@@ -40,7 +40,10 @@ from navjax.env.follower import FOLLOWER_NUMBERS, follow, steer
 from navjax.env.lidar import beam_angles
 from navjax.env.observation import goal_index, observation_scales
 from navjax.env.params import observation_size
-from navjax.env.plan import PLAN_DIRECTIONS
+from navjax.env.plan import PLAN_DIRECTIONS, check_plan
+
+# The plan's fields that `plan_follower` takes beside its numbers.
+PLAN_FIELDS = ("plan_cells", "plan_sweeps", "plan_window", "plan_inflate", "plan_inflate_cost")
 
 GO, FOLLOW = 0, 1
 # Fields that `bug` sets from the params, not from its numbers.
@@ -143,6 +146,19 @@ class Bug:
         return steer(self.angles, beams, target, self.turn_gain, self.slow_turn, self.slow_ahead)
 
 
+def _plan_value(name: str, value, params: EnvParams):
+    """A plan field's value as its type in ``params``; ValueError where it is not."""
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"plan_follower: {name}={value!r} is not a number") from None
+    if isinstance(getattr(params, name), int):
+        if not number.is_integer():
+            raise ValueError(f"plan_follower: {name}={value!r} must be a whole number")
+        return int(number)
+    return number
+
+
 def _numbers(who: str, numbers: dict, names) -> dict:
     """``numbers`` as floats; ValueError naming the first that ``who`` does not have."""
     unknown = sorted(set(numbers) - set(names))
@@ -185,6 +201,7 @@ class PlanFollower:
     num_beams: int = struct.field(pytree_node=False, default=25)
     state_space: str = struct.field(pytree_node=False, default="plan")
     name: str = struct.field(pytree_node=False, default="plan follower")
+    env_fields: tuple = struct.field(pytree_node=False, default=())  # the plan's, by name
 
     def __call__(self, obs: jnp.ndarray) -> jnp.ndarray:
         """Actions (..., 2) for observations (..., 100)."""
@@ -198,12 +215,17 @@ class PlanFollower:
 
 def plan_follower(params: EnvParams, **numbers) -> PlanFollower:
     """The plan follower for ``params`` (``state_space="plan"``); ``numbers`` override
-    keep, push, turn_gain, slow_turn and slow_ahead by name."""
+    keep, push, turn_gain, slow_turn and slow_ahead by name, and the plan's own fields
+    (`PLAN_FIELDS`), which it then flies under, as a policy flies under its run's."""
     if params.state_space != "plan":
         raise ValueError(f"plan_follower reads state_space='plan', not {params.state_space!r}")
+    plan = {k: _plan_value(k, numbers.pop(k), params) for k in PLAN_FIELDS if k in numbers}
+    checked = params.replace(**plan)
+    check_plan(checked, "plan_follower")  # as the environment checks them
     return PlanFollower(
         scales=observation_scales(params),
         angles=beam_angles(params),
         num_beams=int(params.num_beams),
+        env_fields=tuple((k, getattr(checked, k)) for k in plan),
         **_numbers("plan_follower", numbers, FOLLOWER_NUMBERS),
     )

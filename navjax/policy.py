@@ -43,6 +43,7 @@ POLICY_ENV_FIELDS = (
     "plan_window",
     "plan_sweeps",
     "plan_inflate",
+    "plan_inflate_cost",
     "residual",
     "residual_near",
     "residual_near_speed",

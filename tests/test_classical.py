@@ -205,3 +205,26 @@ def test_the_weight_of_a_correction_rises_with_its_size_and_a_full_push_takes_ov
     # Pushed fully, either component reaches either end whatever the follower commands.
     np.testing.assert_array_equal(corrected(np.array([-1, 1], np.float32)), [-1, 1])
     np.testing.assert_array_equal(corrected(np.array([1, -1], np.float32)), [1, -1])
+
+
+def test_the_follower_flies_under_the_plan_fields_it_is_given():
+    """``plan_follower``'s plan fields go into the fields it flies under, typed as the
+    environment's; a bad one is one line naming it."""
+    from navjax.policy import flight_fields
+
+    _, p = navjax.make_env("dead-end", state_space="plan")
+    follower = plan_follower(p, keep=0.5, plan_inflate="2", plan_inflate_cost="2.5")
+    assert flight_fields(follower) == {
+        "state_space": "plan", "plan_inflate": 2, "plan_inflate_cost": 2.5
+    }  # fmt: skip
+    assert float(follower.keep) == 0.5
+    assert flight_fields(plan_follower(p)) == {"state_space": "plan"}
+    for bad, message in (
+        ({"plan_inflate": "1.5"}, "plan_inflate='1.5' must be a whole number"),
+        ({"plan_inflate_cost": "-1"}, "plan_inflate_cost=-1.0 must be in [0, 100]"),
+        ({"plan_sweeps": "x"}, "plan_sweeps='x' is not a number"),
+        ({"speed": "1"}, "unknown number 'speed'"),
+    ):
+        with pytest.raises(ValueError) as err:
+            plan_follower(p, **bad)
+        assert message in str(err.value) and "\n" not in str(err.value)

@@ -155,7 +155,9 @@ class EnvParams:
         `navjax.env.memory`), "plan" (ours: 100, `navjax.env.plan`) or "carrot" (ours: 83,
         the goal moved onto the plan, `plan.carrot`). memory_cells (40: 0.5 m cells);
         plan_cells (80: 0.25 m), plan_sweeps (1), plan_window (31), plan_inflate (1): the
-        plan's grid, sweeps a step, scan window and growth of seen cells. residual,
+        plan's grid, sweeps a step, scan window and growth of seen cells;
+        plan_inflate_cost (0: off): the grown ring costs 1 + this per metre instead of
+        closing the way, so that an opening narrower than the ring stays open. residual,
         residual_near(_speed), residual_max, residual_cost (ours): the policy's action as
         a correction to the plan follower's command, its weight
         (`navjax.env.nav_env.residual_weight`) and its cost a step; 0 and False: off.
@@ -245,6 +247,7 @@ class EnvParams:
     plan_sweeps: int = struct.field(pytree_node=False, default=1)
     plan_window: int = struct.field(pytree_node=False, default=31)
     plan_inflate: int = struct.field(pytree_node=False, default=1)
+    plan_inflate_cost: float = struct.field(pytree_node=False, default=0.0)
     residual: float = struct.field(pytree_node=False, default=0.0)
     residual_near: float = struct.field(pytree_node=False, default=0.0)
     residual_near_speed: bool = struct.field(pytree_node=False, default=False)

@@ -8,7 +8,10 @@ The UAV keeps a grid of the field, ``plan_cells`` (static) cells a side, two cha
 - way: the length of the shortest way from the cell's centre to the goal that avoids
   the seen cells grown by ``plan_inflate`` (static) cells (so that the way keeps off
   what it passes), in steps to the 8 neighbours and the 8 knight's moves (a step may
-  not cut the corner of a seen cell).
+  not cut the corner of a seen cell). With ``plan_inflate_cost`` > 0 (static) the
+  grown ring is not closed but costs 1 + ``plan_inflate_cost`` times a step's length
+  out of a cell in it: the way still keeps off what it passes where it can, and passes
+  an opening narrower than the ring where it cannot.
 
 Each step re-reads the scan in a window of ``plan_window`` (static) cells a side
 around the UAV (a cell within the LiDAR's sector is seen where the beam nearest its
@@ -74,7 +77,8 @@ def check_plan(p, scenario: str) -> None:
     ``residual_near_speed``, ``residual_max``, ``residual_cost``); ValueError naming the
     first that is wrong."""
     for name, lo, hi in (("plan_cells", 2, 400), ("plan_sweeps", 1, 64),
-                         ("plan_inflate", 0, 8), ("residual", 0, 2),
+                         ("plan_inflate", 0, 8), ("plan_inflate_cost", 0, 100),
+                         ("residual", 0, 2),
                          ("residual_near", 0, 10), ("residual_max", 0, 2),
                          ("residual_cost", 0, 100)):  # fmt: skip
         if not lo <= getattr(p, name) <= hi:
@@ -185,7 +189,12 @@ def _sweeps(way, seen, goal, params):
     """``plan_sweeps`` Bellman sweeps of the way around the seen cells."""
     n, c = params.plan_cells, _side(params)
     to_goal, at_goal = _goal_cells(goal, params)
-    blocked = _inflated(seen > 0.5, params.plan_inflate) & ~at_goal
+    grown = _inflated(seen > 0.5, params.plan_inflate)
+    if params.plan_inflate_cost > 0:  # the ring costs more; only the seen cells close
+        step = c * (1.0 + params.plan_inflate_cost * (grown & (seen <= 0.5)))
+        blocked = (seen > 0.5) & ~at_goal
+    else:
+        step, blocked = c, grown & ~at_goal
     base = jnp.where(at_goal, to_goal, _FAR)
     open_ = jnp.pad(~blocked, 2, constant_values=False)
 
@@ -207,7 +216,7 @@ def _sweeps(way, seen, goal, params):
             there = shift(p, dx, dy)
             if passable[dx, dy] is not None:
                 there = jnp.where(passable[dx, dy], there, _FAR)
-            best = jnp.minimum(best, there + c * math.hypot(dx, dy))
+            best = jnp.minimum(best, there + step * math.hypot(dx, dy))
         return jnp.minimum(jnp.where(blocked, _FAR, best), _FAR)
 
     return jax.lax.fori_loop(0, params.plan_sweeps, sweep, way, unroll=True)

@@ -44,6 +44,7 @@ META_FIELDS = (
     "plan_sweeps",
     "plan_window",
     "plan_inflate",
+    "plan_inflate_cost",
 )
 
 

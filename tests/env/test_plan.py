@@ -193,3 +193,34 @@ def test_a_window_smaller_than_the_lidar_s_range_is_refused():
         navjax.make_env("train", state_space="plan", plan_window=9)
     with pytest.raises(ValueError, match=r"plan_sweeps=0 must be in \[1, 64\]"):
         navjax.make_env("train", state_space="plan", plan_sweeps=0)
+
+
+def test_a_costly_ring_keeps_an_opening_narrower_than_it_open(setup):
+    """A wall of seen cells across the whole field with an opening two cells wide
+    (0.5 m, twice the collision clearance): grown by a cell it closes, and the way
+    beyond it only rises, sweep by sweep, with no way to settle on; with
+    ``plan_inflate_cost`` the ring only costs, and the way passes the opening, longer
+    than the straight line by about that cost over the ring it crosses."""
+    _, p, _, _ = setup
+    n, c = p.plan_cells, 2 * p.field_half_size / p.plan_cells
+    seen = np.zeros((n, n), np.float32)
+    seen[:, 40] = 1.0
+    seen[39:41, 40] = 0.0  # the opening: x in [-0.25, 0.25]
+    goal = jnp.asarray([0.0, 5.0], jnp.float32)
+    axis = -p.field_half_size + c * (np.arange(n) + 0.5)
+    straight = np.hypot(axis[:, None] - 0.0, axis[None, :] - 5.0).astype(np.float32)
+
+    @jax.jit
+    def settled(params):
+        return jax.lax.fori_loop(
+            0, 160, lambda _, w: plan._sweeps(w, jnp.asarray(seen), goal, params), straight
+        )
+
+    below = (39, 20)  # the cell centred at (-0.125, -4.875)
+    hard = np.asarray(settled(p))
+    soft = np.asarray(settled(p.replace(plan_inflate_cost=2.0)))
+    line = straight[below]
+    assert hard[below] > line + 20.0  # still rising after 160 sweeps
+    assert line < soft[below] <= 1.03 * line + 2.0 * 4 * c  # at most 4 ring cells crossed
+    # Off the wall both keep the way round what is seen; the ring's cost keeps it off.
+    assert soft[39, 41] > soft[39, 43] + 2 * c

@@ -14,6 +14,8 @@ direction. It never feeds training, a stop rule or a choice of design.
     python benchmarks/generalise.py --figure-layouts     # one episode of each family
     python benchmarks/generalise.py --mix configs/generalist.yaml --follower \
         --mix-set env.params.plan_sweeps=2 --follower-set slow_turn=4.0  # on a mix
+    python benchmarks/generalise.py --follower --follower-steps 2000 \
+        --follower-set plan_inflate=2 plan_inflate_cost=2  # its plan's ring, given time
 
 Per suite: the feasibility bound (the share of episodes where a path may exist that a
 flight can cover before its timeout; for moving fields that of the static part, a
@@ -44,8 +46,8 @@ import numpy as np  # noqa: E402
 
 import navjax  # noqa: E402
 from navjax import config  # noqa: E402
-from navjax.classical import bug, plan_follower  # noqa: E402
-from navjax.env import PAPER_SCENES, SUCCESS  # noqa: E402
+from navjax.classical import PLAN_FIELDS, bug, plan_follower  # noqa: E402
+from navjax.env import PAPER_SCENES, SUCCESS, make_params  # noqa: E402
 from navjax.env.layouts import SCENARIOS as LAYOUT_SCENARIOS  # noqa: E402
 from navjax.evaluation import feasibility as F  # noqa: E402
 from navjax.evaluation import suites  # noqa: E402
@@ -172,10 +174,20 @@ def main(argv=None) -> int:
         "--follower", action="store_true", help="fly the plan follower (state_space=plan) too"
     )
     ap.add_argument(
+        "--follower-steps", type=int, default=0, help="with --follower: and again with this timeout"
+    )
+    ap.add_argument(
         "--carrot",
         action="store_true",
         help="fly each proposed-state policy again with its goal on the planned way "
         "(state_space=carrot)",
+    )
+    ap.add_argument(
+        "--carrot-set",
+        nargs="*",
+        default=[],
+        metavar="NAME=VALUE",
+        help="with --carrot: the plan's fields the carrot is read on (plan_inflate, ...)",
     )
     ap.add_argument("--no-paper", action="store_true", help="the held-out suite alone")
     ap.add_argument(
@@ -199,13 +211,22 @@ def main(argv=None) -> int:
         nargs="*",
         default=[],
         metavar="NAME=VALUE",
-        help="the plan follower's numbers (keep, push, turn_gain, slow_turn, slow_ahead)",
+        help="the plan follower's numbers (keep, push, turn_gain, slow_turn, slow_ahead) "
+        "and its plan's fields (plan_cells, plan_sweeps, plan_window, plan_inflate, "
+        "plan_inflate_cost)",
     )
     ap.add_argument("--bounds", default="results/generalise-bounds.json")
     ap.add_argument(
         "--add-to",
         help="a record of this script (its suites): add these policies' rows to it and "
         "write it back, with its tables (instead of --out)",
+    )
+    ap.add_argument(
+        "--join",
+        nargs="+",
+        metavar="RECORD",
+        help="records of this script on the same suites: one record of all their rows, "
+        "in the order given, with its tables and figure (flies nothing)",
     )
     ap.add_argument("--out", default="results/generalise.json")
     ap.add_argument("--figure", default="results/figures/generalise.png")
@@ -217,10 +238,15 @@ def main(argv=None) -> int:
             return 0
         if args.figure_layouts:
             return figure_layouts()
+        if args.join:
+            return write(join(args.join), args)
         args.numbers = follower_numbers(args)
         policies = {name: navjax.load_policy(r) for name, r in run_names(args.run).items()}
+        carrot_plan = key_values("--carrot-set", args.carrot_set)
+        if carrot_plan and not args.carrot:
+            raise ValueError("--carrot-set sets the carrot's plan: add --carrot")
         if args.carrot:
-            policies = with_carrot(policies)
+            policies = with_carrot(policies, carrot_plan)
         if args.mix:
             follower = args.numbers if args.follower else None
             return on_mix(args.mix, policies, follower, args.mix_set)
@@ -258,6 +284,11 @@ def main(argv=None) -> int:
     record = evaluate_all(loaded, policies, args)
     if args.add_to:
         record, args.out = merge(base, record), args.add_to
+    return write(record, args)
+
+
+def write(record: dict, args) -> int:
+    """The record to ``args.out``, its tables beside it and its figure."""
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(record, indent=1))
@@ -265,35 +296,65 @@ def main(argv=None) -> int:
     out.with_suffix(".md").write_text(tables + "\n")
     print(tables)
     figure(record, Path(args.figure))
-    m = record["added"][-1]["machine"] if args.add_to else record["machine"]
+    m = record["added"][-1]["machine"] if record.get("added") else record["machine"]
     print(f"\n{m['cpu']}, {m['cores']} cores, f32 matmul {m['matmul_gflops']} GFLOP/s; "
           f"wrote {out} and {args.figure}")  # fmt: skip
     return 0
 
 
-def with_carrot(policies: dict) -> dict:
+def with_carrot(policies: dict, plan: dict | None = None) -> dict:
     """``policies`` and, after each of the proposed state, the same network flown to a
     carrot on the planned way (``state_space="carrot"``: the same 83 entries, d_goal
-    and beta read to a point down the way), as a row "NAME, to the carrot".
-    ValueError where none reads the proposed state."""
+    and beta read to a point down the way), as a row "NAME, to the carrot", the plan
+    under the fields ``plan`` (`navjax.classical.PLAN_FIELDS`, checked as the plan
+    follower's are) where given. ValueError where none reads the proposed state."""
+    fields = plan_fields(plan or {})
+    note = "".join(f" {k}={v}" for k, v in fields.items())
     out = {}
     for name, policy in policies.items():
         out[name] = policy
         if policy.state_space == "proposed":
-            out[f"{name}, to the carrot"] = policy.replace(state_space="carrot")
+            env_fields = tuple(sorted({**dict(policy.env_fields), **fields}.items()))
+            out[f"{name}, to the carrot{note}"] = policy.replace(
+                state_space="carrot", env_fields=env_fields
+            )
     if len(out) == len(policies):
         raise ValueError("--carrot flies proposed-state policies to a carrot: no --run has one")
     return out
 
 
+def key_values(flag: str, given: list[str]) -> dict:
+    """NAME=VALUE arguments by name; ValueError where one is not NAME=VALUE."""
+    out = dict(n.split("=", 1) for n in given if "=" in n)
+    if len(out) != len(given):
+        raise ValueError(f"{flag} {' '.join(given)}: each NAME=VALUE")
+    return out
+
+
+def plan_fields(given: dict) -> dict:
+    """``given`` plan fields, typed and checked as the plan follower takes them;
+    ValueError naming the first that is not a plan field or is refused."""
+    unknown = sorted(set(given) - set(PLAN_FIELDS))
+    if unknown:
+        raise ValueError(f"--carrot-set: {unknown[0]!r} is not one of {', '.join(PLAN_FIELDS)}")
+    follower = plan_follower(make_params("train", state_space="plan"), **given)
+    return dict(follower.env_fields)
+
+
 def follower_numbers(args) -> dict:
-    """``--follower-set``'s numbers by name; ValueError where one is not NAME=VALUE or
-    where there is no ``--follower`` to take them."""
-    numbers = dict(n.split("=", 1) for n in args.follower_set if "=" in n)
-    if len(numbers) != len(args.follower_set):
-        raise ValueError(f"--follower-set {' '.join(args.follower_set)}: each NAME=VALUE")
+    """``--follower-set``'s numbers by name; ValueError where one is not NAME=VALUE,
+    where the follower has no such number or plan field or refuses its value, or where
+    there is no ``--follower`` to take them: before anything flies."""
+    numbers = key_values("--follower-set", args.follower_set)
     if numbers and not args.follower:
         raise ValueError("--follower-set sets the plan follower's numbers: add --follower")
+    if args.follower_steps and not args.follower:
+        raise ValueError("--follower-steps flies the plan follower again: add --follower")
+    for flag, steps in (("--bug-steps", args.bug_steps), ("--follower-steps", args.follower_steps)):
+        if steps < 0:
+            raise ValueError(f"{flag} {steps}: a timeout in steps, at least 1")
+    if args.follower:
+        plan_follower(make_params("train", state_space="plan"), **numbers)
     return numbers
 
 
@@ -367,14 +428,18 @@ def evaluate_all(loaded: dict, policies: dict, args) -> dict:
             reference = bug(suite.params_for("proposed"))
             entry["policies"]["bug"] = row(reference, suite, bound)
             if args.bug_steps:
-                longer = suites.Suite(
-                    suite.scenes, suite.params.replace(max_steps=args.bug_steps), suite.meta
-                )
+                longer = suite.with_timeout(args.bug_steps)
                 label = f"bug ({args.bug_steps} steps)"
                 entry["policies"][label] = row(bug(longer.params_for("proposed")), longer, bound)
         if args.follower:
+            name = " ".join(["plan follower", *(f"{k}={v}" for k, v in args.numbers.items())])
             reference = plan_follower(suite.params_for("plan"), **args.numbers)
-            entry["policies"]["plan follower"] = row(reference, suite, bound)
+            entry["policies"][name] = row(reference, suite, bound)
+            if args.follower_steps:
+                longer = suite.with_timeout(args.follower_steps)
+                reference = plan_follower(longer.params_for("plan"), **args.numbers)
+                label = f"{name} ({args.follower_steps} steps)"
+                entry["policies"][label] = row(reference, longer, bound)
         rows.append(entry)
         print(f"{suite.name}: bound {entry['bound']:.1f}%  " + "  ".join(
             f"{k} {v['Rs']:.1f}" for k, v in entry["policies"].items()), flush=True)  # fmt: skip
@@ -384,6 +449,28 @@ def evaluate_all(loaded: dict, policies: dict, args) -> dict:
         "seconds": time.perf_counter() - t0,
         "machine": machine(),
     }
+
+
+def join(paths: list[str]) -> dict:
+    """The records at ``paths`` as one: each suite's policies in the order given, the
+    first record's command, time and machine, the others' in ``added``. ValueError
+    where one cannot be read or their suites differ."""
+    records = []
+    for path in paths:
+        try:
+            records.append(json.loads(Path(path).read_text()))
+            suites_of = [r["suite"] for r in records[-1]["rows"]]
+        except (OSError, ValueError, KeyError, TypeError) as err:
+            raise ValueError(f"--join {path}: not a record of this script ({err})") from None
+        if suites_of != [r["suite"] for r in records[0]["rows"]]:
+            raise ValueError(f"--join {path}: its suites are not those of {paths[0]}")
+    base = records[0]
+    rows = [
+        {**row, "policies": {k: v for r in records for k, v in r["rows"][i]["policies"].items()}}
+        for i, row in enumerate(base["rows"])
+    ]
+    added = [{k: r[k] for k in ("argv", "seconds", "machine")} for r in records[1:]]
+    return {**base, "rows": rows, "added": [*base.get("added", []), *added]}
 
 
 def merge(base: dict, new: dict) -> dict:
@@ -486,7 +573,7 @@ def figure(record: dict, path: Path) -> None:
     ax.set_ylabel("Rs (%)")
     ax.set_ylim(0, 110)
     ax.set_xlim(-0.6, len(rows) - 0.4)
-    ax.legend(fontsize=7, ncol=len(names) + 1, loc="lower center", bbox_to_anchor=(0.5, 1.06))
+    ax.legend(fontsize=7, ncol=min(len(names) + 1, 8), loc="lower center", bbox_to_anchor=(0.5, 1.06))
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)

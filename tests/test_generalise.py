@@ -107,6 +107,49 @@ def test_the_mix_takes_overrides_and_a_bad_one_is_one_line(gen, capsys):
     assert "add --follower" in capsys.readouterr().err
 
 
+def test_the_references_fly_again_with_a_longer_timeout(gen, monkeypatch, tmp_path, capsys):
+    """``--bug-steps`` and ``--follower-steps``: each reference flies the same episodes a
+    second time under the longer timeout, in a row of its own; a bad timeout or one with
+    no follower to fly is one line."""
+    import types
+
+    suite = suites.load(ROOT / "suites" / "density-1.npz").first(2)
+    flown = []
+
+    def fake_row(policy, s, bound):
+        inflate = dict(getattr(policy, "env_fields", ())).get("plan_inflate")
+        flown.append((policy.state_space, int(s.params.max_steps), len(s), inflate))
+        return {"Rs": 0.0}
+
+    monkeypatch.setattr(gen, "row", fake_row)
+    monkeypatch.setattr(gen, "bound_of", lambda *a: {"possible": [True] * 2, "static": [True] * 2,
+                                                     "shortest": [1.0, 1.0]})  # fmt: skip
+    args = types.SimpleNamespace(
+        bounds=str(tmp_path / "b.json"), bug=True, bug_steps=900, follower=True,
+        follower_steps=1500, numbers={"plan_inflate": "2"},
+    )  # fmt: skip
+    record = gen.evaluate_all({"density-1": suite}, {}, args)
+    assert list(record["rows"][0]["policies"]) == [
+        "bug", "bug (900 steps)", "plan follower plan_inflate=2",
+        "plan follower plan_inflate=2 (1500 steps)",
+    ]  # fmt: skip
+    assert flown == [("proposed", 500, 2, None), ("proposed", 900, 2, None),
+                     ("plan", 500, 2, 2), ("plan", 1500, 2, 2)]  # fmt: skip
+    # The longer rows are references: a policy added later goes before them.
+    merged = gen.merge(record, {"rows": [{"suite": "density-1", "policies": {"p": {}}}],
+                                "argv": [], "seconds": 0, "machine": {}})  # fmt: skip
+    assert list(merged["rows"][0]["policies"])[0] == "p"
+    with pytest.raises(ValueError, match="at least 1"):
+        suite.with_timeout(0)
+    for argv, message in ((["--follower-steps", "900"], "add --follower"),
+                          (["--bug", "--bug-steps", "-1"], "--bug-steps -1"),
+                          (["--follower", "--follower-set", "plan_inflate=0.5"],
+                           "plan_inflate='0.5' must be a whole number")):  # fmt: skip
+        assert gen.main(["--no-paper", *argv]) == 2
+        err = capsys.readouterr().err.strip()
+        assert message in err and len(err.splitlines()) == 1
+
+
 @pytest.mark.parametrize("record", ["follower-plan-settings.md", "follower-numbers.md"])
 def test_the_follower_settings_tables_are_their_records(record):
     """docs/generalisation.md's tables of the follower's settings: each row's Rs, Rc and
@@ -507,6 +550,18 @@ def test_carrot_rows_fly_the_same_network_to_the_carrot(gen, capsys):
     assert gen.main(["--carrot", "--run", "results/policies/generalist-plan-seed0"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("error: --carrot") and len(err.splitlines()) == 1
+    # The carrot read on another plan: its fields join the network's, typed.
+    ring = gen.with_carrot({"ours": ours}, {"plan_inflate": "2", "plan_inflate_cost": "2"})
+    carrot = ring["ours, to the carrot plan_inflate=2 plan_inflate_cost=2.0"]
+    assert dict(carrot.env_fields) == {"plan_inflate": 2, "plan_inflate_cost": 2.0}
+    for argv, message in (
+        (["--carrot-set", "plan_inflate=2"], "add --carrot"),
+        (["--carrot", "--carrot-set", "keep=1"], "'keep' is not one of"),
+        (["--carrot", "--carrot-set", "plan_inflate"], "each NAME=VALUE"),
+    ):
+        assert gen.main(["--run", "results/policies/ours-seed0", *argv]) == 2
+        err = capsys.readouterr().err.strip()
+        assert message in err and len(err.splitlines()) == 1
 
 
 def _flights_row(label, seed, folder, record) -> str:
@@ -680,3 +735,93 @@ def test_the_default_to_the_carrot_table_is_the_record():
         assert row in text, row
     # The default's own row is the README's.
     assert "| default-run | 27.9 (28) | 94.2 |" in (ROOT / "README.md").read_text()
+
+
+def test_records_join_in_the_order_given(gen, tmp_path, capsys):
+    """``--join``: one record of the rows of several, each suite's policies in the order
+    given, with its tables and figure; records of other suites are one line."""
+    import json
+
+    def record(suites_, name, argv):
+        rows = [{"suite": s, "episodes": 2, "moving": False, "bound": 100.0, "bound_untimed": 100.0,
+                 "policies": {name: {"Rs": 50.0, "Rc": 0.0, "Rl": 50.0, "of_bound": 50.0,
+                                     "path_over_shortest": None}}} for s in suites_]  # fmt: skip
+        path = tmp_path / f"{name}.json"
+        machine = {"cpu": "cpu", "cores": 2, "matmul_gflops": 1.0}
+        record = {"argv": argv, "rows": rows, "seconds": 1.0, "machine": machine}
+        path.write_text(json.dumps(record))
+        return str(path)
+
+    a = record(["heldout/x", "density-1"], "a", ["--follower"])
+    b = record(["heldout/x", "density-1"], "b", ["--follower", "--follower-set", "plan_inflate=2"])
+    out = tmp_path / "joined.json"
+    argv = ["--join", a, b, "--out", str(out), "--figure", str(tmp_path / "f.png")]
+    assert gen.main(argv) == 0
+    joined = json.loads(out.read_text())
+    assert [list(r["policies"]) for r in joined["rows"]] == [["a", "b"], ["a", "b"]]
+    assert joined["argv"] == ["--follower"] and joined["added"][0]["argv"][-1] == "plan_inflate=2"
+    assert "| a | 50.0 (50) | 50.0 |" in out.with_suffix(".md").read_text()
+    assert (tmp_path / "f.png").stat().st_size > 1000
+    c = record(["heldout/y"], "c", [])
+    capsys.readouterr()
+    assert gen.main(["--join", a, c, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"error: --join {c}: its suites are not those of {a}"
+
+
+RING = "plan follower plan_inflate=2 plan_inflate_cost=2"
+
+
+def test_the_timeout_table_is_its_record():
+    """docs/generalisation.md's table of the plan follower in 500 and 2,000 steps, with
+    the ring closed and costly: each family's row, from the joined record."""
+    got = _plan_record("generalise-follower-ring.json")
+    text = (ROOT / "docs" / "generalisation.md").read_text()
+    names = ["plan follower", "plan follower (2000 steps)", RING, f"{RING} (2000 steps)"]
+    bounds = {r["suite"]: r for r in _rows("generalise-follower-ring.json")}
+    for suite in got["plan follower"]:
+        if suite.startswith(("density-", "dynamic-")):
+            continue
+        r = bounds[suite]
+        bound = f"{r['bound']:.1f}" + (" (static part)" if r["moving"] else "")
+        cells = " | ".join(f"{got[n][suite]['Rs']:.1f}" for n in names)
+        assert (row := f"| {suite} | {bound} | {cells} |") in text, row
+    held = " | ".join(f"{_means(got[n])[1]:.1f}" for n in names)
+    assert f"| held-out mean | 97.8 | {held} |" in text
+
+
+def _rows(name: str) -> list:
+    import json
+
+    return json.loads((ROOT / "results" / name).read_text())["rows"]
+
+
+def test_the_ring_settings_table_is_its_record():
+    """The table of the plan's ring on the mix is the record's, row for row."""
+    record = (ROOT / "results" / "follower-ring.md").read_text().split("\n\n")[0]
+    assert record.count("\n") == 10
+    assert record in (ROOT / "docs" / "generalisation.md").read_text()
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_the_ring_correction_row_is_its_run_and_record(seed):
+    """The row of each `generalist-ring` seed: its run's own final evaluation, and its
+    means and families on the suites from the record; the shipped folder is the run's."""
+    import json
+
+    run = ROOT / "results" / "soft" / "residual-soft" / f"seed{seed}"
+    shipped = ROOT / "results" / "policies" / f"generalist-ring-seed{seed}"
+    assert (run / "summary.json").read_text() == (shipped / "summary.json").read_text()
+    assert (run / "policy" / "config.yaml").read_text() == (shipped / "config.yaml").read_text()
+    d = _plan_record("generalise-ring.json")[f"seed{seed}"]
+    fam, held, paper = _means(d)
+    ev = json.loads((run / "summary.json").read_text())["eval"]
+    lo, hi = ev["Rs"]["ci95"]
+    row = (
+        f"| generalist-ring-seed{seed} | {ev['Rs']['value']:.1f} [{lo:.1f}, {hi:.1f}] | "
+        f"{ev['Rc']['value']:.1f} | {ev['Rl']['value']:.1f} | {fam:.1f} | {held:.1f} "
+        f"({_share(d):.0f}) | {paper:.1f} | {d['dynamic-4']['Rs']:.1f} / "
+        f"{d['dynamic-5']['Rs']:.1f} | {d['corridor-clutter']['Rs']:.1f} / "
+        f"{d['dead-end']['Rs']:.1f} |"
+    )
+    assert row in (ROOT / "docs" / "generalisation.md").read_text(), row

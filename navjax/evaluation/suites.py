@@ -94,6 +94,12 @@ class Suite:
         scenes = jax.tree.map(lambda x: x[:n], self.scenes)
         return Suite(scenes=scenes, params=self.params, meta={**self.meta, "episodes": n})
 
+    def with_timeout(self, steps: int) -> Suite:
+        """The same episodes, flown for at most ``steps`` steps instead."""
+        if int(steps) < 1:
+            raise ValueError(f"a timeout of {steps} steps: at least 1")
+        return Suite(self.scenes, self.params.replace(max_steps=int(steps)), self.meta)
+
     def params_for(self, state_space: str, dynamics: str = "kinematic") -> EnvParams:
         """The params a policy of ``state_space`` flies the episodes under, with the UAV's
         ``dynamics`` ("kinematic" or "mjx")."""

@@ -117,9 +117,9 @@ def evaluate_run(run, settings: dict, trajectories: bool, advance=None) -> tuple
             advance(f"{model} {name}")
         kw = dict(kw)
         scenario = kw.pop("scenario")
-        env, params = navjax.make_env(
-            scenario, state_space=policy.state_space, dynamics=settings["dynamics"], **kw
-        )
+        # The policy flies under its run's fields (a plan's, a correction's weight).
+        fields = {**kw, **policy.env_overrides()}
+        env, params = navjax.make_env(scenario, dynamics=settings["dynamics"], **fields)
         paper = family in ("density", "dynamic")
         episodes = settings["episodes"] if paper else settings["grid_episodes"]
         key = eval_key(settings["seed"])

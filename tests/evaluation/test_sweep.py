@@ -70,3 +70,27 @@ def test_on_ray_the_rows_of_a_local_sweep(
     assert (out / "tables.md").read_text() == (local_sweep[0] / "tables.md").read_text()
     figures = sorted(p.name for p in (out / "figures").iterdir())
     assert figures == sorted(p.name for p in (local_sweep[0] / "figures").iterdir())
+
+
+def test_each_policy_flies_under_its_run_s_fields(load_benchmark, monkeypatch):
+    """A correction to the plan follower on a costly ring is flown as its run flew: the
+    plan state, the correction's weight and the plan's fields reach every scene's
+    params (without them its action would be flown alone)."""
+    import numpy as np
+
+    sweep = load_benchmark("sweep")
+    seen = []
+
+    def fake_run(policy, env, params, key, episodes, **kw):
+        seen.append(params)
+        one = np.ones(episodes)
+        return {"outcome": one.astype(int), "length": one * 100, "path_length": one * 10.0}
+
+    monkeypatch.setattr(sweep, "run_episodes", fake_run)
+    settings = dict(episodes=2, grid_episodes=2, seed=0, dynamics="kinematic", fine=False)
+    rows, _ = sweep.evaluate_run("results/policies/generalist-ring-seed0", settings, False)
+    assert len(rows) == len(PAPER_SCENES) == len(seen)
+    for p in seen:
+        assert (p.state_space, p.residual, p.plan_inflate, p.plan_inflate_cost) == (
+            "plan", 0.3, 2, 2.0,
+        )

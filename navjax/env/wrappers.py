@@ -106,7 +106,13 @@ class VecEnv:
         """`step`, with the finished environments' fresh episodes taken from ``pool`` in
         order; returns (obs, state, reward, done, info, the pool after)."""
         obs, state, reward, done, info = self._advance(key, state, action, params)
-        obs, state, pool = self.take(pool, done, obs, state)
+        # Most steps end no episode: they skip the gather of the pool's episodes, which
+        # for a state with a grid (the plan's, the memory's) costs as much as the step.
+        obs, state, pool = jax.lax.cond(
+            jnp.any(done),
+            lambda: self.take(pool, done, obs, state),
+            lambda: (obs, state, pool),
+        )
         return obs, state, reward, done, info, pool
 
     def _advance(self, key, state: VecEnvState, action, params):

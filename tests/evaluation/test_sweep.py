@@ -90,7 +90,5 @@ def test_each_policy_flies_under_its_run_s_fields(load_benchmark, monkeypatch):
     settings = dict(episodes=2, grid_episodes=2, seed=0, dynamics="kinematic", fine=False)
     rows, _ = sweep.evaluate_run("results/policies/generalist-ring-seed0", settings, False)
     assert len(rows) == len(PAPER_SCENES) == len(seen)
-    for p in seen:
-        assert (p.state_space, p.residual, p.plan_inflate, p.plan_inflate_cost) == (
-            "plan", 0.3, 2, 2.0,
-        )
+    fields = [(p.state_space, p.residual, p.plan_inflate, p.plan_inflate_cost) for p in seen]
+    assert set(fields) == {("plan", 0.3, 2, 2.0)}

@@ -825,3 +825,23 @@ def test_the_ring_correction_row_is_its_run_and_record(seed):
         f"{d['dead-end']['Rs']:.1f} |"
     )
     assert row in (ROOT / "docs" / "generalisation.md").read_text(), row
+
+
+def test_the_ring_paper_table_is_its_sweep():
+    """The table of `generalist-ring` against `ours-seed0` on the paper's scenes is the
+    sweep's record, scene by scene."""
+    import csv
+
+    with (ROOT / "results" / "ring-sweep" / "sweep.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    text = (ROOT / "docs" / "generalisation.md").read_text()
+    runs = [f"results/policies/{n}" for n in ("ours-seed0", "generalist-ring-seed0",
+                                              "generalist-ring-seed1")]  # fmt: skip
+    by = {(r["run"], r["scene"]): r for r in rows}
+    assert all(int(r["episodes"]) == 1000 for r in rows) and len(rows) == 30
+    for scene in sorted({r["scene"] for r in rows}):
+        cells = " | ".join(
+            f"{float(r['Rs']):.1f} [{float(r['Rs_lo']):.1f}, {float(r['Rs_hi']):.1f}]"
+            for r in (by[run, scene] for run in runs)
+        )
+        assert f" | {cells} |" in text and f"| {scene} | " in text, scene

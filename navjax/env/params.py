@@ -89,8 +89,7 @@ class EnvParams:
       field_half_size: the field is [-field_half_size, field_half_size]^2.
       num_cylinders, num_boxes: active obstacles of each kind (<= the slot maxima).
       cylinder_radius, box_half_size: obstacle sizes (0.15 m radius, 0.2 m side).
-      box_angle_max: box yaw uniform in [0, box_angle_max) (ours: pi/2; 0 gives
-        axis-aligned boxes).
+      box_angle_max: box yaw uniform in [0, box_angle_max) (ours: pi/2; 0: axis-aligned).
       obstacle_region: (x_min, x_max, y_min, y_max) of the uniform placement of centres.
       start: start position; start_heading, start_heading_spread: heading uniform in
         [start_heading - spread, start_heading + spread) (ours: uniform in [-pi, pi)).
@@ -154,10 +153,9 @@ class EnvParams:
       state_space: "baseline" (31), "proposed" (83), "memory" (ours: 155,
         `navjax.env.memory`), "plan" (ours: 100, `navjax.env.plan`) or "carrot" (ours: 83,
         the goal moved onto the plan, `plan.carrot`). memory_cells (40: 0.5 m cells);
-        plan_cells (80: 0.25 m), plan_sweeps (1), plan_window (31), plan_inflate (1): the
-        plan's grid, sweeps a step, scan window and growth of seen cells;
-        plan_inflate_cost (0: off): the grown ring costs 1 + this per metre instead of
-        closing the way, so that an opening narrower than the ring stays open. residual,
+        plan_cells (80: 0.25 m), plan_sweeps (1), plan_window (31), plan_inflate (1),
+        plan_inflate_cost (0): the plan's grid, sweeps a step, scan window, growth of seen
+        cells and its cost a metre instead of closed (`navjax.env.plan`). residual,
         residual_near(_speed), residual_max, residual_cost (ours): the policy's action as
         a correction to the plan follower's command, its weight
         (`navjax.env.nav_env.residual_weight`) and its cost a step; 0 and False: off.
@@ -165,8 +163,7 @@ class EnvParams:
         "yaw", "deltas" (ablation studies; the observation keeps its size).
       reward_schedule: "dynamic", "model1", "model2" or "fixed".
       obstacle_direction: "x" (along +-x, random sign) or "any" (uniform heading).
-      placement_rounds: rejection rounds of the placement, derived from the
-        clearances and placement_failure_rate when the params are built.
+      placement_rounds: rejection rounds, set from the clearances and placement_failure_rate.
     """
 
     # World.

@@ -42,6 +42,13 @@ from navjax.env.state import (
     vmap_axes,
 )
 
+GRID_STATES = ("memory", "plan", "carrot")  # state spaces whose state holds a grid
+
+
+def _has_grid(params: EnvParams) -> bool:
+    """Whether an environment's state holds a grid a side (static)."""
+    return params.reward_distance == "geodesic" or params.state_space in GRID_STATES
+
 
 @struct.dataclass
 class EpisodePool:
@@ -87,7 +94,7 @@ class VecEnv:
             layout,
             params.dynamics != "kinematic",
             params.reward_distance == "geodesic",
-            params.state_space in ("memory", "plan", "carrot"),
+            params.state_space in GRID_STATES,
         )
         return jax.vmap(self.env.reset, in_axes=(0, None), out_axes=(0, axes))(keys, params)
 
@@ -106,8 +113,11 @@ class VecEnv:
         """`step`, with the finished environments' fresh episodes taken from ``pool`` in
         order; returns (obs, state, reward, done, info, the pool after)."""
         obs, state, reward, done, info = self._advance(key, state, action, params)
-        # Most steps end no episode: they skip the gather of the pool's episodes, which
-        # for a state with a grid (the plan's, the memory's) costs as much as the step.
+        if not _has_grid(params):
+            obs, state, pool = self.take(pool, done, obs, state)
+            return obs, state, reward, done, info, pool
+        # A state with a grid (the plan's, the memory's, the geodesic's): gathering the
+        # pool's episodes costs about as much as the step, and most steps end none.
         obs, state, pool = jax.lax.cond(
             jnp.any(done),
             lambda: self.take(pool, done, obs, state),

@@ -175,3 +175,21 @@ def test_bad_sizes():
         VecEnv(env, 0)
     with pytest.raises(ValueError, match="reset_batch"):
         VecEnv(env, 4, reset_batch=9)
+
+
+def test_a_grid_state_takes_the_pools_episodes_only_where_they_end():
+    """With a grid in the state (the plan's), the pool's episodes are taken under a
+    condition: steps that end no episode leave the pool's index where it was, and the
+    step that ends them takes the next episodes, grids included, in order."""
+    env, params = navjax.make_env("dead-end", state_space="plan", max_steps=3)
+    venv = VecEnv(env, 2)
+    _, state = jax.jit(venv.reset)(jax.random.key(0), params)
+    pool = jax.jit(venv.draw_pool, static_argnums=1)(jax.random.key(1), 5, params)
+    step = jax.jit(venv.step_from)
+    for t in range(3):
+        obs, state, _, done, _, pool = step(
+            pool, jax.random.key(t), state, jnp.zeros((2, 2)), params
+        )
+        assert int(pool.next) == (2 if t == 2 else 0) and bool(done.all()) == (t == 2)
+    np.testing.assert_array_equal(state.memory, pool.state.memory[:2])
+    np.testing.assert_array_equal(obs, pool.obs[:2])

@@ -46,10 +46,11 @@ import numpy as np  # noqa: E402
 
 import navjax  # noqa: E402
 from navjax import config  # noqa: E402
-from navjax.classical import PLAN_FIELDS, bug, plan_follower  # noqa: E402
+from navjax.classical import bug, plan_follower  # noqa: E402
 from navjax.env import PAPER_SCENES, SUCCESS, make_params  # noqa: E402
 from navjax.env.layouts import SCENARIOS as LAYOUT_SCENARIOS  # noqa: E402
 from navjax.evaluation import feasibility as F  # noqa: E402
+from navjax.env.plan import PLAN_FIELDS  # noqa: E402
 from navjax.evaluation import suites  # noqa: E402
 from navjax.policy import flight_fields  # noqa: E402
 from navjax.xla import machine  # noqa: E402
@@ -306,7 +307,7 @@ def with_carrot(policies: dict, plan: dict | None = None) -> dict:
     """``policies`` and, after each of the proposed state, the same network flown to a
     carrot on the planned way (``state_space="carrot"``: the same 83 entries, d_goal
     and beta read to a point down the way), as a row "NAME, to the carrot", the plan
-    under the fields ``plan`` (`navjax.classical.PLAN_FIELDS`, checked as the plan
+    under the fields ``plan`` (`navjax.env.plan.PLAN_FIELDS`, checked as the plan
     follower's are) where given. ValueError where none reads the proposed state."""
     fields = plan_fields(plan or {})
     note = "".join(f" {k}={v}" for k, v in fields.items())

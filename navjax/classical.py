@@ -40,10 +40,7 @@ from navjax.env.follower import FOLLOWER_NUMBERS, follow, steer
 from navjax.env.lidar import beam_angles
 from navjax.env.observation import goal_index, observation_scales
 from navjax.env.params import observation_size
-from navjax.env.plan import PLAN_DIRECTIONS, check_plan
-
-# The plan's fields that `plan_follower` takes beside its numbers.
-PLAN_FIELDS = ("plan_cells", "plan_sweeps", "plan_window", "plan_inflate", "plan_inflate_cost")
+from navjax.env.plan import PLAN_DIRECTIONS, PLAN_FIELDS, check_plan
 
 GO, FOLLOW = 0, 1
 # Fields that `bug` sets from the params, not from its numbers.

@@ -27,6 +27,7 @@ from flax import struct
 
 from navjax import config as config_lib
 from navjax.agents import make_agent
+from navjax.env.plan import PLAN_FIELDS
 from navjax.storage import checkpointer, contained, describe
 
 
@@ -39,11 +40,7 @@ class PolicyError(RuntimeError):
 POLICY_ENV_FIELDS = (
     "memory_cells",
     "memory_decay",
-    "plan_cells",
-    "plan_window",
-    "plan_sweeps",
-    "plan_inflate",
-    "plan_inflate_cost",
+    *PLAN_FIELDS,
     "residual",
     "residual_near",
     "residual_near_speed",

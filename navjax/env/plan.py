@@ -45,6 +45,8 @@ import math
 import jax
 import jax.numpy as jnp
 
+# The plan's own fields of `EnvParams`: what a policy or the plan follower flies under.
+PLAN_FIELDS = ("plan_cells", "plan_window", "plan_sweeps", "plan_inflate", "plan_inflate_cost")
 PLAN_DIRECTIONS = 16
 PLAN_RADIUS = 0.75  # m
 DETOUR_SCALE = 10.0  # m

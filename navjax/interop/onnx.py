@@ -23,6 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import navjax
+from navjax.env.plan import PLAN_FIELDS
 from navjax.policy import Policy
 
 # What a flight loop needs to build the observation and read the action, as ONNX
@@ -40,11 +41,7 @@ META_FIELDS = (
     "collision_clearance",
     "memory_decay",
     "memory_cells",
-    "plan_cells",
-    "plan_sweeps",
-    "plan_window",
-    "plan_inflate",
-    "plan_inflate_cost",
+    *PLAN_FIELDS,
 )
 
 

@@ -49,8 +49,8 @@ from navjax import config  # noqa: E402
 from navjax.classical import bug, plan_follower  # noqa: E402
 from navjax.env import PAPER_SCENES, SUCCESS, make_params  # noqa: E402
 from navjax.env.layouts import SCENARIOS as LAYOUT_SCENARIOS  # noqa: E402
-from navjax.evaluation import feasibility as F  # noqa: E402
 from navjax.env.plan import PLAN_FIELDS  # noqa: E402
+from navjax.evaluation import feasibility as F  # noqa: E402
 from navjax.evaluation import suites  # noqa: E402
 from navjax.policy import flight_fields  # noqa: E402
 from navjax.xla import machine  # noqa: E402

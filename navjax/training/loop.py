@@ -29,14 +29,7 @@ from navjax import storage
 from navjax.spec import Spec, resolve
 from navjax.training import checkpoint, compiled, evaluations, processes, records
 from navjax.training import run_dir as run_dir_lib
-from navjax.training.errors import (
-    BadInput,
-    Diverged,
-    Interrupted,
-    RunError,
-    WriteFailed,
-    last_good,
-)
+from navjax.training.errors import BadInput, Diverged, Interrupted, RunError, WriteFailed, last_good
 from navjax.training.learner import learner_from, read_init_from
 from navjax.training.sinks import RunInfo, Sink, default_sinks
 
@@ -183,6 +176,7 @@ class _Loop:
         self.confirmed: dict[int, tuple[int, dict]] = {}
         self.ahead: list = []
         self.actor0 = None
+        self.warn, self.pool_warned = _warn, False
 
     def elapsed(self) -> float:
         return self.prior + time.perf_counter() - self.t_start
@@ -201,7 +195,7 @@ class _Loop:
     def start(self, resume: bool, warn, init_from, start) -> None:
         """Announce the run, start compiling, and restore the newest checkpoint or make
         the first state (from ``start``'s learner where given)."""
-        cfg, seeds, run_dir = self.cfg, self.seeds, self.run_dir
+        cfg, seeds, run_dir, self.warn = self.cfg, self.seeds, self.run_dir, warn
         s_label = f"{len(seeds)} seeds" if len(seeds) > 1 else f"seed {seeds[0]}"
         self.say(
             f"run: {run_dir}  ({cfg.agent.algo}, {cfg.env.state_space} state, "
@@ -358,6 +352,9 @@ class _Loop:
             m["updates_per_s"] = m["updates"] / dt
             self.records[i].append(m)
             new.append(m)
+        if not self.pool_warned and (short := records.pool_overrun(new, self.trainer)):
+            self.pool_warned = True
+            self.warn(short)
         every = self.cfg.train.heldout_every
         if every and (k % every == 0 or k == self.total):
             self._evaluate(k, new)

@@ -53,6 +53,25 @@ def recent_from(records: list[dict]) -> deque:
     return recent
 
 
+def pool_overrun(new: list[dict], trainer) -> str | None:
+    """A one-line warning where a chunk took more fresh episodes than its pool holds
+    (`navjax.training.pool`: the pool then starts again at its first, so those episodes
+    fly twice), else None. ``new``: the chunk's records, one per seed; the first chunk
+    of a fresh run also takes every environment's first episode."""
+    if not trainer.pool_size:
+        return None
+    first = trainer.local_envs if new[0]["chunk"] == 1 else 0
+    taken = -(-max(r["episodes_in_chunk"] for r in new) // trainer.devices) + first
+    if taken <= trainer.pool_size:
+        return None
+    where = " per device" if trainer.devices > 1 else ""
+    return (
+        f"chunk {new[0]['chunk']} took {taken} fresh episodes{where} from a pool of "
+        f"{trainer.pool_size} (train.reset_pool): {taken - trainer.pool_size} flew twice; "
+        "a larger train.reset_pool draws them all"
+    )
+
+
 def first_nonfinite(first: dict, iters: int, num_envs: int, end_env_steps: int):
     """(quantity, env step) of the earliest NaN or infinity a chunk's summary reports,
     or None. ``first`` maps a quantity to the chunk iteration where it first appeared

@@ -14,6 +14,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import jax
 import numpy as np
@@ -151,6 +152,38 @@ def test_sinks_are_called_and_can_be_dropped(tmp_path):
     assert not (result.run_dir / "metrics.jsonl").exists()
     assert not (result.run_dir / "tb").exists()
     assert (result.run_dir / "summary.json").is_file()
+
+
+def test_a_pool_that_runs_short_is_named_once(reference, tmp_path, monkeypatch):
+    # The pool's count of fresh episodes against a chunk's takes: the first chunk also
+    # takes the 8 environments' first episodes.
+    recs = reference.records[0]
+    trainer = SimpleNamespace(pool_size=4, local_envs=8, devices=1)
+    first = 8 + recs[0]["episodes_in_chunk"]
+    assert training.records.pool_overrun(recs[:1], trainer) == (
+        f"chunk 1 took {first} fresh episodes from a pool of 4 (train.reset_pool): "
+        f"{first - 4} flew twice; a larger train.reset_pool draws them all"
+    )
+    n = 5
+    later = {**recs[1], "episodes_in_chunk": n}  # a later chunk that ended 5
+    trainer.pool_size = n
+    assert training.records.pool_overrun([later], trainer) is None
+    trainer.pool_size -= 1
+    assert f"took {n} fresh episodes from a pool of {n - 1} " in (
+        training.records.pool_overrun([later], trainer)
+    )
+    trainer.pool_size, trainer.devices = 1, 2
+    assert f"took {-(-n // 2)} fresh episodes per device" in (
+        training.records.pool_overrun([later], trainer)
+    )
+    # The smoke config's pool (408) holds every take: no warning.
+    trainer = SimpleNamespace(pool_size=408, local_envs=8, devices=1)
+    assert all(training.records.pool_overrun([r], trainer) is None for r in recs)
+    # The run says it once, however many chunks run short.
+    monkeypatch.setattr(training.records, "pool_overrun", lambda new, t: f"short {new[0]['chunk']}")
+    warned = []
+    training.train(smoke(tmp_path, chunks=2), sinks=[], warn=warned.append, **quiet())
+    assert warned == ["short 1"]
 
 
 def test_interrupted_run_resumes_bit_for_bit(reference, tmp_path):

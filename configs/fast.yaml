@@ -1,10 +1,11 @@
-# What `python -m navjax.train` trains: the paper's proposed model (SAC + proposed 83-d
-# state + dynamic reward) with navjax's fast recipe for a CPU, trained until the
-# deterministic policy's held-out success rate reaches 95% (confirmed on 1,000 fresh
-# episodes) or 2 M environment steps. These values equal the schema's defaults in
-# navjax/config/schema.py; they are spelled out here to be read and copied. The recipe
-# was chosen by time to held-out 95% (benchmarks/time_to_success.py; docs/speed.md,
-# "Time to a good policy"). (ours) marks a choice the paper does not make.
+# The fast recipe (`python -m navjax.train --config configs/fast.yaml`): the paper's
+# proposed model (SAC + proposed 83-d state + dynamic reward) with navjax's settings for
+# a CPU, on the training scene, trained until the deterministic policy's held-out
+# success rate reaches 95% (confirmed on 1,000 fresh episodes) or 2 M environment
+# steps. These values equal the schema's defaults in navjax/config/schema.py; they are
+# spelled out here to be read and copied. The recipe was chosen by time to held-out 95%
+# (benchmarks/time_to_success.py; docs/speed.md, "Time to a good policy"). (ours) marks
+# a choice the paper does not make.
 name: fast
 seed: 0
 run_dir: runs

@@ -1,6 +1,7 @@
 """``python -m navjax.train``: train a config in a run folder.
 
-    python -m navjax.train                               # the defaults (configs/fast.yaml)
+    python -m navjax.train                               # configs/generalist-quick.yaml
+    python -m navjax.train --config configs/fast.yaml    # the fast recipe, one scene
     python -m navjax.train --config configs/td3.yaml seed=3 env.num_envs=64
     python -m navjax.train --resume runs/ours
     python -m navjax.train --init-from runs/fast env.dynamics=mjx   # fine-tune a learner
@@ -25,7 +26,11 @@ from navjax.agents import Transition  # noqa: E402
 from navjax.training import Interrupted, RunError, Trainer, make_train  # noqa: E402
 from navjax.training import train as train_run  # noqa: E402
 
-__all__ = ["Trainer", "Transition", "main", "make_train", "run"]
+__all__ = ["DEFAULT_CONFIG", "Trainer", "Transition", "main", "make_train", "run"]
+
+# What the command trains without --config (ours): a generalist, the costly-ring
+# correction to the plan follower on the broad mix, in a quarter of a million steps.
+DEFAULT_CONFIG = Path(__file__).resolve().parents[1] / "configs" / "generalist-quick.yaml"
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -36,7 +41,7 @@ def _parser() -> argparse.ArgumentParser:
         "checkpoint), 3 diverged (NaN or infinity), 4 cannot write the run folder, "
         "130 interrupted.",
     )
-    ap.add_argument("--config", help="YAML config (default: configs/fast.yaml's values)")
+    ap.add_argument("--config", help="YAML config (default: configs/generalist-quick.yaml)")
     ap.add_argument("--resume", metavar="RUN_DIR", help="continue an interrupted run")
     ap.add_argument(
         "--init-from",
@@ -76,7 +81,12 @@ def _config(args) -> config_lib.Config:
                 f"--init-from {args.init_from!r}: no config.yaml in it (a run folder?)"
             )
         return config_lib.load(args.config or source, args.overrides)
-    return config_lib.load(args.config, args.overrides)
+    if args.config is None and not DEFAULT_CONFIG.is_file():
+        raise config_lib.ConfigError(
+            f"the default config {str(DEFAULT_CONFIG)!r} is missing (navjax installed "
+            "without its configs/ folder?): pass --config"
+        )
+    return config_lib.load(args.config or DEFAULT_CONFIG, args.overrides)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -117,6 +117,29 @@ def test_fast_yaml_is_the_default():
     assert config.to_dict(config.load(CONFIGS / "fast.yaml")) == config.to_dict(config.load())
 
 
+def test_the_command_trains_the_quick_generalist(tmp_path, monkeypatch, capsys):
+    from navjax import train as train_lib
+
+    cfg = train_lib._config(train_lib._parser().parse_intermixed_args(["seed=3"]))
+    quick = config.load(CONFIGS / "generalist-quick.yaml", ["seed=3"])
+    assert cfg.name == "generalist-quick" and config.to_dict(cfg) == config.to_dict(quick)
+    # Its recorded runs are this config's (results/quick/, seeds 0-2).
+    for seed in range(3):
+        ran = config.load(RESULTS.parent / "quick" / f"q-seed{seed}" / "config.yaml")
+        mine = config.load(CONFIGS / "generalist-quick.yaml", [f"seed={seed}"])
+        assert {**config.to_dict(ran), "name": "", "run_dir": ""} == {
+            **config.to_dict(mine),
+            "name": "",
+            "run_dir": "",
+        }
+    # Without its file (navjax installed without configs/): one line, nothing trained.
+    monkeypatch.setattr(train_lib, "DEFAULT_CONFIG", tmp_path / "gone.yaml")
+    assert train_lib.main(["--no-progress", f"run_dir={tmp_path}"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "gone.yaml' is missing" in err and "pass --config" in err
+    assert list(tmp_path.iterdir()) == []
+
+
 @pytest.mark.parametrize("name", sorted(p.stem for p in RESULTS.glob("*.yaml")))
 def test_the_configs_that_made_results_still_make_them(name):
     """configs/<model>.yaml resolves to the config results/configs/<model>.yaml recorded

@@ -38,3 +38,33 @@ def test_readme_is_short_and_keeps_the_two_commands():
     assert first_block is not None, "README.md has no fenced block"
     assert "python -m navjax.train" in first_block.group(1)
     assert "python -m pytest" in first_block.group(1)
+
+
+def test_the_readme_default_table_is_the_default_commands_run():
+    """README.md's "What the default run gives": results/quick-run, the first command's
+    own run from a fresh clone (its summary, metrics and command.log)."""
+    import json
+
+    run = ROOT / "results" / "quick-run"
+    summary = json.loads((run / "summary.json").read_text())
+    log = (run / "command.log").read_text()
+    wall = float(re.search(r"rc=0 wall=([\d.]+)", log).group(1))
+    assert "python -m navjax.train'" in log.splitlines()[0]  # the README's command, no --config
+    rs = summary["eval"]["Rs"]
+    lo, hi = rs["ci95"]
+    expected = [
+        f"| the first command under `date`, fresh clone, install included | "
+        f"{int(wall // 60)} min {round(wall % 60)} s |",
+        f"| the runner's clock, first compilation to exported and evaluated policy | "
+        f"{summary['total_seconds']:.0f} s |",
+        f"| final deterministic policy, its training mix, 1,000 fresh episodes | "
+        f"**Rs {rs['value']:.1f}%** [{lo:.1f}, {hi:.1f}] |",
+        f"| trained | {summary['env_steps'] // 1000}k env steps, {summary['episodes']} episodes, "
+        f"{summary['chunks']} chunks |",
+        f"f32 matmul {summary['machine']['matmul_gflops']:.0f} GFLOP/s right after",
+    ]
+    readme = (ROOT / "README.md").read_text()
+    for line in expected:
+        assert line in readme, line
+    assert summary["eval"]["episodes"] == 1000 and (run / "config.yaml").is_file()
+    assert "name: generalist-quick" in (run / "config.yaml").read_text()

@@ -261,12 +261,13 @@ def test_the_margin_table_is_the_runs_and_their_evaluation(folder, label):
 
 def test_the_readme_table_is_every_shipped_policy_on_the_suites(gen):
     """README.md's generalisation table: a row of results/generalise-all.json's summary
-    for the default run and for every folder of results/policies."""
+    for the default command's run, the fast recipe's and every folder of results/policies."""
     import json
 
     record = json.loads((ROOT / "results" / "generalise-all.json").read_text())
     readme = (ROOT / "README.md").read_text()
-    shipped = {"default-run", *(p.name for p in (ROOT / "results" / "policies").iterdir())}
+    folders = (ROOT / "results" / "policies").iterdir()
+    shipped = {"quick-run", "default-run", *(p.name for p in folders)}
     rows = {line.split(" | ")[0][2:]: line for line in gen.summary(record).splitlines()[2:]}
     assert shipped <= set(rows)
     for name in sorted(shipped) + ["the bound"]:

@@ -55,8 +55,8 @@ def test_the_readme_default_table_is_the_default_commands_run():
     expected = [
         f"| the first command under `date`, fresh clone, install included | "
         f"{int(wall // 60)} min {round(wall % 60)} s |",
-        f"| the runner's clock, first compilation to exported and evaluated policy | "
-        f"{summary['total_seconds']:.0f} s |",
+        f"| the runner's clock: to the exported policy; to its evaluation on 1,000 episodes | "
+        f"{summary['train_seconds']:.0f} s; {summary['total_seconds']:.0f} s |",
         f"| final deterministic policy, its training mix, 1,000 fresh episodes | "
         f"**Rs {rs['value']:.1f}%** [{lo:.1f}, {hi:.1f}] |",
         f"| trained | {summary['env_steps'] // 1000}k env steps, {summary['episodes']} episodes, "

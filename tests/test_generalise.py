@@ -846,3 +846,42 @@ def test_the_ring_paper_table_is_its_sweep():
             for r in (by[run, scene] for run in runs)
         )
         assert f" | {cells} |" in text and f"| {scene} | " in text, scene
+
+
+def test_the_quick_generalists_table_is_its_runs():
+    """docs/generalisation.md, "A quick generalist": each run's row is its summary (the
+    runner's clock, the export, the first chunk, the final evaluation, the matmul), its
+    command's wall time from its log, and its suites' means from the record."""
+    import json
+    import re
+
+    record = json.loads((ROOT / "results" / "generalise-all.json").read_text())
+    doc = (ROOT / "docs" / "generalisation.md").read_text()
+    runs = {
+        "seed 0 (`q-seed0`)": ("quick/q-seed0", "quick/q-seed0.log", "quick-run"),
+        "seed 1 (`q-seed1`)": ("quick/q-seed1", "quick/q-seed1.log", "q-seed1"),
+        "seed 2 (`q-seed2`)": ("quick/q-seed2", "quick/q-seed2.log", "q-seed2"),
+        "seed 0 from a fresh clone, install included (`quick-run`)": (
+            "quick-run",
+            "quick-run/command.log",
+            "quick-run",
+        ),
+    }
+    for label, (folder, log, row) in runs.items():
+        summary = json.loads((ROOT / "results" / folder / "summary.json").read_text())
+        wall = float(re.search(r"rc=0 wall=([\d.]+)", (ROOT / "results" / log).read_text())[1])
+        rs = summary["eval"]["Rs"]
+        held = [r["policies"][row] for r in record["rows"] if r["suite"].startswith("heldout/")]
+        paper = [
+            r["policies"][row] for r in record["rows"] if not r["suite"].startswith("heldout/")
+        ]
+        mean = sum(x["Rs"] for x in held) / len(held)
+        line = (
+            f"| {label} | {wall:.1f} | {summary['total_seconds']:.1f} | "
+            f"{summary['train_seconds']:.1f} | {summary['first_chunk_seconds']:.1f} | "
+            f"{rs['value']:.1f} [{rs['ci95'][0]:.1f}, {rs['ci95'][1]:.1f}] | "
+            f"{mean:.1f} ({sum(x['of_bound'] for x in held) / len(held):.0f}) | "
+            f"{sum(x['Rs'] for x in paper) / len(paper):.1f} | "
+            f"{summary['machine']['matmul_gflops']:.0f} |"
+        )
+        assert line in doc, line

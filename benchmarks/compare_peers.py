@@ -10,8 +10,8 @@ Every run is a process of its own started from this script, so imports and
 compilation count, and runs alternate (seed by seed, each setup in turn), so a slow
 spell of the machine falls on all of them. Each run is scored on the same held-out
 episodes as navjax's trainer scores itself (``train.heldout_episodes`` episodes of
-``train.eval_scenario`` drawn from ``eval_key(train.heldout_seed)``, the default
-config's 200): its deterministic policy (the mean action) flies them every
+``train.eval_scenario`` drawn from ``eval_key(train.heldout_seed)``, the fast
+recipe's 200): its deterministic policy (the mean action) flies them every
 ``--eval-every`` seconds of training. A peer's clock stops while it is evaluated (its
 evaluation runs its policy on the host, step by step); navjax's clock does not (its
 evaluation is part of the training command), which can only favour the peers. A run
@@ -36,7 +36,7 @@ runs of earlier ``peers.json`` files to the table and the figure.
     sbx-1    SBX, 1 environment, 1 gradient step per step
     sbx-8    SBX, 8 environments, 2 gradient steps per vector step
     sbx-32   SBX, 32 environments, 2 gradient steps per vector step
-    navjax   python -m navjax.train (the default config), its own held-out evaluation
+    navjax   python -m navjax.train --config configs/fast.yaml, its own held-out evaluation
 
 Writes ``OUT/peers.json`` (every run, the machine, its matmul GFLOP/s), ``OUT/peers.md``
 (median [min, max] over seeds of the seconds to held-out Rs 90% and 95%, env-steps/s,

@@ -9,7 +9,7 @@ Prints a table (median and range over seeds), writes the runs to a JSON file wit
 machine (and its measured f32 matmul GFLOP/s), and a figure of held-out Rs against
 seconds with the band between the lowest and highest seed.
 
-    python benchmarks/time_to_success.py                      # the default config, 3 seeds
+    python benchmarks/time_to_success.py                      # configs/fast.yaml, 3 seeds
     python benchmarks/time_to_success.py --configs configs/ours.yaml configs/td3.yaml \\
         --seeds 0 1 2 --target 95 --heldout-every 4 --set env.num_envs=64
     python benchmarks/time_to_success.py --variant "base:" \\
@@ -19,8 +19,8 @@ A ``--variant "LABEL: OVERRIDES"`` is the first ``--configs`` file with those ov
 (after ``--set``'s), shown as LABEL; variants replace the list of configs.
 ``--merge LABEL=FILE ...`` trains nothing and joins earlier records into one table and
 figure (e.g. the same command run in two checkouts in turn, seed by seed). The held-out
-evaluation runs every ``--heldout-every`` chunks, or as the config says (the default
-config: every 4; the paper's models' configs have it off, so they need the option).
+evaluation runs every ``--heldout-every`` chunks, or as the config says (the fast
+recipe's: every 4; the paper's models' configs have it off, so they need the option).
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Speed of the fused training program: env-steps/s and gradient updates/s.
 
-Each setting is the default config (``configs/fast.yaml``) with a few overrides. The benchmark
+Each setting is the fast recipe (``configs/fast.yaml``) with a few overrides. The benchmark
 compiles one chunk, runs it once to warm up (with updates from the first step), then
 times ``--chunks`` chunks and prints the rates; figures also go to a JSON file.
 

@@ -11,3 +11,4 @@ name: generalist-quick
 train:
   total_env_steps: 256000
   reset_pool: 96            # ours: 32 first episodes, then at most about 60 a chunk
+  heldout_every: 8          # ours: at 128k and 256k steps; each takes 5-8 s here

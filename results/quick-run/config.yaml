@@ -83,7 +83,7 @@ train:
   eval_episodes: 1000
   eval_scenario: mix
   eval_seed: 1000003
-  heldout_every: 4
+  heldout_every: 8
   heldout_episodes: 200
   heldout_seed: 2000003
   target_success: 90.0

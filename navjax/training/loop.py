@@ -176,7 +176,7 @@ class _Loop:
         self.confirmed: dict[int, tuple[int, dict]] = {}
         self.ahead: list = []
         self.actor0 = None
-        self.warn, self.pool_warned = _warn, False
+        self.pool_warned = False  # a pool that ran short is said once (start sets warn)
 
     def elapsed(self) -> float:
         return self.prior + time.perf_counter() - self.t_start
